@@ -90,6 +90,18 @@ def test_ransac_rejects_outliers() -> None:
     assert ransac_depth(np.zeros(0)).size == 0
 
 
+def test_spatial_ransac_prefers_a_compact_object_to_a_spread_wall() -> None:
+    rng = np.random.default_rng(0)
+    # 6 object features at 1.5 m within 20 px; 12 wall features at 4.5 m spread over the frame
+    z = np.r_[np.full(6, 1.5) + rng.uniform(-0.01, 0.01, 6), np.full(12, 4.5) + rng.uniform(-0.02, 0.02, 12)]
+    xy = np.r_[rng.uniform(200, 220, (6, 2)), rng.uniform(0, 640, (12, 2))]
+    assert ransac_depth(z)[6:].all()  # depth only: the wall wins, 12 to 6
+    mask = ransac_depth(z, xy=xy, extent_px_m=800 * 0.2)  # f = 800 px, a 0.2 m object
+    assert mask[:6].all() and not mask[6:].any()
+    with pytest.raises(StereoError, match="extent_px_m"):
+        ransac_depth(z, xy=xy, extent_px_m=-1.0)
+
+
 @pytest.mark.parametrize("doffs", [0.0, 10.0])
 def test_synthetic_pair_distance(doffs: float) -> None:
     left, right, patch = _synthetic_pair(1.0, 4.0, doffs)

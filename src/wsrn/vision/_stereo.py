@@ -481,12 +481,24 @@ def depth_from_disparity(
     return float(z) if z.ndim == 0 else z
 
 
-def ransac_depth(depths: np.ndarray, tolerance: float = 0.05) -> np.ndarray:
-    """1-D RANSAC consensus over depths.
+def ransac_depth(
+    depths: np.ndarray,
+    tolerance: float = 0.05,
+    xy: np.ndarray | None = None,
+    extent_px_m: float | None = None,
+) -> np.ndarray:
+    """RANSAC consensus over depths, optionally also over image position.
 
     Every depth is tried as the hypothesis (exhaustive, hence deterministic); its inliers are
     the depths within ``tolerance * hypothesis``. The largest consensus wins (ties: smallest
     spread); it is then refined once around its median.
+
+    With ``xy`` and ``extent_px_m`` the hypothesis is the object itself, at the depth ``z`` and
+    the image position of one feature: an object of size ``S`` metres at depth ``z`` spans at
+    most ``f S / z`` pixels, so the inliers must also lie within ``extent_px_m / z`` pixels
+    (``extent_px_m = f S``) of the hypothesis feature (refined: of the inliers' median
+    position). This rejects a consensus of background features that happen to share a depth
+    (a textured wall behind the object) but are spread over the frame.
 
     Parameters
     ----------
@@ -494,6 +506,10 @@ def ransac_depth(depths: np.ndarray, tolerance: float = 0.05) -> np.ndarray:
         ``(N,)`` finite positive depths.
     tolerance : float
         Relative inlier tolerance.
+    xy : numpy.ndarray, optional
+        ``(N, 2)`` image positions of the features.
+    extent_px_m : float, optional
+        Focal length (pixels) times the object's largest dimension (metres).
 
     Returns
     -------
@@ -504,6 +520,13 @@ def ransac_depth(depths: np.ndarray, tolerance: float = 0.05) -> np.ndarray:
     if z.size == 0:
         return np.zeros(0, dtype=bool)
     inl = np.abs(z[None, :] - z[:, None]) <= tolerance * z[:, None]
+    spatial = xy is not None and extent_px_m is not None
+    if spatial:
+        p = np.asarray(xy, dtype=np.float64).reshape(z.size, 2)
+        if not (math.isfinite(float(extent_px_m)) and extent_px_m > 0):
+            raise StereoError(f"extent_px_m must be > 0, got {extent_px_m!r}")
+        gap = np.linalg.norm(p[None, :, :] - p[:, None, :], axis=2)
+        inl &= gap <= extent_px_m / z[:, None]
     counts = inl.sum(axis=1)
     best = np.flatnonzero(counts == counts.max())
     if best.size > 1:
@@ -512,6 +535,8 @@ def ransac_depth(depths: np.ndarray, tolerance: float = 0.05) -> np.ndarray:
     mask = inl[int(best[0])]
     centre = float(np.median(z[mask]))
     refined = np.abs(z - centre) <= tolerance * centre
+    if spatial:
+        refined &= np.linalg.norm(p - np.median(p[mask], axis=0), axis=1) <= extent_px_m / centre
     return refined if refined.sum() >= mask.sum() else mask
 
 
@@ -604,6 +629,7 @@ def stereo_object_distance(
     stereo_ratio: float = 0.8,
     tolerance: float = 0.05,
     min_both: int = 4,
+    spatial: bool = False,
 ) -> StereoResult:
     """Recognise an object in a stereo pair and measure its distance.
 
@@ -629,6 +655,10 @@ def stereo_object_distance(
         Relative RANSAC inlier tolerance on depth.
     min_both : int
         Inliers needed to declare the object recognised.
+    spatial : bool
+        Make the RANSAC hypothesis the object rather than a depth: inliers must also lie within
+        the object's image extent at that depth, ``f max(cloud.size_m) / Z`` pixels (see
+        :func:`ransac_depth`). Needs the cloud's true size (``wsrn cloud build --size``).
 
     Returns
     -------
@@ -667,7 +697,8 @@ def stereo_object_distance(
     depths = np.asarray(depth_from_disparity(disp, rect.f_px, rect.baseline_m, rect.doffs_px), dtype=np.float64)
     valid = np.isfinite(depths)
     mask = np.zeros(n_both, dtype=bool)
-    mask[valid] = ransac_depth(depths[valid], tolerance)
+    extent = rect.f_px * max(cloud.size_m) if spatial else None
+    mask[valid] = ransac_depth(depths[valid], tolerance, xy_l[valid] if spatial else None, extent)
     n_in = int(mask.sum())
     recognised = n_in >= min_both
     distance = None
