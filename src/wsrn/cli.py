@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -131,7 +132,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--calib", type=Path, required=True, help="Middlebury calib.txt or the project's TOML")
     p.add_argument("--cloud", type=Path, required=True, help="the object's descriptor cloud")
     p.add_argument("--method", choices=["sift", "mobif"], default="sift")
+    p.add_argument("--spatial", action="store_true",
+                   help="RANSAC over the object (depth and image extent from the cloud's size), not depth alone")
+    p.add_argument("--region", type=_bbox, default=None, metavar="X0,Y0,X1,Y1",
+                   help="the object's box in the left image (e.g. from `wsrn recognize`): measure inside it")
     p.set_defaults(func=cmd_stereo_distance)
+
+    p = sub.add_parser("render", help="render the robot's stereo pair of a scenario, with ground truth")
+    _common(p)
+    p.add_argument("--pose", type=_pose, required=True, metavar="X,Y,HEADING",
+                   help="robot pose at mid-exposure (m, m, rad)")
+    p.add_argument("--coil", type=Path, required=True, help="folder of COIL-100 views (obj<N>__<A>.png)")
+    p.add_argument("--objects", default="5,7,9,13,14",
+                   help="COIL ids dressing the scenario's objects in order (cycled; default 5,7,9,13,14)")
+    p.add_argument("--object-height", type=float, default=0.25, help="objects' height in metres (default 0.25)")
+    p.add_argument("--light", type=float, default=1.0, help="light level, 1 = a lit room (default 1)")
+    p.add_argument("--speed", type=float, default=0.0, help="robot speed during the exposure (m/s)")
+    p.add_argument("--turn", type=float, default=0.0, help="robot turn rate during the exposure (rad/s)")
+    p.add_argument("--shake", type=Path, default=None, help="camera-shake kernel CSV (e.g. Levin et al.'s)")
+    p.add_argument("--size", type=_size_pair, default=(1032, 778), metavar="WxH", help="image size (default 1032x778)")
+    p.add_argument("--f-px", type=float, default=1000.0, help="focal length in pixels (default 1000)")
+    p.add_argument("--baseline", type=float, default=0.12, help="stereo baseline in metres (default 0.12)")
+    p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("experiment", help="the paper's experiments")
     esub = p.add_subparsers(dest="experiment", metavar="NAME")
@@ -154,6 +176,38 @@ def _size_triplet(text: str) -> tuple[float, float, float]:
     if len(vals) != 3 or min(vals) <= 0:
         raise argparse.ArgumentTypeError(f"expected three positive sizes w,d,h, got {text!r}")
     return vals  # type: ignore[return-value]
+
+
+def _floats(text: str, n: int, what: str) -> tuple[float, ...]:
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        vals = tuple(float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise argparse.ArgumentTypeError(f"expected {what} ({n} finite numbers), got {text!r}")
+    return vals
+
+
+def _pose(text: str) -> tuple[float, float, float]:
+    return _floats(text, 3, "X,Y,HEADING")  # type: ignore[return-value]
+
+
+def _bbox(text: str) -> tuple[float, float, float, float]:
+    b = _floats(text, 4, "X0,Y0,X1,Y1")
+    if not (b[2] > b[0] and b[3] > b[1]):
+        raise argparse.ArgumentTypeError(f"expected X1 > X0 and Y1 > Y0, got {text!r}")
+    return b  # type: ignore[return-value]
+
+
+def _size_pair(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WxH, e.g. 1032x778, got {text!r}") from None
+    if w < 8 or h < 8:
+        raise argparse.ArgumentTypeError(f"image size must be at least 8x8, got {text!r}")
+    return w, h
 
 
 def _positive_int(text: str) -> int:
@@ -479,7 +533,8 @@ def cmd_stereo_distance(args: argparse.Namespace) -> int:
 
     calib = load_calibration(args.calib)
     cloud = DescriptorCloud.load(args.cloud)
-    res = stereo_object_distance(_read_image(args.left), _read_image(args.right), calib, cloud, method=args.method)
+    res = stereo_object_distance(_read_image(args.left), _read_image(args.right), calib, cloud, method=args.method,
+                                 spatial=args.spatial, region=args.region)
     out = stereo_distance_json(res)
     if args.json:
         print(json.dumps(out, indent=2))
@@ -488,6 +543,44 @@ def cmd_stereo_distance(args: argparse.Namespace) -> int:
         dist = f"{out['distance_m']:.3f} m" if out["distance_m"] is not None else "-"
         print(f"recognised: {out['recognised']}  distance: {dist}  features: both {f['both']}, "
               f"left only {f['left_only']}, right only {f['right_only']}, background {f['background']}")
+    return 0
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from wsrn.vision._render import (
+        Lighting,
+        Motion,
+        Scene,
+        StereoRig,
+        load_blur_kernel,
+        load_coil_appearance,
+        render_stereo,
+        save_frame,
+    )
+    from wsrn.world import resolve_scenario
+
+    try:
+        ids = [int(v) for v in args.objects.split(",") if v.strip()]
+    except ValueError:
+        raise ConfigError(f"--objects: expected comma-separated COIL ids, got {args.objects!r}") from None
+    if not ids:
+        raise ConfigError("--objects: at least one COIL id is needed")
+    scenario = resolve_scenario(args.scenario or "indoor")
+    apps = [load_coil_appearance(args.coil, i, args.object_height) for i in ids]
+    scene = Scene.from_scenario(scenario, apps, seed=args.seed)
+    rig = StereoRig(width=args.size[0], height=args.size[1], f_px=args.f_px, baseline_m=args.baseline)
+    kernel = None if args.shake is None else load_blur_kernel(args.shake)
+    frame = render_stereo(scene, rig, args.pose, Lighting(level=args.light),
+                          Motion(v_m_s=args.speed, omega_rad_s=args.turn, shake_kernel=kernel), rng=args.seed)
+    out = args.out or Path("runs") / f"render-{scenario.name}-{args.seed}"
+    meta = {"scenario": scenario.name, "pose": list(args.pose), "seed": args.seed, "coil_ids": ids}
+    files = save_frame(frame, rig, out, meta)
+    if args.json:
+        print(json.dumps({**frame.truth_dict(), "out": str(out), "files": [f.name for f in files]}, indent=2))
+    else:
+        seen = ", ".join(f"{o.name} at {o.depth_m:.2f} m ({100 * o.visible_fraction:.0f} % visible)"
+                         for o in frame.objects) or "no object"
+        print(f"{out}: {len(files)} files; exposure {1000 * frame.exposure_s:.0f} ms, {frame.subframes} sub-frames; {seen}")
     return 0
 
 

@@ -283,3 +283,47 @@ def test_recognize_json_has_one_result_per_image_in_order(tmp_path, capsys):
     for r in res:
         for d in r["detections"]:
             assert set(d) >= {"object", "score", "inliers", "bbox"} and len(d["bbox"]) == 4
+
+
+def test_render_then_cloud_then_stereo_distance(tmp_path, capsys):
+    """The simulated rig's pair, read back by the stereo tools, gives the rendered depth."""
+    import cv2
+
+    from tests.vision.test_render import _appearance
+    from wsrn.vision._stereo import load_calibration, read_pfm
+
+    coil = tmp_path / "coil"
+    coil.mkdir()
+    app = _appearance(n_views=4)
+    views = []
+    for view, angle in zip(app.views, app.angles_deg):
+        views.append(coil / f"obj1__{int(angle)}.png")
+        cv2.imwrite(str(views[-1]), view)
+    out = tmp_path / "frame"
+    # indoor object 1 (1.2, 0.4, base 0.7): look at it from 1.5 m along +x
+    assert main(["render", "--coil", str(coil), "--objects", "1", "--object-height", "0.3", "--pose", "2.6,0.4,3.14159",
+                 "--size", "480x360", "--f-px", "450", "--seed", "2", "--out", str(out), "--json"]) == 0
+    truth = json.loads(capsys.readouterr().out)
+    assert {"left.png", "right.png", "truth.json", "calib.toml", "disparity_left.pfm"} <= set(truth["files"])
+    (obj,) = [o for o in truth["objects"] if o["label"] == 0]
+    disp = read_pfm(out / "disparity_left.pfm")
+    calib = load_calibration(out / "calib.toml")
+    assert disp.shape == (360, 480) and calib.is_rectified()
+    x0, y0, x1, y1 = obj["bbox_left"]
+    assert np.median(disp[y0:y1, x0:x1]) == pytest.approx(450 * 0.12 / obj["depth_m"], rel=0.01)
+    cloud = tmp_path / "obj1.cloud"
+    assert main(["cloud", "build", "--name", "obj1", "--size", "0.2,0.2,0.3", "--per-view", "60",
+                 "--out", str(cloud), *map(str, views)]) == 0
+    capsys.readouterr()
+    assert main(["stereo-distance", "--left", str(out / "left.png"), "--right", str(out / "right.png"),
+                 "--calib", str(out / "calib.toml"), "--cloud", str(cloud), "--spatial", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["recognised"] and res["distance_m"] == pytest.approx(obj["depth_m"], rel=0.03)
+
+
+def test_render_rejects_bad_arguments(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["render", "--coil", str(tmp_path), "--pose", "1,2"])
+    assert "X,Y,HEADING" in capsys.readouterr().err
+    assert main(["render", "--coil", str(tmp_path), "--pose", "1,2,0"]) == 1
+    assert "no views" in capsys.readouterr().err

@@ -163,6 +163,12 @@ def test_stereo_distance_on_a_rendered_pair():
     # scattered over the wall outnumber the object's; the spatial hypothesis is what finds it
     plain = stereo_object_distance(fr.left, fr.right, rig.calibration(), cloud)
     assert plain.distance_m is None or abs(plain.distance_m - truth) > 0.5
+    # recognise first, then measure: inside the object's box a depth-only consensus is right
+    boxed = stereo_object_distance(fr.left, fr.right, rig.calibration(), cloud, region=(x0, y0, x1, y1))
+    assert boxed.distance_m == pytest.approx(truth, rel=0.03)
+    assert boxed.features["background"] > boxed.features["both"]
+    with pytest.raises(Exception, match="region"):
+        stereo_object_distance(fr.left, fr.right, rig.calibration(), cloud, region=(10, 10, 5, 20))
 
 
 def test_bad_inputs_fail_clearly(tmp_path):

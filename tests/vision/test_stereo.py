@@ -260,3 +260,15 @@ def test_middlebury_distance(scene: str) -> None:
     print(f"{scene}: {res.distance_m:.3f} m vs GT {z_gt:.3f} m: {err * 100:+.1f} cm ({pct:.2f} %), {res.features}")
     assert pct < MIDDLEBURY_BOUND_PCT[scene]
     assert res.features["both"] > 0 and res.features["background"] > 0
+
+
+def test_pfm_round_trip(tmp_path) -> None:
+    from wsrn.vision._stereo import write_pfm
+
+    a = np.arange(12, dtype=np.float32).reshape(3, 4)
+    a[0, 0] = np.inf
+    write_pfm(tmp_path / "d.pfm", a)
+    b = read_pfm(tmp_path / "d.pfm")
+    assert b.dtype == np.float32 and np.array_equal(a, b)
+    with pytest.raises(StereoError, match="2-D"):
+        write_pfm(tmp_path / "e.pfm", np.zeros(3))

@@ -64,7 +64,8 @@ import numpy as np
 
 from wsrn.vision._features import VisionError
 from wsrn.vision._recognition import BACKGROUND_LEVEL, cluttered_background
-from wsrn.vision._stereo import StereoCalibration
+from wsrn.config import atomic_write
+from wsrn.vision._stereo import StereoCalibration, save_calibration_toml, write_pfm
 
 __all__ = [
     "StereoRig",
@@ -76,6 +77,7 @@ __all__ = [
     "ObjectTruth",
     "StereoFrame",
     "render_stereo",
+    "save_frame",
     "load_coil_appearance",
     "load_blur_kernel",
     "TEXELS_PER_M",
@@ -407,6 +409,19 @@ class Scene:
         self.backdrop_height_m = _positive("backdrop_height_m", backdrop_height_m)
         self._textures: dict[str, _Texture] = {}
         self._views: dict[tuple[int, int, int], tuple[np.ndarray, np.ndarray, float]] = {}
+
+    def with_objects(self, objects: Sequence[PlacedObject],
+                     boxes: Sequence[tuple[Sequence[float], Sequence[float]]] | None = None) -> Scene:
+        """The same room and textures with other objects (and, optionally, other boxes).
+
+        Cheap: the textures are shared, not regenerated (a box's texture is keyed by its index
+        and tiles over any size).
+        """
+        new = Scene(objects, self.room and (tuple(self.room[0]), tuple(self.room[1])),
+                    self.boxes if boxes is None else boxes, self.seed, self.backdrop_radius_m,
+                    tuple(self.backdrop_centre), self.backdrop_height_m)
+        new._textures = self._textures
+        return new
 
     @classmethod
     def from_scenario(cls, scenario: Any, appearances: Sequence[ObjectAppearance], seed: int = 0,
@@ -956,3 +971,47 @@ def render_stereo(
         ))
     return StereoFrame(images[0], images[1], depth, disparity, lab_l.astype(np.int32), lab_r.astype(np.int32),
                        objects, float(exposure), n_sub)
+
+
+def save_frame(frame: StereoFrame, rig: StereoRig, out_dir: str | Path, meta: dict[str, Any] | None = None) -> list[Path]:
+    """Write a frame where stereo and recognition tools read it.
+
+    ``left.png``, ``right.png``; the ground truth: ``disparity_left.pfm`` and
+    ``depth_left.pfm`` (float32, Middlebury's PFM, ``inf`` for the sky), ``labels_left.png``
+    and ``labels_right.png`` (16-bit, object label + 1, 0 where no object), ``calib.toml``
+    (:func:`wsrn.vision.load_calibration` reads it) and ``truth.json`` (objects, exposure,
+    and ``meta``), written last. Every file is written atomically.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written.
+    """
+    import json
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+
+    def png(name: str, img: np.ndarray) -> None:
+        ok, buf = cv2.imencode(".png", img)
+        if not ok:
+            raise VisionError(f"{out / name}: PNG encoding failed")
+        atomic_write(out / name, buf.tobytes())
+        written.append(out / name)
+
+    png("left.png", frame.left)
+    png("right.png", frame.right)
+    png("labels_left.png", (frame.labels_left + 1).astype(np.uint16))
+    png("labels_right.png", (frame.labels_right + 1).astype(np.uint16))
+    for name, arr in (("disparity_left.pfm", frame.disparity_left), ("depth_left.pfm", frame.depth_left)):
+        write_pfm(out / name, arr)
+        written.append(out / name)
+    save_calibration_toml(rig.calibration(), out / "calib.toml")
+    written.append(out / "calib.toml")
+    truth = {**frame.truth_dict(), "rig": {k: getattr(rig, k) for k in
+                                          ("width", "height", "f_px", "baseline_m", "height_m", "forward_m")},
+             **(meta or {})}
+    atomic_write(out / "truth.json", json.dumps(truth, indent=2) + "\n")
+    written.append(out / "truth.json")
+    return written

@@ -630,6 +630,7 @@ def stereo_object_distance(
     tolerance: float = 0.05,
     min_both: int = 4,
     spatial: bool = False,
+    region: tuple[float, float, float, float] | None = None,
 ) -> StereoResult:
     """Recognise an object in a stereo pair and measure its distance.
 
@@ -659,6 +660,12 @@ def stereo_object_distance(
         Make the RANSAC hypothesis the object rather than a depth: inliers must also lie within
         the object's image extent at that depth, ``f max(cloud.size_m) / Z`` pixels (see
         :func:`ransac_depth`). Needs the cloud's true size (``wsrn cloud build --size``).
+    region : tuple of float, optional
+        ``(x0, y0, x1, y1)`` of the object in the rectified left image, e.g. the box of a
+        :class:`~wsrn.vision.Detection` (recognise first, then measure: the paper's order); the
+        object's features are then taken inside it in the left image and inside the same rows,
+        shifted left by up to the largest disparity, in the right one. Features outside count
+        as background.
 
     Returns
     -------
@@ -675,6 +682,15 @@ def stereo_object_distance(
     cd = cloud.descriptors
     obj_l = _object_mask(fl.descriptors, cd, ratio)
     obj_r = _object_mask(fr.descriptors, cd, ratio)
+    if region is not None:
+        x0, y0, x1, y1 = (float(c) for c in region)
+        if not (all(math.isfinite(c) for c in (x0, y0, x1, y1)) and x1 > x0 and y1 > y0):
+            raise StereoError(f"region must be finite (x0, y0, x1, y1) with x1 > x0 and y1 > y0, got {region!r}")
+        reach = float(rect.size[0] if max_disparity_px is None else max_disparity_px)
+        kl, kr = fl.keypoints, fr.keypoints
+        obj_l &= (kl[:, 0] >= x0) & (kl[:, 0] <= x1) & (kl[:, 1] >= y0) & (kl[:, 1] <= y1)
+        obj_r &= ((kr[:, 0] >= x0 - reach - rect.doffs_px) & (kr[:, 0] <= x1)
+                  & (kr[:, 1] >= y0 - max_dy_px) & (kr[:, 1] <= y1 + max_dy_px))
     il = np.flatnonzero(obj_l)
     ir = np.flatnonzero(obj_r)
     max_disp = float(rect.size[0] if max_disparity_px is None else max_disparity_px)
@@ -737,6 +753,15 @@ def stereo_distance_json(result: StereoResult) -> dict:
         "distance_m": None if result.distance_m is None else float(result.distance_m),
         "features": {k: int(result.features[k]) for k in FEATURE_CLASSES},
     }
+
+
+def write_pfm(path: str | Path, image: np.ndarray) -> None:
+    """Write a grey float32 PFM (little-endian, rows bottom to top), atomically; :func:`read_pfm` reads it."""
+    a = np.asarray(image, dtype="<f4")
+    if a.ndim != 2 or a.size == 0:
+        raise StereoError(f"{path}: a PFM image must be a non-empty 2-D array, got shape {a.shape}")
+    header = f"Pf\n{a.shape[1]} {a.shape[0]}\n-1.0\n".encode()
+    atomic_write(path, header + np.flipud(a).tobytes())
 
 
 def read_pfm(path: str | Path) -> np.ndarray:

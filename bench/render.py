@@ -1,0 +1,191 @@
+"""Rendered stereo scenes: stereo distance at 1-5 m and recognition in the robot's case.
+
+    python -m bench.render [--quick]
+
+The indoor room of the built-in scenario (clutter-textured walls, floor and furniture), a COIL
+object standing at a random place in it, the robot's 1032 x 778 stereo rig (f = 1000 px,
+b = 12 cm) looking at it from a chosen distance and a random side (so the view drawn is
+usually *between* the cloud's views, 30 degrees apart), aimed with a random error of a few
+degrees. Conditions: a normally lit, still robot; a dim room (level 0.05: 66 ms exposure,
+gain 3) with the robot driving (0.3 m/s, turning 0.15 rad/s) during the exposure; and camera
+shake with each of Levin et al.'s 8 real kernels; some trials with a box occluding part of the
+object. Needs ../shared/data/coil (and the Levin kernels for the shake condition).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from bench._common import cli, median, save, table  # noqa: E402
+from wsrn.vision import Recognizer, build_cloud, stereo_object_distance  # noqa: E402
+from wsrn.vision._render import (  # noqa: E402
+    Lighting,
+    Motion,
+    PlacedObject,
+    Scene,
+    StereoRig,
+    load_blur_kernel,
+    load_coil_appearance,
+    render_stereo,
+)
+from wsrn.world import builtin_scenario, segments_cross_box  # noqa: E402
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+#: The 10 "known" objects of the vision bench (COIL-100 ids), 0.25 m tall.
+OBJECTS = (5, 7, 9, 13, 14, 18, 24, 26, 39, 43)
+HEIGHT_M = 0.25
+#: The object stands on a 12 cm square stand, its base 0.45 m above the floor (the rig's axes at 0.6 m).
+BASE_M = 0.45
+CLOUD_ANGLES = range(0, 360, 30)
+RIG = StereoRig()  # 1032 x 778, f 1000 px, b 0.12 m, axes 0.6 m above the floor
+
+
+def _conditions(quick: bool) -> dict[str, tuple[Lighting, Motion]]:
+    out = {
+        "lit, still": (Lighting(), Motion()),
+        "dim, driving": (Lighting(level=0.05), Motion(v_m_s=0.3, omega_rad_s=0.15, max_subframe_shift_px=2.0,
+                                                      max_subframes=12)),
+    }
+    kdir = DATA / "motion_blur_kernels_levin09"
+    if kdir.is_dir():
+        for i in (1, 4) if quick else range(1, 9):
+            out[f"shake k{i}"] = (Lighting(), Motion(shake_kernel=load_blur_kernel(kdir / f"kernel_{i:02d}.csv")))
+    return out
+
+
+def _trial_pose(rng: np.random.Generator, room_lo, room_hi, distance: float, furniture):
+    """An object position and a robot pose ``distance`` from it (optical axes' depth), both in the
+    room, the object clear of the furniture and seen past it."""
+    for _ in range(1000):
+        obj = rng.uniform(room_lo[:2] + 0.5, room_hi[:2] - 0.5)
+        bearing = rng.uniform(-math.pi, math.pi)
+        heading = bearing + math.pi + rng.normal(0.0, math.radians(4.0))
+        # place the rig centre at `distance` from the object along the bearing
+        rig = obj + (distance + 0.0) * np.array([math.cos(bearing), math.sin(bearing)])
+        robot = rig - RIG.forward_m * np.array([math.cos(heading), math.sin(heading)])
+        if not (np.all(robot > room_lo[:2] + 0.3) and np.all(robot < room_hi[:2] - 0.3)):
+            continue
+        eye = np.r_[rig, RIG.height_m]
+        top = np.r_[obj, BASE_M + HEIGHT_M]
+        blocked = any(bool(segments_cross_box(eye[None], top[None], lo, hi)[0])
+                      or bool(segments_cross_box(np.r_[obj, 0.0][None], top[None], lo - 0.1, hi + 0.1)[0])
+                      for lo, hi in furniture)
+        if not blocked:
+            return obj, (float(robot[0]), float(robot[1]), float(heading))
+    raise RuntimeError(f"no pose {distance} m from an object fits in the room")
+
+
+def _occluder(obj_xy: np.ndarray, pose, rng: np.random.Generator):
+    """A box between the robot and the object hiding its lower part or a side (20-50 %)."""
+    toward = np.array([pose[0], pose[1]]) - obj_xy
+    toward /= np.linalg.norm(toward)
+    side = np.array([-toward[1], toward[0]])
+    c = obj_xy + 0.35 * toward
+    if rng.random() < 0.5:  # a low box in front: hides the bottom
+        h = BASE_M + float(rng.uniform(0.25, 0.45)) * HEIGHT_M
+        lo = np.r_[np.minimum(c - 0.2 * side, c + 0.2 * side) - 0.03, 0.0]
+        hi = np.r_[np.maximum(c - 0.2 * side, c + 0.2 * side) + 0.03, h]
+    else:  # a post at one side
+        off = float(rng.choice([-1, 1])) * 0.06
+        p = c + off * side
+        lo, hi = np.r_[p - 0.04, 0.0], np.r_[p + 0.04, 1.5]
+    return (tuple(lo), tuple(hi))
+
+
+def main(quick: bool = False) -> dict:
+    coil = DATA / "coil"
+    if not coil.is_dir():
+        print("skipped: ../shared/data/coil is absent")
+        return {"skipped": "coil absent"}
+    t_start = time.perf_counter()
+    sc = builtin_scenario("indoor")
+    base = Scene.from_scenario(sc, [load_coil_appearance(coil, OBJECTS[0], HEIGHT_M)], seed=11, pedestals=False)
+    lo, hi = base.room
+    apps = {o: load_coil_appearance(coil, o, HEIGHT_M) for o in OBJECTS}
+    size = (0.2, 0.2, HEIGHT_M)
+    clouds = {o: build_cloud([apps[o].views[int(a / 5)] for a in CLOUD_ANGLES], f"obj{o}", size_m=size,
+                             per_view=20) for o in OBJECTS}
+    recognizer = Recognizer(list(clouds.values()))
+    distances = (1.0, 2.0, 3.0, 5.0) if quick else (1.0, 1.5, 2.0, 3.0, 4.0, 5.0)
+    objects = OBJECTS[:4] if quick else OBJECTS
+    conditions = _conditions(quick)
+    rng = np.random.default_rng(2012)
+    trials = []
+    for cond, (light, motion) in conditions.items():
+        for d in distances:
+            for o in objects:
+                obj_xy, pose = _trial_pose(rng, lo, hi, d, base.boxes)
+                occluded = bool(rng.random() < 0.3)
+                stand = (tuple(np.r_[obj_xy - 0.06, 0.0]), tuple(np.r_[obj_xy + 0.06, BASE_M]))
+                boxes = [*base.boxes, stand] + ([_occluder(obj_xy, pose, rng)] if occluded else [])
+                placed = PlacedObject(apps[o], (float(obj_xy[0]), float(obj_xy[1]), BASE_M),
+                                      float(rng.uniform(-math.pi, math.pi)), label=0)
+                scene = base.with_objects([placed], boxes)
+                t0 = time.perf_counter()
+                fr = render_stereo(scene, RIG, pose, light, motion, rng=int(rng.integers(1 << 31)))
+                t_render = time.perf_counter() - t0
+                truth = next((t for t in fr.objects if t.label == 0), None)
+                if truth is None:
+                    continue
+                rec = recognizer.recognize(fr.left)
+                target = f"obj{o}"
+                det = next((x for x in rec.detections if x.object == target), None)
+                row = {"condition": cond, "distance_m": d, "object": o, "occluded": occluded,
+                       "visible_fraction": truth.visible_fraction, "truth_depth_m": truth.depth_m,
+                       "view_deg": truth.view * 5, "subframes": fr.subframes, "render_s": t_render,
+                       "recognised_top1": rec.best == target, "detected": det is not None,
+                       "false_best": rec.best not in (None, target)}
+                # stereo: the paper's depth-only RANSAC over all matches; ours with the object's
+                # extent (spatial); and recognise-then-measure inside the detection's box
+                variants = {"depth_only": {}, "spatial": {"spatial": True}}
+                if det is not None:
+                    variants["detected"] = {"spatial": True, "region": det.bbox}
+                for key in ("depth_only", "spatial", "detected"):
+                    res = None
+                    if key in variants:
+                        res = stereo_object_distance(fr.left, fr.right, RIG.calibration(), clouds[o],
+                                                     max_disparity_px=RIG.f_px * RIG.baseline_m / 0.5, **variants[key])
+                    dist = None if res is None else res.distance_m
+                    row[f"{key}_distance_m"] = dist
+                    row[f"{key}_error_cm"] = None if dist is None else 100 * (dist - truth.depth_m)
+                trials.append(row)
+                print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
+    rows = []
+    for cond in conditions:
+        for d in distances:
+            sel = [t for t in trials if t["condition"] == cond and t["distance_m"] == d]
+            if not sel:
+                continue
+            r = {"condition": cond, "distance_m": d, "trials": len(sel),
+                 "top1": float(np.mean([t["recognised_top1"] for t in sel])),
+                 "wrong_object": float(np.mean([t["false_best"] for t in sel]))}
+            r["detected"] = float(np.mean([t["detected"] for t in sel]))
+            for key in ("depth_only", "spatial", "detected"):
+                errs = [abs(t[f"{key}_error_cm"]) for t in sel if t[f"{key}_error_cm"] is not None]
+                r[f"{key}_measured"] = len(errs) / len(sel)
+                r[f"{key}_median_abs_cm"] = median(errs)
+                r[f"{key}_median_abs_pct"] = median([abs(t[f"{key}_error_cm"]) / t["truth_depth_m"]
+                                                     for t in sel if t[f"{key}_error_cm"] is not None])
+                r[f"{key}_within_10pct"] = float(np.mean([
+                    t[f"{key}_error_cm"] is not None and abs(t[f"{key}_error_cm"]) <= 10 * t["truth_depth_m"]
+                    for t in sel]))
+            rows.append(r)
+    cols = ["condition", "distance_m", "trials", "top1", "wrong_object", "detected", "detected_median_abs_cm",
+            "detected_median_abs_pct", "detected_within_10pct", "spatial_within_10pct", "depth_only_within_10pct"]
+    text = table(rows, cols)
+    print(text)
+    out = {"rows": rows, "trials": trials, "markdown": text, "rig": RIG.__dict__,
+           "render_s_median": median([t["render_s"] for t in trials]), "wall_s": time.perf_counter() - t_start}
+    save("render", out)
+    return out
+
+
+if __name__ == "__main__":
+    cli(main)
