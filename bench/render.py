@@ -139,6 +139,7 @@ def main(quick: bool = False) -> dict:
                 det = next((x for x in rec.detections if x.object == target), None)
                 row = {"condition": cond, "distance_m": d, "object": o, "occluded": occluded,
                        "visible_fraction": truth.visible_fraction, "truth_depth_m": truth.depth_m,
+                       "surface_depth_m": truth.surface_depth_m,
                        "view_deg": truth.view * 5, "subframes": fr.subframes, "render_s": t_render,
                        "recognised_top1": rec.best == target, "detected": det is not None,
                        "false_best": rec.best not in (None, target)}
@@ -155,6 +156,7 @@ def main(quick: bool = False) -> dict:
                     dist = None if res is None else res.distance_m
                     row[f"{key}_distance_m"] = dist
                     row[f"{key}_error_cm"] = None if dist is None else 100 * (dist - truth.depth_m)
+                    row[f"{key}_surface_error_cm"] = None if dist is None else 100 * (dist - truth.surface_depth_m)
                 trials.append(row)
                 print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
     rows = []
@@ -176,9 +178,11 @@ def main(quick: bool = False) -> dict:
                 r[f"{key}_within_10pct"] = float(np.mean([
                     t[f"{key}_error_cm"] is not None and abs(t[f"{key}_error_cm"]) <= 10 * t["truth_depth_m"]
                     for t in sel]))
+            surf = [abs(t["detected_surface_error_cm"]) for t in sel if t["detected_surface_error_cm"] is not None]
+            r["detected_median_abs_surface_cm"] = median(surf)
             rows.append(r)
     cols = ["condition", "distance_m", "trials", "top1", "wrong_object", "detected", "detected_median_abs_cm",
-            "detected_median_abs_pct", "detected_within_10pct", "spatial_within_10pct", "depth_only_within_10pct"]
+            "detected_median_abs_pct", "detected_median_abs_surface_cm", "detected_within_10pct", "spatial_within_10pct", "depth_only_within_10pct"]
     text = table(rows, cols)
     print(text)
     out = {"rows": rows, "trials": trials, "markdown": text, "rig": RIG.__dict__,

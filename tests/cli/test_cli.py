@@ -310,7 +310,7 @@ def test_render_then_cloud_then_stereo_distance(tmp_path, capsys):
     calib = load_calibration(out / "calib.toml")
     assert disp.shape == (360, 480) and calib.is_rectified()
     x0, y0, x1, y1 = obj["bbox_left"]
-    assert np.median(disp[y0:y1, x0:x1]) == pytest.approx(450 * 0.12 / obj["depth_m"], rel=0.01)
+    assert np.median(disp[y0:y1, x0:x1]) == pytest.approx(450 * 0.12 / obj["surface_depth_m"], rel=0.01)
     cloud = tmp_path / "obj1.cloud"
     assert main(["cloud", "build", "--name", "obj1", "--size", "0.2,0.2,0.3", "--per-view", "60",
                  "--out", str(cloud), *map(str, views)]) == 0
@@ -318,7 +318,9 @@ def test_render_then_cloud_then_stereo_distance(tmp_path, capsys):
     assert main(["stereo-distance", "--left", str(out / "left.png"), "--right", str(out / "right.png"),
                  "--calib", str(out / "calib.toml"), "--cloud", str(cloud), "--spatial", "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
-    assert res["recognised"] and res["distance_m"] == pytest.approx(obj["depth_m"], rel=0.03)
+    # the features lie on the object's front surface, 0.1 m (half its width) before its axis
+    assert obj["depth_m"] - obj["surface_depth_m"] == pytest.approx(0.1, abs=0.01)
+    assert res["recognised"] and res["distance_m"] == pytest.approx(obj["surface_depth_m"], rel=0.03)
 
 
 def test_render_rejects_bad_arguments(tmp_path, capsys):

@@ -47,8 +47,9 @@ def _appearance(n_views: int = 8, seed: int = 3, height_m: float = 0.3) -> Objec
     return ObjectAppearance("synthetic", np.stack(views), np.arange(n_views) * 360.0 / n_views, height_m)
 
 
-def _scene(app: ObjectAppearance, xy=(3.0, 2.0), base=0.35, boxes=(), yaw=0.0) -> Scene:
-    return Scene([PlacedObject(app, (xy[0], xy[1], base), yaw, label=0)], ((0, 0, 0), (6, 4, 2.5)), boxes, seed=5)
+def _scene(app: ObjectAppearance, xy=(3.0, 2.0), base=0.35, boxes=(), yaw=0.0, front=0.0) -> Scene:
+    return Scene([PlacedObject(app, (xy[0], xy[1], base), yaw, label=0, front_offset_m=front)],
+                 ((0, 0, 0), (6, 4, 2.5)), boxes, seed=5)
 
 
 def test_object_geometry_depth_scale_and_exact_disparity():
@@ -77,6 +78,17 @@ def test_object_geometry_depth_scale_and_exact_disparity():
     kw = (xw >= 0) & (xw < RIG.width)
     wrong = np.abs(fr.left[ys[kw], xs[kw]].astype(int) - fr.right[ys[kw], xw[kw]].astype(int))
     assert np.median(wrong) > 3 * max(1, np.median(diff))
+
+
+def test_the_photo_stands_at_the_objects_front_surface():
+    app = _appearance()  # the label is 64 px of 96 px for 0.3 m: 0.2 m wide
+    assert app.widths_m[0] == pytest.approx(0.2, abs=0.005)
+    fr = render_stereo(_scene(app, front=None), RIG, (1.0, 2.0, 0.0), QUIET)
+    (o,) = fr.objects
+    assert o.depth_m == pytest.approx(2.0) and o.surface_depth_m == pytest.approx(1.9, abs=0.003)
+    on = fr.labels_left == 0
+    assert np.allclose(fr.depth_left[on], 1.9, atol=0.01)
+    assert (o.bbox_left[3] - o.bbox_left[1]) == pytest.approx(RIG.f_px * app.height_m / 1.9, abs=2)
 
 
 def test_view_follows_viewing_direction():
@@ -151,7 +163,7 @@ def test_stereo_distance_on_a_rendered_pair():
     cloud = build_cloud(list(app.views), "synthetic", size_m=(0.2, 0.2, 0.3), per_view=60, distances=(1.0,))
     rig = StereoRig(width=480, height=360, f_px=450.0, baseline_m=0.12, height_m=0.5, forward_m=0.0)
     fr = render_stereo(_scene(app), rig, (1.5, 2.0, 0.0), Lighting(), rng=1)
-    truth = fr.objects[0].depth_m
+    truth = fr.objects[0].depth_m  # the photo is drawn on the axis here (front_offset_m=0)
     res = stereo_object_distance(fr.left, fr.right, rig.calibration(), cloud, spatial=True)
     assert res.recognised
     assert res.distance_m == pytest.approx(truth, rel=0.03)

@@ -46,8 +46,10 @@ drawn.
 
 Notes
 -----
-A sprite is flat: the object's own relief (a few cm) is not in the disparity; its centre depth
-is exact. Sprites are oriented once per exposure (towards the rig at mid-exposure) so that the
+A sprite is flat: the object's own relief is not in the disparity. It stands at the object's
+front surface (by default half its silhouette width in front of the axis, a round object),
+while the truth's depth is the axis': a distance measured on the features is short by about
+that much, the error of the paper's "all features at the centroid" approximation. Sprites are oriented once per exposure (towards the rig at mid-exposure) so that the
 two cameras and all sub-frames see one rigid surface.
 """
 
@@ -268,6 +270,7 @@ class ObjectAppearance:
     height_m: float = 0.2
     background_level: int = BACKGROUND_LEVEL
     masks: np.ndarray = field(init=False, repr=False)
+    widths_m: np.ndarray = field(init=False, repr=False)
     m_per_px: float = field(init=False)
     base_row: float = field(init=False)
 
@@ -289,6 +292,8 @@ class ObjectAppearance:
         object.__setattr__(self, "angles_deg", np.mod(a, 360.0))
         object.__setattr__(self, "masks", masks)
         object.__setattr__(self, "m_per_px", float(self.height_m) / extent)
+        cols = [np.flatnonzero(m.any(axis=0)) for m in masks]
+        object.__setattr__(self, "widths_m", np.array([(np.ptp(c) + 1 if c.size else 0) * self.m_per_px for c in cols]))
         object.__setattr__(self, "base_row", float(rows.max()) + 0.5)
 
     def view_for(self, angle_deg: float) -> int:
@@ -353,12 +358,24 @@ class PlacedObject:
         Direction (world frame) from which the camera sees view 0.
     label : int
         Index used in the label maps and the ground truth.
+    front_offset_m : float, optional
+        How far in front of the axis (towards the viewer) the visible surface is, where the
+        photograph is drawn. Default: half the silhouette width of the view drawn (a round
+        object's front); ``0`` draws it on the axis. The ground truth depth is the axis', so a
+        stereo distance measured on the surface shows the paper's centroid approximation.
     """
 
     appearance: ObjectAppearance
     position: tuple[float, float, float]
     yaw_rad: float = 0.0
     label: int = 0
+    front_offset_m: float | None = None
+
+    def front_offset(self, view: int) -> float:
+        """Offset of the drawn surface for a view (metres)."""
+        if self.front_offset_m is not None:
+            return float(self.front_offset_m)
+        return 0.5 * float(self.appearance.widths_m[view])
 
 
 @dataclass
@@ -687,12 +704,17 @@ def _sprite_frame(obj: PlacedObject, towards_xy: np.ndarray) -> tuple[np.ndarray
     return n, view
 
 
-def _sprite_corners(obj: PlacedObject, n2: np.ndarray) -> np.ndarray:
+def _sprite_origin(obj: PlacedObject, n2: np.ndarray, view: int) -> np.ndarray:
+    """Where the sprite's axis meets its base: the object's axis moved to its front surface."""
+    return np.asarray(obj.position, float) + obj.front_offset(view) * np.array([n2[0], n2[1], 0.0])
+
+
+def _sprite_corners(obj: PlacedObject, n2: np.ndarray, view: int) -> np.ndarray:
     app = obj.appearance
     half = 0.5 * app.views.shape[2] * app.m_per_px
     top = app.base_row * app.m_per_px
     right = np.array([-n2[1], n2[0], 0.0])
-    P = np.asarray(obj.position, float)
+    P = _sprite_origin(obj, n2, view)
     return np.array([P + a * half * right + np.array([0, 0, h]) for a in (-1, 1) for h in (-0.05, top + 0.05)])
 
 
@@ -701,7 +723,7 @@ def _cast_sprite(scene: Scene, obj: PlacedObject, frame: tuple, buf, origin, dir
     n2, view = frame
     dirs = dirs_all[sel]
     app = obj.appearance
-    P = np.array([obj.position[0], obj.position[1], obj.position[2]], float)
+    P = _sprite_origin(obj, n2, view)
     n = np.array([n2[0], n2[1], 0.0])
     # the viewer faces f = -n; a camera facing f has its right at (f_y, -f_x) = (-n_y, n_x)
     right = np.array([-n2[1], n2[0], 0.0])
@@ -762,8 +784,8 @@ def _render_view(scene: Scene, rig: StereoRig, origin: np.ndarray, heading: floa
         if sel is not None:
             _cast_box(scene, i, buf, origin, dirs, dnorm, rig.f_px, sel)
     for obj in scene.objects:
-        n2, _ = frames[obj.label]
-        sel = _screen_rect(rig, origin, heading, _sprite_corners(obj, n2))
+        n2, view = frames[obj.label]
+        sel = _screen_rect(rig, origin, heading, _sprite_corners(obj, n2, view))
         if sel is not None:
             _cast_sprite(scene, obj, frames[obj.label], buf, origin, dirs, rig.f_px, truth, sel)
     return buf
@@ -786,8 +808,10 @@ class ObjectTruth:
     visible_fraction : float
         Visible pixels over the pixels its unoccluded sprite covers in the left frame.
     depth_m : float
-        Depth of the object's centre (the sprite's axis at half height) along the left
-        camera's optical axis.
+        Depth of the object's centre (its axis at half height) along the left camera's optical
+        axis.
+    surface_depth_m : float
+        Depth of the drawn front surface at the axis (what the features' disparities measure).
     range_m : float
         Euclidean distance from the left optical centre to the object's centre.
     view : int
@@ -800,6 +824,7 @@ class ObjectTruth:
     bbox_right: tuple[int, int, int, int] | None
     visible_fraction: float
     depth_m: float
+    surface_depth_m: float
     range_m: float
     view: int
 
@@ -809,6 +834,7 @@ class ObjectTruth:
             "bbox_left": None if self.bbox_left is None else list(self.bbox_left),
             "bbox_right": None if self.bbox_right is None else list(self.bbox_right),
             "visible_fraction": self.visible_fraction, "depth_m": self.depth_m,
+            "surface_depth_m": self.surface_depth_m,
             "range_m": self.range_m, "view": self.view,
         }
 
@@ -966,7 +992,9 @@ def render_stereo(
         objects.append(ObjectTruth(
             label=o.label, name=o.appearance.name, bbox_left=bl, bbox_right=br,
             visible_fraction=float(visible / full) if full else 0.0,
-            depth_m=float((centre - mid_l) @ fwd), range_m=float(np.linalg.norm(centre - mid_l)),
+            depth_m=float((centre - mid_l) @ fwd),
+            surface_depth_m=float((_sprite_origin(o, *frames[o.label]) - mid_l) @ fwd),
+            range_m=float(np.linalg.norm(centre - mid_l)),
             view=int(tl.views.get(o.label, frames[o.label][1])),
         ))
     return StereoFrame(images[0], images[1], depth, disparity, lab_l.astype(np.int32), lab_r.astype(np.int32),
