@@ -21,10 +21,11 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
+import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from bench._common import cli, median, save, table  # noqa: E402
-from wsrn.vision import Recognizer, build_cloud, stereo_object_distance  # noqa: E402
+from wsrn.vision import Recognizer, build_cloud, extract, stereo_object_distance  # noqa: E402
 from wsrn.vision._render import (  # noqa: E402
     Lighting,
     Motion,
@@ -99,6 +100,23 @@ def _occluder(obj_xy: np.ndarray, pose, rng: np.random.Generator):
     return (tuple(lo), tuple(hi))
 
 
+def _summarise(sel: list[dict]) -> dict:
+    """Recognition rates and stereo errors (cm and % of the true distance) over some trials."""
+    r = {"trials": len(sel),
+         "top1": float(np.mean([t["recognised_top1"] for t in sel])),
+         "wrong_object": float(np.mean([t["false_best"] for t in sel])),
+         "detected": float(np.mean([t["detected"] for t in sel]))}
+    for key in ("depth_only", "spatial", "detected"):
+        ok = [t for t in sel if t[f"{key}_error_cm"] is not None]
+        r[f"{key}_measured"] = len(ok) / len(sel)
+        r[f"{key}_median_abs_cm"] = median([abs(t[f"{key}_error_cm"]) for t in ok])
+        r[f"{key}_median_abs_pct"] = median([abs(t[f"{key}_error_cm"]) / t["truth_depth_m"] for t in ok])
+        r[f"{key}_within_10pct"] = sum(abs(t[f"{key}_error_cm"]) <= 10 * t["truth_depth_m"] for t in ok) / len(sel)
+    r["detected_median_abs_surface_cm"] = median([abs(t["detected_surface_error_cm"]) for t in sel
+                                                  if t["detected_surface_error_cm"] is not None])
+    return r
+
+
 def main(quick: bool = False) -> dict:
     coil = DATA / "coil"
     if not coil.is_dir():
@@ -110,13 +128,17 @@ def main(quick: bool = False) -> dict:
     lo, hi = base.room
     apps = {o: load_coil_appearance(coil, o, HEIGHT_M) for o in OBJECTS}
     size = (0.2, 0.2, HEIGHT_M)
-    clouds = {o: build_cloud([apps[o].views[int(a / 5)] for a in CLOUD_ANGLES], f"obj{o}", size_m=size,
-                             per_view=20) for o in OBJECTS}
-    recognizer = Recognizer(list(clouds.values()))
+    methods = ("sift",) if quick else ("sift", "mobif")
+    clouds = {(m, o): build_cloud([apps[o].views[int(a / 5)] for a in CLOUD_ANGLES], f"obj{o}", size_m=size,
+                                  per_view=20, method=m) for m in methods for o in OBJECTS}
+    recognizers = {m: Recognizer([clouds[(m, o)] for o in OBJECTS], method=m) for m in methods}
     distances = (1.0, 2.0, 3.0, 5.0) if quick else (1.0, 1.5, 2.0, 3.0, 4.0, 5.0)
     objects = OBJECTS[:4] if quick else OBJECTS
     conditions = _conditions(quick)
     rng = np.random.default_rng(2012)
+    sift = cv2.SIFT_create()
+    calib = RIG.calibration()
+    max_disp = RIG.f_px * RIG.baseline_m / 0.5  # nothing nearer than 0.5 m
     trials = []
     for cond, (light, motion) in conditions.items():
         for d in distances:
@@ -134,58 +156,68 @@ def main(quick: bool = False) -> dict:
                 truth = next((t for t in fr.objects if t.label == 0), None)
                 if truth is None:
                     continue
-                rec = recognizer.recognize(fr.left)
+                t0 = time.perf_counter()
+                sift.detectAndCompute(cv2.cvtColor(fr.left, cv2.COLOR_BGR2GRAY), None)
+                t_cv_sift = time.perf_counter() - t0
                 target = f"obj{o}"
-                det = next((x for x in rec.detections if x.object == target), None)
-                row = {"condition": cond, "distance_m": d, "object": o, "occluded": occluded,
-                       "visible_fraction": truth.visible_fraction, "truth_depth_m": truth.depth_m,
-                       "surface_depth_m": truth.surface_depth_m,
-                       "view_deg": truth.view * 5, "subframes": fr.subframes, "render_s": t_render,
-                       "recognised_top1": rec.best == target, "detected": det is not None,
-                       "false_best": rec.best not in (None, target)}
-                # stereo: the paper's depth-only RANSAC over all matches; ours with the object's
-                # extent (spatial); and recognise-then-measure inside the detection's box
-                variants = {"depth_only": {}, "spatial": {"spatial": True}}
-                if det is not None:
-                    variants["detected"] = {"spatial": True, "region": det.bbox}
-                for key in ("depth_only", "spatial", "detected"):
-                    res = None
-                    if key in variants:
-                        res = stereo_object_distance(fr.left, fr.right, RIG.calibration(), clouds[o],
-                                                     max_disparity_px=RIG.f_px * RIG.baseline_m / 0.5, **variants[key])
-                    dist = None if res is None else res.distance_m
-                    row[f"{key}_distance_m"] = dist
-                    row[f"{key}_error_cm"] = None if dist is None else 100 * (dist - truth.depth_m)
-                    row[f"{key}_surface_error_cm"] = None if dist is None else 100 * (dist - truth.surface_depth_m)
-                trials.append(row)
-                print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
+                for m in methods:
+                    if m == "mobif" and cond == "lit, still":
+                        continue  # MoBIF is for blur; SIFT's case is the still frame
+                    t0 = time.perf_counter()
+                    rec = recognizers[m].recognize(fr.left)
+                    t_rec = time.perf_counter() - t0
+                    det = next((x for x in rec.detections if x.object == target), None)
+                    row = {"condition": cond, "method": m, "distance_m": d, "object": o, "occluded": occluded,
+                           "visible_fraction": truth.visible_fraction, "truth_depth_m": truth.depth_m,
+                           "surface_depth_m": truth.surface_depth_m, "view_deg": truth.view * 5,
+                           "subframes": fr.subframes, "render_s": t_render, "cv_sift_s": t_cv_sift,
+                           "recognize_s": t_rec, "recognised_top1": rec.best == target, "detected": det is not None,
+                           "false_best": rec.best not in (None, target)}
+                    # stereo: the paper's depth-only RANSAC over all matches (timed: the whole
+                    # pipeline, extraction included); ours with the object's extent (spatial);
+                    # recognise-then-measure inside the detection's box
+                    t0 = time.perf_counter()
+                    plain = stereo_object_distance(fr.left, fr.right, calib, clouds[(m, o)], method=m,
+                                                   max_disparity_px=max_disp)
+                    row["stereo_s"] = time.perf_counter() - t0
+                    feats = (extract(fr.left, m), extract(fr.right, m))
+                    results = {"depth_only": plain,
+                               "spatial": stereo_object_distance(fr.left, fr.right, calib, clouds[(m, o)], method=m,
+                                                                 max_disparity_px=max_disp, spatial=True,
+                                                                 features=feats),
+                               "detected": None if det is None else stereo_object_distance(
+                                   fr.left, fr.right, calib, clouds[(m, o)], method=m, max_disparity_px=max_disp,
+                                   spatial=True, region=det.bbox, features=feats)}
+                    for key, res in results.items():
+                        dist = None if res is None else res.distance_m
+                        row[f"{key}_distance_m"] = dist
+                        row[f"{key}_error_cm"] = None if dist is None else 100 * (dist - truth.depth_m)
+                        row[f"{key}_surface_error_cm"] = None if dist is None else 100 * (dist - truth.surface_depth_m)
+                    trials.append(row)
+                    print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
     rows = []
     for cond in conditions:
-        for d in distances:
-            sel = [t for t in trials if t["condition"] == cond and t["distance_m"] == d]
-            if not sel:
-                continue
-            r = {"condition": cond, "distance_m": d, "trials": len(sel),
-                 "top1": float(np.mean([t["recognised_top1"] for t in sel])),
-                 "wrong_object": float(np.mean([t["false_best"] for t in sel]))}
-            r["detected"] = float(np.mean([t["detected"] for t in sel]))
-            for key in ("depth_only", "spatial", "detected"):
-                errs = [abs(t[f"{key}_error_cm"]) for t in sel if t[f"{key}_error_cm"] is not None]
-                r[f"{key}_measured"] = len(errs) / len(sel)
-                r[f"{key}_median_abs_cm"] = median(errs)
-                r[f"{key}_median_abs_pct"] = median([abs(t[f"{key}_error_cm"]) / t["truth_depth_m"]
-                                                     for t in sel if t[f"{key}_error_cm"] is not None])
-                r[f"{key}_within_10pct"] = float(np.mean([
-                    t[f"{key}_error_cm"] is not None and abs(t[f"{key}_error_cm"]) <= 10 * t["truth_depth_m"]
-                    for t in sel]))
-            surf = [abs(t["detected_surface_error_cm"]) for t in sel if t["detected_surface_error_cm"] is not None]
-            r["detected_median_abs_surface_cm"] = median(surf)
-            rows.append(r)
-    cols = ["condition", "distance_m", "trials", "top1", "wrong_object", "detected", "detected_median_abs_cm",
-            "detected_median_abs_pct", "detected_median_abs_surface_cm", "detected_within_10pct", "spatial_within_10pct", "depth_only_within_10pct"]
+        for m in methods:
+            for d in distances:
+                sel = [t for t in trials if t["condition"] == cond and t["method"] == m and t["distance_m"] == d]
+                if sel:
+                    rows.append({"condition": cond, "method": m, "distance_m": d, **_summarise(sel)})
+    cols = ["condition", "method", "distance_m", "trials", "top1", "wrong_object", "detected",
+            "detected_median_abs_cm", "detected_median_abs_pct", "detected_median_abs_surface_cm",
+            "detected_within_10pct", "spatial_within_10pct", "depth_only_within_10pct"]
     text = table(rows, cols)
     print(text)
-    out = {"rows": rows, "trials": trials, "markdown": text, "rig": RIG.__dict__,
+    speed = {}
+    for m in methods:
+        sel = [t for t in trials if t["method"] == m and t["condition"] != "dim, driving"]
+        if sel:
+            speed[m] = {"cv_sift_one_image_s": median([t["cv_sift_s"] for t in sel]),
+                        "recognize_s": median([t["recognize_s"] for t in sel]),
+                        "stereo_pair_s": median([t["stereo_s"] for t in sel]),
+                        "recognize_over_cv_sift": median([t["recognize_s"] / t["cv_sift_s"] for t in sel]),
+                        "stereo_pair_over_cv_sift": median([t["stereo_s"] / t["cv_sift_s"] for t in sel])}
+    print("speed", speed)
+    out = {"rows": rows, "trials": trials, "markdown": text, "rig": RIG.__dict__, "speed": speed,
            "render_s_median": median([t["render_s"] for t in trials]), "wall_s": time.perf_counter() - t_start}
     save("render", out)
     return out

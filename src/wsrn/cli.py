@@ -580,7 +580,8 @@ def cmd_render(args: argparse.Namespace) -> int:
     else:
         seen = ", ".join(f"{o.name} at {o.depth_m:.2f} m ({100 * o.visible_fraction:.0f} % visible)"
                          for o in frame.objects) or "no object"
-        print(f"{out}: {len(files)} files; exposure {1000 * frame.exposure_s:.0f} ms, {frame.subframes} sub-frames; {seen}")
+        print(f"{out}: {len(files)} files; exposure {1000 * frame.exposure_s:.0f} ms, "
+              f"{frame.subframes} sub-frames; {seen}")
     return 0
 
 

@@ -11,7 +11,6 @@ import pytest
 from tests.conftest import shared_dataset
 from wsrn.vision._cloud import build_cloud
 from wsrn.vision._features import VisionError
-from wsrn.vision._recognition import cluttered_background
 from wsrn.vision._render import (
     NO_OBJECT,
     Lighting,
@@ -179,6 +178,12 @@ def test_stereo_distance_on_a_rendered_pair():
     boxed = stereo_object_distance(fr.left, fr.right, rig.calibration(), cloud, region=(x0, y0, x1, y1))
     assert boxed.distance_m == pytest.approx(truth, rel=0.03)
     assert boxed.features["background"] > boxed.features["both"]
+    # features extracted once serve every measurement: same answer
+    from wsrn.vision._features import extract
+
+    again = stereo_object_distance(fr.left, fr.right, rig.calibration(), cloud, region=(x0, y0, x1, y1),
+                                   features=(extract(fr.left), extract(fr.right)))
+    assert again.distance_m == boxed.distance_m and again.features == boxed.features
     with pytest.raises(Exception, match="region"):
         stereo_object_distance(fr.left, fr.right, rig.calibration(), cloud, region=(10, 10, 5, 20))
 

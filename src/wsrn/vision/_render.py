@@ -49,8 +49,9 @@ Notes
 A sprite is flat: the object's own relief is not in the disparity. It stands at the object's
 front surface (by default half its silhouette width in front of the axis, a round object),
 while the truth's depth is the axis': a distance measured on the features is short by about
-that much, the error of the paper's "all features at the centroid" approximation. Sprites are oriented once per exposure (towards the rig at mid-exposure) so that the
-two cameras and all sub-frames see one rigid surface.
+that much, the error of the paper's "all features at the centroid" approximation. Sprites
+are oriented once per exposure (towards the rig at mid-exposure) so that the two cameras and
+all sub-frames see one rigid surface.
 """
 
 from __future__ import annotations
@@ -64,9 +65,9 @@ from typing import Any
 import cv2
 import numpy as np
 
+from wsrn.config import atomic_write
 from wsrn.vision._features import VisionError
 from wsrn.vision._recognition import BACKGROUND_LEVEL, cluttered_background
-from wsrn.config import atomic_write
 from wsrn.vision._stereo import StereoCalibration, save_calibration_toml, write_pfm
 
 __all__ = [
@@ -238,7 +239,8 @@ class Motion:
         if self.shake_kernel is not None:
             k = np.asarray(self.shake_kernel, dtype=np.float64)
             if k.ndim != 2 or k.size == 0 or not np.all(np.isfinite(k)) or (k < 0).any() or k.sum() <= 0:
-                raise VisionError("shake_kernel: must be a non-empty 2-D array of finite values >= 0 with a positive sum")
+                raise VisionError(
+                    "shake_kernel: must be a non-empty 2-D array of finite values >= 0 with a positive sum")
             object.__setattr__(self, "shake_kernel", (k / k.sum()).astype(np.float32))
 
 
@@ -280,13 +282,15 @@ class ObjectAppearance:
             raise VisionError(f"views of {self.name!r}: must be (V, h, w, 3) uint8, got {v.shape} {v.dtype}")
         a = np.asarray(self.angles_deg, dtype=np.float64).ravel()
         if a.shape[0] != v.shape[0] or not np.all(np.isfinite(a)):
-            raise VisionError(f"angles_deg of {self.name!r}: need one finite angle per view ({v.shape[0]}), got {a.shape[0]}")
+            raise VisionError(
+                f"angles_deg of {self.name!r}: need one finite angle per view ({v.shape[0]}), got {a.shape[0]}")
         _positive(f"height_m of {self.name!r}", self.height_m)
         masks = np.stack([(im >= self.background_level).any(axis=2) for im in v])
         masks = np.stack([cv2.medianBlur(m.astype(np.uint8) * 255, 3) > 127 for m in masks])
         rows = np.flatnonzero(masks.any(axis=(0, 2)))
         if rows.size == 0:
-            raise VisionError(f"views of {self.name!r}: no pixel brighter than the background level {self.background_level}")
+            raise VisionError(
+                f"views of {self.name!r}: no pixel brighter than the background level {self.background_level}")
         extent = float(np.median([np.ptp(np.flatnonzero(m.any(axis=1))) + 1 for m in masks if m.any()]))
         object.__setattr__(self, "views", v)
         object.__setattr__(self, "angles_deg", np.mod(a, 360.0))
@@ -419,7 +423,8 @@ class Scene:
         self.boxes = [(np.asarray(lo, float), np.asarray(hi, float)) for lo, hi in boxes]
         for i, (lo, hi) in enumerate(self.boxes):
             if lo.shape != (3,) or hi.shape != (3,) or not np.all(hi > lo):
-                raise VisionError(f"boxes[{i}]: need (lo, hi) 3-D corners with hi > lo, got {lo.tolist()}, {hi.tolist()}")
+                raise VisionError(
+                    f"boxes[{i}]: need (lo, hi) 3-D corners with hi > lo, got {lo.tolist()}, {hi.tolist()}")
         self.seed = int(seed)
         self.backdrop_radius_m = _positive("backdrop_radius_m", backdrop_radius_m)
         self.backdrop_centre = np.asarray(backdrop_centre, float)
@@ -630,7 +635,8 @@ def _cast_open(scene: Scene, buf, origin, dirs, dnorm, f_px) -> None:
         tex = scene._texture("backdrop", (2 * math.pi * r / 8, scene.backdrop_height_m), 0.9)
         s = np.mod(ang, 2 * math.pi / 8) * r  # the backdrop texture repeats 8 times around
         normal_cos = (hit[:, 0] * dirs[idx, 0] + hit[:, 1] * dirs[idx, 1]) / (r * dnorm[idx])
-        buf.colour[idx] = _sample_texture(tex, s, scene.backdrop_height_m - z[idx], _footprint(t[idx], normal_cos, f_px))
+        fp = _footprint(t[idx], normal_cos, f_px)
+        buf.colour[idx] = _sample_texture(tex, s, scene.backdrop_height_m - z[idx], fp)
         buf.depth[idx] = t[idx]
         buf.label[idx] = NO_OBJECT
 
@@ -1001,7 +1007,8 @@ def render_stereo(
                        objects, float(exposure), n_sub)
 
 
-def save_frame(frame: StereoFrame, rig: StereoRig, out_dir: str | Path, meta: dict[str, Any] | None = None) -> list[Path]:
+def save_frame(frame: StereoFrame, rig: StereoRig, out_dir: str | Path,
+               meta: dict[str, Any] | None = None) -> list[Path]:
     """Write a frame where stereo and recognition tools read it.
 
     ``left.png``, ``right.png``; the ground truth: ``disparity_left.pfm`` and

@@ -63,7 +63,7 @@ import tomli_w
 from wsrn.config import atomic_write
 from wsrn.errors import WsrnError
 from wsrn.vision._cloud import DescriptorCloud
-from wsrn.vision._features import extract, match_descriptors
+from wsrn.vision._features import Features, extract, match_descriptors
 
 __all__ = [
     "read_pfm",
@@ -631,6 +631,7 @@ def stereo_object_distance(
     min_both: int = 4,
     spatial: bool = False,
     region: tuple[float, float, float, float] | None = None,
+    features: tuple[Features, Features] | None = None,
 ) -> StereoResult:
     """Recognise an object in a stereo pair and measure its distance.
 
@@ -666,6 +667,9 @@ def stereo_object_distance(
         object's features are then taken inside it in the left image and inside the same rows,
         shifted left by up to the largest disparity, in the right one. Features outside count
         as background.
+    features : tuple of Features, optional
+        Features already extracted (with ``method``) from the *rectified* left and right
+        images, to reuse one extraction for recognition and several measurements.
 
     Returns
     -------
@@ -676,9 +680,12 @@ def stereo_object_distance(
         raise StereoError(f"min_both must be >= 1, got {min_both}")
     if not 0.0 < tolerance < 1.0:
         raise StereoError(f"tolerance must be in (0, 1), got {tolerance}")
-    rl, rr = rect.rectify(left, right)
-    fl = extract(rl, method)
-    fr = extract(rr, method)
+    if features is None:
+        rl, rr = rect.rectify(left, right)
+        fl = extract(rl, method)
+        fr = extract(rr, method)
+    else:
+        fl, fr = features
     cd = cloud.descriptors
     obj_l = _object_mask(fl.descriptors, cd, ratio)
     obj_r = _object_mask(fr.descriptors, cd, ratio)
