@@ -6,7 +6,8 @@ import argparse
 import importlib
 
 BENCHES = [
-    "channel_fit", "harvest_time", "ranging", "discovery", "sim_speed", "plaza", "table1", "mapping_cost", "vision",
+    "channel_fit", "harvest_time", "ranging", "discovery", "sim_speed", "plaza", "table1", "table1_bounds",
+    "mapping_cost", "vision", "render",
 ]
 
 
