@@ -107,8 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--size", type=_size_triplet, default=None, help="object size in m, w,d,h")
     q.add_argument("--budget", type=_positive_int, default=70_000, help="byte budget (default 70000; 1 MB max)")
     q.add_argument("--per-view", type=_positive_int, default=10, help="descriptors kept per view (default 10)")
-    q.add_argument("--selection", choices=["response", "spread", "distinctive"], default="spread",
-                   help="what \"informative\" means (default spread: measured best in clutter)")
+    q.add_argument("--selection", choices=["response", "spread", "distinctive", "clutter"], default="spread",
+                   help="what \"informative\" means (default spread; clutter: the keypoints that survive a "
+                        "synthetic paste into clutter, best in clutter, needs --plain-background)")
     q.add_argument("--plain-background", type=int, default=None, metavar="LEVEL",
                    help="the photos show the object on a plain dark background (pixels <= LEVEL): drop "
                         "keypoints on its outline")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import time
 
 import numpy as np
 import pytest
@@ -470,15 +469,13 @@ def test_coincident_points_and_bad_input(indoor_model):
     assert indoor_model.path_gain_db(tx, [3.0, 2.0, 1.0], 11).shape == (1, 1)
 
 
-def test_broadcast_is_fast():
+def test_broadcast_to_many_receivers_equals_one_by_one():
+    """One sender to 200 receivers in one vectorised call (what the medium does per frame; its
+    speed is in bench.sim_speed) gives exactly the per-receiver gains, on several channels."""
     sc = dataclasses.replace(builtin_scenario("indoor"))
     cm = ChannelModel(sc, 1)
     rng = np.random.default_rng(14)
     tx, rx = random_points(rng, 1)[0], random_points(rng, 200)
-    cm.path_gain_db(tx, rx, [11])
-    t = []
-    for _ in range(20):
-        t0 = time.perf_counter()
-        cm.path_gain_db(tx, rx, [11])
-        t.append(time.perf_counter() - t0)
-    assert np.median(t) < 5e-3  # typically 0.1 ms; generous for loaded CI machines
+    many = cm.path_gain_db(tx, rx, [11, 26])
+    one = np.concatenate([cm.path_gain_db(tx, rx[i : i + 1], [11, 26]) for i in range(len(rx))], axis=1)
+    assert many.shape == one.shape and np.allclose(many, one, rtol=0, atol=1e-9)

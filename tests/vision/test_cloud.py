@@ -358,3 +358,104 @@ def test_plain_background_drops_outline_keypoints():
     assert np.all(kept[:, 1] - kept[:, 2] >= 49) and np.all(kept[:, 1] + kept[:, 2] <= 151)
     cloud = build_cloud([img], "sq", distances=(1.0,), per_view=50, background_level=55)
     assert 0 < len(cloud.descriptors) <= keep.sum()
+
+
+# ----------------------------------------------------------------------------- silhouette, clutter survival
+
+
+def _textured_object(seed: int = 3, side: int = 160, box: tuple[int, int] = (40, 120)) -> np.ndarray:
+    """A blurred-noise square (values 60-255) on a plain dark background (20)."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    img = np.full((side, side, 3), 20, np.uint8)
+    n = box[1] - box[0]
+    tex = cv2.GaussianBlur((rng.random((n, n)) * 255).astype(np.uint8), (0, 0), 1.5)
+    tex = cv2.normalize(tex, None, 60, 255, cv2.NORM_MINMAX)
+    img[box[0] : box[1], box[0] : box[1]] = cv2.cvtColor(tex, cv2.COLOR_GRAY2BGR)
+    return img
+
+
+def test_object_mask_keeps_enclosed_dark_parts() -> None:
+    from wsrn.vision._cloud import object_mask
+
+    img = np.full((100, 100, 3), 25, np.uint8)
+    img[20:80, 20:80] = 200  # a bright object ...
+    img[35:65, 35:65] = 30  # ... with a dark label inside (below the level)
+    img[0:10, 0:10] = 25
+    thr = (img > 55).any(axis=2)
+    sil = object_mask(img, 55)
+    assert not thr[50, 50] and sil[50, 50]  # the threshold punches a hole, the silhouette does not
+    assert sil[20:80, 20:80].all()
+    assert not sil[:15].any() and not sil[:, 85:].any()  # the background stays background
+    # a dark notch open to the border is background, and so is the label it opens
+    img2 = img.copy()
+    img2[40:60, 20:50] = 25
+    sil2 = object_mask(img2, 55, close_fraction=0.0)
+    assert not sil2[50, 25] and not sil2[50, 50] and sil2[50, 70]
+
+
+def test_clutter_survival_needs_the_right_place() -> None:
+    from wsrn.vision._cloud import clutter_survival, sift_extract
+
+    img = _textured_object()
+    kp, desc = sift_extract(img)
+    assert len(kp) > 20
+    surv = clutter_survival(img, kp, desc, 55, scales=(1.0, 0.7), trials=1, rng=0)
+    assert surv.shape == (len(kp),) and surv.min() >= 0.0 and surv.max() <= 1.0
+    assert surv.mean() > 0.3
+    # the same descriptors claimed at other positions are not "re-detected there"
+    moved = kp.copy()
+    moved[:, :2] = kp[np.roll(np.arange(len(kp)), len(kp) // 2), :2] + 25.0
+    assert clutter_survival(img, moved, desc, 55, scales=(1.0, 0.7), trials=1, rng=0).mean() < 0.1 * surv.mean()
+    # deterministic given the seed
+    np.testing.assert_array_equal(surv, clutter_survival(img, kp, desc, 55, scales=(1.0, 0.7), trials=1, rng=0))
+    with pytest.raises(CloudError, match="trials"):
+        clutter_survival(img, kp, desc, 55, trials=0)
+    with pytest.raises(CloudError, match="scales"):
+        clutter_survival(img, kp, desc, 55, scales=(1.0, -0.5))
+
+
+def test_clutter_selection() -> None:
+    img = _textured_object()
+    views = [img, np.ascontiguousarray(img[:, ::-1])]
+    with pytest.raises(CloudError, match="needs background_level"):
+        build_cloud(views, "x", selection="clutter")
+    with pytest.raises(CloudError, match="clutter_trials"):
+        build_cloud(views, "x", selection="clutter", background_level=55, clutter_trials=0)
+    kw = dict(distances=(1.0,), per_view=6, selection="clutter", background_level=55, clutter_trials=1)
+    c = build_cloud(views, "x", **kw)
+    assert np.bincount(c.view_index).tolist() == [6, 6]
+    again = build_cloud(views, "x", **kw)
+    np.testing.assert_array_equal(c.descriptors, again.descriptors)
+    # the kept keypoints are among the best survivors of their view
+    from wsrn.vision._cloud import _on_object, clutter_survival, sift_extract
+
+    kp, desc = sift_extract(img)
+    keep = _on_object(img, kp, 55, 1.0)
+    kp, desc = kp[keep], desc[keep]
+    surv = clutter_survival(img, kp, desc, 55, scales=(1.0, 0.7, 0.5), trials=1, rng=np.random.default_rng((0, 0, 0)))
+    chosen = [int(np.argmin(np.abs(kp[:, :2] - p).sum(1))) for p in c.keypoints[c.view_index == 0, :2]]
+    assert surv[chosen].mean() >= np.median(surv)
+
+
+def test_virtual_blur_adds_blurred_copies() -> None:
+    seen: list[np.ndarray] = []
+    extract, calls = _fake_extractor()
+
+    def recording(img: np.ndarray):
+        seen.append(img)
+        return extract(img)
+
+    views = _views(2, side=100)
+    c = build_cloud(views, "b", per_view=5, extract_fn=recording, similarity_threshold=0.0, virtual_blur_px=7.0)
+    # per view: sharp 1 m, sharp 3 m, blurred 1 m, blurred 3 m (5 m is below 32 px)
+    assert calls["k"] == 8
+    assert cloud_info(c)["per_distance"] == {1.0: 20, 3.0: 20, 5.0: 0}
+    sharp, blurred = seen[0], seen[2]
+    assert sharp.shape == blurred.shape and not np.array_equal(sharp, blurred)
+    grad = lambda im: float(np.abs(np.diff(im.astype(np.float64), axis=1)).mean())  # noqa: E731
+    assert grad(blurred) < 0.8 * grad(sharp)
+    assert np.unique(c.view_index).tolist() == [0, 1] and c.n_views == 2
+    with pytest.raises(CloudError, match="virtual_blur_px"):
+        build_cloud(views, "b", virtual_blur_px=-1.0)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import cv2
 import numpy as np
 import pytest
@@ -134,13 +132,15 @@ def test_colour_and_float_inputs() -> None:
     assert len(a) == len(b) == len(c) > 0
 
 
-def test_mobif_speed_large_image() -> None:
+def test_mobif_on_a_full_size_frame() -> None:
+    """A blurred 1032 x 778 frame (the paper's size) gives well-formed features (speed: bench.vision)."""
     img = apply_motion_blur(synth(8, 778, 1032), 10.0, 0.7)
-    t = time.perf_counter()
     f = extract(img, "mobif")
-    dt = time.perf_counter() - t
-    print(f"mobif 1032x778: {dt:.2f} s, {len(f)} keypoints")
-    assert dt < 5.0
+    assert len(f) > 100
+    assert f.keypoints.shape == (len(f), 5) and f.descriptors.shape == (len(f), 128)
+    assert f.descriptors.dtype == np.uint8
+    x, y = f.keypoints[:, 0], f.keypoints[:, 1]
+    assert (x >= 0).all() and (x < 1032).all() and (y >= 0).all() and (y < 778).all()
 
 
 def test_oxford_bikes_mobif_vs_sift() -> None:

@@ -10,10 +10,11 @@ import pytest
 
 from tests.conftest import shared_dataset
 from wsrn.vision._cloud import CloudError, build_cloud
-from wsrn.vision._features import VisionError, apply_motion_blur
+from wsrn.vision._features import VisionError, apply_motion_blur, extract
 from wsrn.vision._recognition import (
     Recognizer,
     cluttered_background,
+    fit_similarity_consistent,
     paste_object,
     recognize_images,
 )
@@ -154,6 +155,101 @@ def test_recognize_images_json(synth, tmp_path):
         recognize_images([bad], clouds)
 
 
+def _similarity(scale: float, rot_deg: float, t: tuple[float, float]) -> np.ndarray:
+    c, s_ = scale * np.cos(np.radians(rot_deg)), scale * np.sin(np.radians(rot_deg))
+    return np.array([[c, -s_, t[0]], [s_, c, t[1]]])
+
+
+def test_fit_similarity_consistent_uses_scale_and_orientation():
+    rng = np.random.default_rng(4)
+    m_true = _similarity(0.6, 30.0, (80.0, 40.0))
+    src = rng.uniform(0, 128, (12, 2))
+    dst = src @ m_true[:, :2].T + m_true[:, 2] + rng.normal(0, 0.5, (12, 2))
+    log_s = np.log2(0.6) + rng.normal(0, 0.1, 12)
+    d_ang = 30.0 + rng.normal(0, 5.0, 12)
+    # outliers: random positions; and "position liars" that sit on the model but disagree
+    # in orientation (4) or scale (4): a position-only RANSAC would take them
+    o_src = rng.uniform(0, 128, (20, 2))
+    o_dst = rng.uniform(0, 320, (20, 2))
+    o_dst[:8] = o_src[:8] @ m_true[:, :2].T + m_true[:, 2]
+    o_ls = rng.uniform(-2, 1, 20)
+    o_ls[:4] = np.log2(0.6)
+    o_ls[4:8] = np.log2(0.6) + 1.5
+    o_da = rng.uniform(-180, 180, 20)
+    o_da[:4] = 30.0 + 120.0
+    o_da[4:8] = 30.0
+    m, inl = fit_similarity_consistent(
+        np.r_[src, o_src], np.r_[dst, o_dst], np.r_[log_s, o_ls], np.r_[d_ang, o_da]
+    )
+    assert m is not None
+    assert inl[:12].all() and not inl[12:20].any()
+    assert inl[20:].sum() <= 2  # a random outlier may land on the model by chance
+    np.testing.assert_allclose(m[:, :2], m_true[:, :2], atol=0.02)
+    np.testing.assert_allclose(m[:, 2], m_true[:, 2], atol=2.0)
+    # angles wrap: -350 degrees is 10 degrees, outside a 5 degree tolerance; -360 is 0
+    m2, inl2 = fit_similarity_consistent(src, src + 5.0, np.zeros(12), np.full(12, -350.0), angle_tol_deg=5.0)
+    assert m2 is None or inl2.sum() < 2
+    m3, inl3 = fit_similarity_consistent(src, src + 5.0, np.zeros(12), np.full(12, -360.0))
+    assert m3 is not None and inl3.all()
+    # degenerate input
+    assert fit_similarity_consistent(src[:1], dst[:1], log_s[:1], d_ang[:1])[0] is None
+
+
+def test_pose_verification_rejects_what_ransac_accepts(synth):
+    objs, clouds = synth
+    # exact search, so that the counts below do not depend on FLANN's approximations
+    pose = Recognizer(clouds, min_inliers=3, index="brute")
+    ransac = Recognizer(clouds, min_inliers=3, index="brute", verification="ransac")
+    frame, _ = paste_object(cluttered_background((240, 320), 5), objs["syn0"], 0.8, (120, 70))
+    assert pose.recognize(frame).best == "syn0" and ransac.recognize(frame).best == "syn0"
+    # frames of pure clutter (the objects are made of the same kind of clutter)
+    frames = [cluttered_background((240, 320), 2000 + s) for s in range(8)]
+    fp_pose = sum(pose.recognize(f).best is not None for f in frames)
+    fp_ransac = sum(ransac.recognize(f).best is not None for f in frames)
+    # measured: 8/8 with the position-only RANSAC, 2/8 with the pose check
+    assert fp_pose <= 2 and fp_ransac >= 6
+    with pytest.raises(VisionError, match="verification"):
+        Recognizer(clouds, verification="hough")
+
+
+def test_recognize_features_matches_recognize(synth):
+    objs, clouds = synth
+    rec = Recognizer(clouds)
+    frame, _ = paste_object(cluttered_background((240, 320), 8), objs["syn2"], 0.9, (40, 30))
+    a = rec.recognize(frame)
+    b = rec.recognize_features(extract(frame), frame.shape)
+    assert a == b and a.best == "syn2"
+    with pytest.raises(VisionError):
+        rec.recognize_features("not features", frame.shape)  # type: ignore[arg-type]
+    with pytest.raises(VisionError):
+        rec.recognize_features(extract(frame), (0, 10))
+
+
+def test_feature_params_reach_the_frame_extraction(synth):
+    objs, clouds = synth
+    frame, _ = paste_object(cluttered_background((240, 320), 8), objs["syn1"], 0.9, (40, 30))
+    frame = apply_motion_blur(frame, 6, 0.4)  # low-contrast extrema
+    default = Recognizer(clouds).recognize(frame)
+    low = Recognizer(clouds, feature_params={"contrast_threshold": 0.01}).recognize(frame)
+    assert low.n_keypoints > default.n_keypoints
+    with pytest.raises(VisionError, match="unknown feature parameter"):
+        Recognizer(clouds, feature_params={"contrast": 0.02})
+
+
+def test_paste_keeps_the_objects_dark_parts():
+    obj = np.full((60, 60, 3), 25, np.uint8)
+    obj[10:50, 10:50] = 200
+    obj[20:40, 20:40] = 30  # a dark label, below the background level
+    bg = np.full((100, 100, 3), 120, np.uint8)
+    sil, _ = paste_object(bg, obj, 1.0, (0, 0))
+    thr, _ = paste_object(bg, obj, 1.0, (0, 0), mask="threshold")
+    assert sil[30, 30].tolist() == [30, 30, 30]  # the label stays
+    assert thr[30, 30].tolist() == [120, 120, 120]  # the earlier mask replaced it by the frame
+    assert sil[5, 5].tolist() == [120, 120, 120]  # the photo's background does not come along
+    with pytest.raises(VisionError, match="mask"):
+        paste_object(bg, obj, 1.0, (0, 0), mask="alpha")
+
+
 # --------------------------------------------------------------------------- COIL
 
 IN_CLOUD = (7, 9, 13, 39, 45, 60)
@@ -225,3 +321,46 @@ def test_coil_false_positives(coil):
     fp_clutter = sum(rec.recognize(cluttered_background((240, 320), rng)).best is not None for _ in range(36))
     assert fp_obj / 36 <= 0.45
     assert fp_clutter / 36 <= 0.4
+
+
+@pytest.fixture(scope="module")
+def coil_after():
+    """Clouds of this issue's set-up: outline dropped, clutter-survival selection (a cheaper one)."""
+    root = shared_dataset("coil")
+    clouds = [
+        build_cloud(
+            [_coil(root, o, a) for a in range(0, 360, 30)],
+            f"obj{o}",
+            selection="clutter",
+            background_level=55,
+            clutter_scales=(1.0, 0.6),
+            clutter_trials=1,
+        )
+        for o in IN_CLOUD
+    ]
+    return root, Recognizer(clouds, min_inliers=MIN_INLIERS)
+
+
+def test_coil_clutter_selection_and_pose_check_beat_the_baseline(coil_after):
+    root, rec = coil_after
+    base = Recognizer(
+        [build_cloud([_coil(root, o, a) for a in range(0, 360, 30)], f"obj{o}", selection="spread") for o in IN_CLOUD],
+        min_inliers=MIN_INLIERS,
+        verification="ransac",
+    )
+    rng = np.random.default_rng(1)
+
+    def frame(o: int, a: int) -> tuple:
+        f = paste_object(cluttered_background((240, 320), rng), _coil(root, o, a), 1.0,
+                         (int(rng.integers(0, 192)), int(rng.integers(0, 112))))[0]
+        return extract(f), f.shape
+
+    known = [(o, *frame(o, a)) for o in IN_CLOUD for a in QUERY_VIEWS]
+    unknown = [frame(o, a) for o in NOT_IN_CLOUD for a in QUERY_VIEWS[::2]]
+    acc = {k: np.mean([r.recognize_features(f, sh).best == f"obj{o}" for o, f, sh in known])
+           for k, r in (("after", rec), ("base", base))}
+    fp = {k: np.mean([r.recognize_features(f, sh).best is not None for f, sh in unknown])
+          for k, r in (("after", rec), ("base", base))}
+    # measured (6 known objects x 6 views; 6 unknown x 3): top-1 0.81 vs 0.67, false 0.00 vs 0.33
+    assert acc["after"] >= 0.65 and acc["after"] >= acc["base"] + 0.1, acc
+    assert fp["after"] <= 0.2 and fp["after"] < fp["base"], fp

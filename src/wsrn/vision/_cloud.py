@@ -24,6 +24,15 @@ What "informative" means (``selection``)
     the other descriptors of the same image (larger is better, ties broken by response).
     Repeated patterns (a label's repeated letters, a grid) give descriptors that match each
     other and hence make ambiguous matches; this keeps the unambiguous ones.
+``"clutter"``
+    Survival in the robot's conditions (:func:`clutter_survival`): the view's object (cut
+    out with :func:`object_mask`, so ``background_level`` is required) is pasted into
+    random synthetic clutter at several scales (``clutter_scales``, farther than in the
+    photo), and a keypoint scores the fraction of those frames in which it is re-detected
+    at its place and its descriptor still wins the ratio test there. Outline keypoints and
+    weak, fine-scale ones score low. Order: survival, then response, spatially spread as
+    ``"spread"``. The clutter is seeded (``seed``), so the cloud is reproducible; it costs
+    ``len(clutter_scales) * clutter_trials`` extra extractions per (view, distance) image.
 
 Binary format (version 1, all integers little-endian)
 -----------------------------------------------------
@@ -85,6 +94,11 @@ __all__ = [
     "SPREAD_RADIUS_FRACTION",
     "SELECTIONS",
     "METHODS",
+    "SILHOUETTE_CLOSE_FRACTION",
+    "CLUTTER_SCALES",
+    "CLUTTER_TRIALS",
+    "object_mask",
+    "clutter_survival",
     "CloudError",
     "DescriptorCloud",
     "ExtractFn",
@@ -111,13 +125,20 @@ DEFAULT_SIZE_M = (0.1, 0.1, 0.1)
 MIN_VIEW_SIDE_PX = 32
 #: Non-maximum-suppression radius of ``"spread"``, as a fraction of the image's shorter side.
 SPREAD_RADIUS_FRACTION = 0.08
-SELECTIONS = ("response", "distinctive", "spread")
+SELECTIONS = ("response", "distinctive", "spread", "clutter")
+#: :func:`object_mask`: closing diameter, as a fraction of the image's shorter side.
+SILHOUETTE_CLOSE_FRACTION = 0.12
+#: ``"clutter"`` selection: scales (relative to the image) at which a view is pasted into clutter.
+CLUTTER_SCALES = (1.0, 0.7, 0.5)
+#: ``"clutter"`` selection: random clutter frames per scale.
+CLUTTER_TRIALS = 2
 METHODS = ("sift", "mobif")
 
 _FIXED_HEADER = struct.Struct("<7sBBBHIHHBB3f")  # 34 bytes
 _CRC = struct.Struct("<I")
 _FLAG_KEYPOINTS = 0x01
 _U16_MAX = 0xFFFF
+_GOLDEN = 0.6180339887498949  # fractional golden ratio: evenly spread blur directions
 
 #: ``extract_fn(image) -> (keypoints (N,5) float32 [x, y, scale, angle, response], descriptors (N,128) uint8)``.
 ExtractFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -433,11 +454,51 @@ def sift_extract(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return kp, np.clip(np.rint(desc), 0, 255).astype(np.uint8)
 
 
-def _on_object(img: np.ndarray, kp: np.ndarray, level: int, margin: float) -> np.ndarray:
-    """Keypoints whose support disc (``margin * size``) lies inside the object's mask."""
+def object_mask(image: np.ndarray, level: int, close_fraction: float = SILHOUETTE_CLOSE_FRACTION) -> np.ndarray:
+    """Silhouette of an object photographed on a plain dark background (COIL-style).
+
+    A plain threshold (any channel above ``level``) also marks the object's own *dark*
+    parts (a green label, a barcode, a shadowed side) as background, which punches holes in
+    the object: pasting it into clutter replaces them by clutter, and the outline test of
+    :func:`build_cloud` discards the keypoints on them. Here the thresholded foreground is
+    closed morphologically (a disc of ``close_fraction`` of the shorter side, which seals
+    thin dark rims through which the background would leak), and the background is only
+    what is below the threshold *and* connected to the image border (flood fill); enclosed
+    dark regions belong to the object.
+
+    Parameters
+    ----------
+    image : numpy.ndarray
+        ``(H, W)`` grey or ``(H, W, C)`` uint8 photo.
+    level : int
+        Pixels at or below this in every channel may be background.
+    close_fraction : float
+        Closing diameter over the shorter side; 0 disables the closing.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(H, W)`` bool, True on the object.
+    """
     import cv2
 
-    fg = (img.max(axis=2) if img.ndim == 3 else img) > level
+    img = np.asarray(image)
+    fg = ((img.max(axis=2) if img.ndim == 3 else img) > level).astype(np.uint8)
+    h, w = fg.shape
+    k = int(round(close_fraction * min(h, w))) | 1  # odd: a centred disc does not shift the mask
+    if k >= 3:
+        fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+    # flood the background from a one-pixel frame around the image
+    free = np.pad(1 - fg, 1, constant_values=1).astype(np.uint8)
+    cv2.floodFill(free, np.zeros((h + 4, w + 4), np.uint8), (0, 0), 2)
+    return free[1:-1, 1:-1] != 2
+
+
+def _on_object(img: np.ndarray, kp: np.ndarray, level: int, margin: float) -> np.ndarray:
+    """Keypoints whose support disc (``margin * size``) lies inside the object's silhouette."""
+    import cv2
+
+    fg = object_mask(img, level)
     dist = cv2.distanceTransform(fg.astype(np.uint8), cv2.DIST_L2, 3)
     x = np.clip(np.rint(kp[:, 0]).astype(int), 0, img.shape[1] - 1)
     y = np.clip(np.rint(kp[:, 1]).astype(int), 0, img.shape[0] - 1)
@@ -454,11 +515,141 @@ def _rescale(image: np.ndarray, factor: float) -> np.ndarray:
     return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
 
 
+def clutter_survival(
+    image: np.ndarray,
+    kp: np.ndarray,
+    desc: np.ndarray,
+    level: int,
+    extract_fn: ExtractFn | None = None,
+    scales: Sequence[float] = CLUTTER_SCALES,
+    trials: int = CLUTTER_TRIALS,
+    rng: np.random.Generator | int | None = 0,
+    ratio: float = 0.8,
+    min_side_px: int = MIN_VIEW_SIDE_PX,
+) -> np.ndarray:
+    """How often each keypoint of a photo is re-detected and matched when the object is in clutter.
+
+    The robot sees the object farther away and on a cluttered background, not on the
+    photo's black one: keypoints on the outline change (their support straddles the
+    background) and weak ones vanish when the object shrinks. So the photo's object
+    (:func:`object_mask`) is pasted into ``trials`` random cluttered frames at each scale of
+    ``scales``, features are extracted there, and a keypoint *survives* one trial when its
+    descriptor's nearest frame descriptor passes the ratio test against the second nearest
+    and lies where the keypoint should be: within ``max(2, 0.5 * size)`` pixels (the
+    predicted size) of its predicted position, with a size within half an octave of the
+    predicted one.
+
+    Parameters
+    ----------
+    image : numpy.ndarray
+        The photo (grey or BGR uint8), object on a plain dark background.
+    kp : numpy.ndarray
+        ``(N, 5)`` keypoints of ``image`` (``x, y, size, angle, response``).
+    desc : numpy.ndarray
+        ``(N, 128)`` their descriptors.
+    level : int
+        Background level of :func:`object_mask`.
+    extract_fn : callable, optional
+        The extractor (default :func:`sift_extract`).
+    scales : sequence of float
+        Paste scales (``< 1``: farther than in the photo); a scale that makes the shorter
+        side smaller than ``min_side_px`` is skipped.
+    trials : int
+        Clutter frames per scale.
+    rng : numpy.random.Generator or int, optional
+        Randomness of the clutter (a fixed seed makes the cloud reproducible).
+    ratio : float
+        Ratio-test threshold in ``(0, 1]``.
+    min_side_px : int
+        See ``scales``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(N,)`` float in ``[0, 1]``: the fraction of (scale, trial) frames in which the
+        keypoint survived; zeros when no scale is usable.
+
+    Raises
+    ------
+    CloudError
+        Bad parameters.
+    """
+    import cv2
+
+    from wsrn.vision._recognition import cluttered_background
+
+    if trials < 1:
+        raise CloudError(f"clutter trials must be >= 1, got {trials}")
+    if not scales or any(not (np.isfinite(s_) and s_ > 0) for s_ in scales):
+        raise CloudError(f"clutter scales must be positive numbers, got {tuple(scales)!r}")
+    if not 0.0 < ratio <= 1.0:
+        raise CloudError(f"ratio must be in (0, 1], got {ratio}")
+    kp = np.asarray(kp, dtype=np.float32).reshape(-1, 5)
+    desc = np.asarray(desc, dtype=np.uint8).reshape(-1, DESCRIPTOR_LENGTH)
+    n = kp.shape[0]
+    hits = np.zeros(n, dtype=np.float64)
+    if n == 0:
+        return hits
+    extract = extract_fn if extract_fn is not None else sift_extract
+    g = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    img = np.asarray(image)
+    if img.ndim == 2:
+        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    fg = object_mask(img, level).astype(np.float32)
+    h, w = img.shape[:2]
+    query = desc.astype(np.float32)
+    matcher = cv2.BFMatcher(cv2.NORM_L2)
+    done = 0
+    for s_ in scales:
+        size = (max(1, round(w * s_)), max(1, round(h * s_)))
+        if min(size) < min_side_px:
+            continue
+        interp = cv2.INTER_AREA if s_ < 1 else cv2.INTER_LINEAR
+        obj = cv2.resize(img, size, interpolation=interp)
+        m = cv2.resize(fg, size, interpolation=interp) >= 0.5
+        pad = max(8, min(size) // 4)
+        for _ in range(int(trials)):
+            frame = cluttered_background((size[1] + 2 * pad, size[0] + 2 * pad), g)
+            region = frame[pad : pad + size[1], pad : pad + size[0]]
+            region[m] = obj[m]
+            fkp, fdesc = extract(frame)
+            fkp = np.asarray(fkp, dtype=np.float32).reshape(-1, 5)
+            done += 1
+            if fkp.shape[0] < 2:
+                continue
+            # predicted position / size of each photo keypoint in the frame (pixel centres)
+            px = (kp[:, 0] + 0.5) * (size[0] / w) - 0.5 + pad
+            py = (kp[:, 1] + 0.5) * (size[1] / h) - 0.5 + pad
+            psize = kp[:, 2] * s_
+            for q, pair in enumerate(matcher.knnMatch(query, np.asarray(fdesc, dtype=np.float32), k=2)):
+                if len(pair) < 2 or not pair[0].distance < ratio * pair[1].distance:
+                    continue
+                f = fkp[pair[0].trainIdx]
+                tol = max(2.0, 0.5 * float(psize[q]))
+                if (
+                    np.hypot(f[0] - px[q], f[1] - py[q]) <= tol
+                    and abs(np.log2(max(float(f[2]), 1e-3) / max(float(psize[q]), 1e-3))) <= 0.5
+                ):
+                    hits[q] += 1.0
+    return hits / done if done else hits
+
+
 # --------------------------------------------------------------------------- selection
 
 
-def _select(kp: np.ndarray, desc: np.ndarray, k: int, selection: str, shape: tuple[int, ...]) -> np.ndarray:
-    """Indices of the ``k`` most informative descriptors, best first."""
+def _select(
+    kp: np.ndarray,
+    desc: np.ndarray,
+    k: int,
+    selection: str,
+    shape: tuple[int, ...],
+    survival: np.ndarray | None = None,
+) -> np.ndarray:
+    """Indices of the ``k`` most informative descriptors, best first.
+
+    ``survival`` (``"clutter"`` only) is :func:`clutter_survival`'s score; the order is by
+    survival, then response, with the spatial suppression of ``"spread"``.
+    """
     n = desc.shape[0]
     if n == 0 or k <= 0:
         return np.zeros(0, dtype=np.intp)
@@ -466,7 +657,11 @@ def _select(kp: np.ndarray, desc: np.ndarray, k: int, selection: str, shape: tup
     by_response = np.lexsort((np.arange(n), -response))
     if selection == "response":
         return by_response[:k]
-    if selection == "spread":
+    if selection in ("spread", "clutter"):
+        if selection == "clutter":
+            if survival is None or survival.shape != (n,):
+                raise CloudError("selection 'clutter' needs one survival score per keypoint")
+            by_response = np.lexsort((np.arange(n), -response, -np.asarray(survival, dtype=np.float64)))
         radius = SPREAD_RADIUS_FRACTION * min(shape[0], shape[1])
         taken: list[int] = []
         rest: list[int] = []
@@ -511,6 +706,10 @@ def build_cloud(
     min_side_px: int = MIN_VIEW_SIDE_PX,
     background_level: int | None = None,
     object_margin: float = 1.0,
+    clutter_scales: Sequence[float] = CLUTTER_SCALES,
+    clutter_trials: int = CLUTTER_TRIALS,
+    virtual_blur_px: float = 0.0,
+    seed: int = 0,
 ) -> DescriptorCloud:
     """Build an object's descriptor cloud from photos of it.
 
@@ -541,8 +740,11 @@ def build_cloud(
         Serialized-size budget; at most :data:`FLASH_LIMIT_BYTES`.
     similarity_threshold : float
         L2 distance below which a descriptor duplicates one already kept (0 disables).
-    selection : {"response", "distinctive", "spread"}
-        What "informative" means.
+    selection : {"response", "distinctive", "spread", "clutter"}
+        What "informative" means. ``"clutter"``: the keypoints that best survive a paste
+        of the view into synthetic clutter at ``clutter_scales`` (:func:`clutter_survival`),
+        then by response, spatially spread as ``"spread"``; it needs ``background_level``
+        (the photo's plain background tells what the object is).
     extract_fn : callable, optional
         ``image -> (keypoints (N,5) float32, descriptors (N,128) uint8)``; default
         :func:`sift_extract`.
@@ -557,6 +759,20 @@ def build_cloud(
         the outline against that background, which a cluttered scene will not reproduce.
     object_margin : float
         See ``background_level``.
+    clutter_scales : sequence of float
+        ``"clutter"`` selection: paste scales relative to each (rescaled) view.
+    clutter_trials : int
+        ``"clutter"`` selection: clutter frames per scale.
+    virtual_blur_px : float
+        Motion blur the robot's frames are expected to have, in photo pixels. Like the
+        virtual distances, each (view, distance) image is then also used motion-blurred (a
+        linear blur of this length whose direction turns by the golden angle from view to
+        view, so that the cloud covers all directions), as a further image of the same view
+        and distance with its own ``per_view`` quota; within a rank the sharp images come
+        first. The descriptors of a blurred structure differ from the sharp ones (SIFT is not
+        blur-invariant), and a moving robot's frames show the blurred ones. 0: none.
+    seed : int
+        ``"clutter"`` selection: seed of the synthetic clutter (the cloud is reproducible).
     min_side_px : int
         Smallest shorter side of a rescaled view that is still used.
 
@@ -577,6 +793,16 @@ def build_cloud(
         raise CloudError(f"unknown selection {selection!r}: expected one of {SELECTIONS}")
     if method not in METHODS:
         raise CloudError(f"unknown method {method!r}: expected one of {METHODS}")
+    if selection == "clutter" and background_level is None:
+        raise CloudError(
+            "selection 'clutter' needs background_level (CLI: --plain-background): the object is cut out of its "
+            "plain background to be pasted into clutter"
+        )
+    if not (np.isfinite(virtual_blur_px) and virtual_blur_px >= 0):
+        raise CloudError(f"virtual_blur_px must be a finite number >= 0, got {virtual_blur_px!r}")
+    if selection == "clutter" and (int(clutter_trials) < 1 or not len(clutter_scales)):
+        raise CloudError(f"clutter_trials must be >= 1 and clutter_scales non-empty, got {clutter_trials}, "
+                         f"{tuple(clutter_scales)!r}")
     dist = tuple(float(d) for d in distances)
     if not 1 <= len(dist) <= 255 or any(not d > 0 for d in dist) or list(dist) != sorted(dist):
         raise CloudError(f"distances must be 1..255 positive values, nearest first, got {dist}")
@@ -593,12 +819,17 @@ def build_cloud(
     extract = extract_fn if extract_fn is not None else sift_extract
 
     # Per (view, distance) image: the chosen descriptors, best first.
-    ranked: list[tuple[int, int, np.ndarray, np.ndarray]] = []
-    for vi, view in enumerate(views):
-        view = np.asarray(view)
-        if view.ndim not in (2, 3) or view.size == 0:
-            raise CloudError(f"view {vi}: expected an (H, W) or (H, W, C) image, got shape {view.shape}")
-        for ti, d in enumerate(dist):
+    ranked: list[tuple[int, int, int, np.ndarray, np.ndarray]] = []
+    for vi, photo in enumerate(views):
+        photo = np.asarray(photo)
+        if photo.ndim not in (2, 3) or photo.size == 0:
+            raise CloudError(f"view {vi}: expected an (H, W) or (H, W, C) image, got shape {photo.shape}")
+        copies = [photo]
+        if virtual_blur_px > 1.0:
+            from wsrn.vision._features import apply_motion_blur
+
+            copies.append(apply_motion_blur(photo, float(virtual_blur_px), float(np.pi * ((vi * _GOLDEN) % 1.0))))
+        for (bi, view), (ti, d) in ((c, t) for c in enumerate(copies) for t in enumerate(dist)):
             factor = dist[0] / d
             if min(view.shape[0], view.shape[1]) * factor < min_side_px:
                 continue
@@ -609,11 +840,25 @@ def build_cloud(
             if background_level is not None and len(kp):
                 keep = _on_object(img, kp, background_level, object_margin)
                 kp, desc = kp[keep], desc[keep]
-            idx = _select(kp, desc, per_view, selection, img.shape)
-            ranked.append((vi, ti, kp[idx], desc[idx]))
+            survival = None
+            if selection == "clutter":
+                survival = clutter_survival(
+                    img,
+                    kp,
+                    desc,
+                    background_level,  # type: ignore[arg-type]
+                    extract_fn=extract,
+                    scales=clutter_scales,
+                    trials=clutter_trials,
+                    rng=np.random.default_rng((int(seed), vi, ti) if bi == 0 else (int(seed), vi, ti, bi)),
+                    min_side_px=min_side_px,
+                )
+            idx = _select(kp, desc, per_view, selection, img.shape, survival)
+            ranked.append((vi, ti, bi, kp[idx], desc[idx]))
 
-    # Within one rank: every view at the nearest distance first, then every view at the next.
-    ranked.sort(key=lambda r: (r[1], r[0]))
+    # Within one rank: every view at the nearest distance first, then every view at the next
+    # (sharp images before their blurred copies).
+    ranked.sort(key=lambda r: (r[1], r[2], r[0]))
     per = DESCRIPTOR_LENGTH + 3 + (8 if keep_keypoints else 0)
     capacity = (budget_bytes - empty) // per
     thr2 = float(similarity_threshold) ** 2
@@ -622,11 +867,11 @@ def build_cloud(
     kept_tags: list[int] = []
     kept_kp: list[np.ndarray] = []
     n = 0
-    max_rank = max((r[3].shape[0] for r in ranked), default=0)
+    max_rank = max((r[4].shape[0] for r in ranked), default=0)
     for rank in range(max_rank):
         if n >= capacity:
             break
-        for vi, ti, kp, desc in ranked:
+        for vi, ti, _, kp, desc in ranked:
             if n >= capacity:
                 break
             if rank >= desc.shape[0]:

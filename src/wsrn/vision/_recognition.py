@@ -19,9 +19,18 @@ partly occluded and motion-blurred. The pipeline of :class:`Recognizer`:
    keeps them by default) give a position in the source photo for every descriptor. Cloud
    positions are brought back to the photo's own pixels (a descriptor from a photo
    rescaled for distance ``d`` is divided by ``distances[0] / d``), correspondences are
-   grouped by (object, view) and a similarity transform (``cv2.estimateAffinePartial2D``,
-   RANSAC) is fitted per group; the group with most inliers (distinct frame positions) wins.
-   A transform whose scale falls outside ``SCALE_RANGE`` is rejected. Without cloud
+   grouped by (object, view) and a similarity transform is fitted per group; the group with
+   most inliers (distinct frame positions) wins. A transform whose scale falls outside
+   ``SCALE_RANGE`` is rejected. ``verification="pose"`` (default,
+   :func:`fit_similarity_consistent`): every 2-correspondence hypothesis is tried and an
+   inlier must agree with the transform in position (``RANSAC_THRESHOLD_PX`` times its
+   scale, at least ``MIN_THRESHOLD_PX``), in keypoint size ratio (``SCALE_TOLERANCE_OCTAVES``)
+   and in orientation difference (``ANGLE_TOLERANCE_DEG``), and a cloud descriptor supports
+   one frame keypoint only. In clutter a position-only fit collects 3–5 "inliers" for a
+   wrong object out of random matches; with the scale/orientation check that falls to at
+   most 2 in almost every frame, so ``min_inliers=3`` becomes a usable decision threshold
+   (``bench.vision``: false detections on unknown objects in clutter 0.46 → 0.02).
+   ``verification="ransac"``: OpenCV's RANSAC on positions only (the earlier behaviour). Without cloud
    keypoints a spatial-consistency check is used instead: the inliers are the largest set
    of the object's matched frame keypoints within ``CLUSTER_RADIUS_FRACTION`` of the
    frame's shorter side of one of them.
@@ -37,7 +46,9 @@ winning view's cloud keypoints (the object's extent in that photo), clipped to t
 
 The test-set generators :func:`cluttered_background` and :func:`paste_object` put COIL
 views (near-black background masked out) into synthetic clutter at reduced scale, with
-optional partial occlusion.
+optional partial occlusion. The object's mask is its silhouette
+(:func:`~wsrn.vision._cloud.object_mask`); a plain threshold would replace the object's
+own dark parts (labels, print, shadowed sides) by clutter.
 """
 
 from __future__ import annotations
@@ -49,11 +60,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from wsrn.vision._cloud import CloudError, DescriptorCloud
-from wsrn.vision._features import METHODS, VisionError, extract
+from wsrn.vision._cloud import CloudError, DescriptorCloud, object_mask
+from wsrn.vision._features import METHODS, Features, VisionError, extract
 
 __all__ = [
     "INDEXES",
+    "VERIFICATIONS",
+    "ANGLE_TOLERANCE_DEG",
+    "SCALE_TOLERANCE_OCTAVES",
+    "fit_similarity_consistent",
     "K_NEIGHBOURS",
     "RANSAC_THRESHOLD_PX",
     "SCALE_RANGE",
@@ -69,6 +84,17 @@ __all__ = [
 
 #: Nearest-neighbour back ends: OpenCV FLANN KD-trees (approximate) or exact brute force.
 INDEXES = ("flann", "brute")
+#: Geometric verification: ``"pose"`` (similarity whose inliers also agree in keypoint scale
+#: and orientation, exhaustive 2-point hypotheses) or ``"ransac"`` (OpenCV RANSAC, positions only).
+VERIFICATIONS = ("pose", "ransac")
+#: ``"pose"``: an inlier's orientation difference must be within this of the fit's rotation.
+ANGLE_TOLERANCE_DEG = 30.0
+#: ``"pose"``: an inlier's keypoint size ratio must be within this (log2) of the fit's scale.
+SCALE_TOLERANCE_OCTAVES = 0.6
+#: ``"pose"``: the position tolerance is ``RANSAC_THRESHOLD_PX`` times the fit's scale, at least this.
+MIN_THRESHOLD_PX = 2.5
+#: ``"pose"``: above this many point pairs, hypotheses are a fixed random sample of them.
+MAX_HYPOTHESES = 4000
 #: Neighbours looked up per frame descriptor.
 K_NEIGHBOURS = 8
 #: RANSAC reprojection threshold of the similarity fit (frame pixels).
@@ -85,6 +111,135 @@ _FLANN_TREES = 4
 _FLANN_CHECKS = 64
 _RANSAC_ITERS = 2000
 _MIN_GROUP = 3
+
+
+def _wrap_deg(a: np.ndarray) -> np.ndarray:
+    """Angles in degrees wrapped to ``[-180, 180)``."""
+    return (np.asarray(a) + 180.0) % 360.0 - 180.0
+
+
+def fit_similarity_consistent(
+    src: np.ndarray,
+    dst: np.ndarray,
+    log_scale: np.ndarray,
+    d_angle: np.ndarray,
+    threshold_px: float = RANSAC_THRESHOLD_PX,
+    min_threshold_px: float = MIN_THRESHOLD_PX,
+    angle_tol_deg: float = ANGLE_TOLERANCE_DEG,
+    scale_tol_oct: float = SCALE_TOLERANCE_OCTAVES,
+    scale_range: tuple[float, float] = SCALE_RANGE,
+    max_hypotheses: int = MAX_HYPOTHESES,
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """Similarity ``dst ≈ s R src + t`` whose inliers agree in position, scale and orientation.
+
+    A SIFT correspondence carries more than a point pair: the ratio of the two keypoint
+    sizes and the difference of their orientations must equal the transform's scale and
+    rotation. Random matches (clutter, another object) that line up in position by chance
+    rarely also agree in those two, so checking them removes most false inliers, the
+    failure mode of a position-only RANSAC with few true matches among many wrong ones.
+
+    Hypotheses are the similarities through two correspondences: all pairs when there are
+    at most ``max_hypotheses`` (deterministic, exhaustive), else a fixed random sample. A
+    hypothesis whose own two correspondences disagree in scale/orientation is skipped. The
+    one with most inliers (ties: smaller summed position error) is refitted by least squares
+    on its inliers and the inliers are recomputed once.
+
+    Parameters
+    ----------
+    src, dst : numpy.ndarray
+        ``(n, 2)`` points (cloud photo pixels, frame pixels).
+    log_scale : numpy.ndarray
+        ``(n,)`` ``log2(frame keypoint size / cloud keypoint size)``.
+    d_angle : numpy.ndarray
+        ``(n,)`` frame keypoint angle minus cloud keypoint angle, degrees (OpenCV's
+        convention: it equals the rotation ``atan2(m[1, 0], m[0, 0])`` of the transform).
+    threshold_px : float
+        Position tolerance at scale 1; it is scaled by the fit's scale (the residual of an
+        out-of-plane rotation grows with the object's size in the frame) ...
+    min_threshold_px : float
+        ... but not below this.
+    angle_tol_deg, scale_tol_oct : float
+        Orientation (degrees) and scale (octaves) tolerances.
+    scale_range : tuple of float
+        Accepted scale of the transform.
+    max_hypotheses : int
+        Most point pairs tried.
+
+    Returns
+    -------
+    m : numpy.ndarray or None
+        ``(2, 3)`` transform, ``None`` when no hypothesis has two inliers.
+    inliers : numpy.ndarray
+        ``(n,)`` bool.
+    """
+    src = np.asarray(src, dtype=np.float64).reshape(-1, 2)
+    dst = np.asarray(dst, dtype=np.float64).reshape(-1, 2)
+    ls = np.asarray(log_scale, dtype=np.float64).reshape(-1)
+    da = np.asarray(d_angle, dtype=np.float64).reshape(-1)
+    n = src.shape[0]
+    none = np.zeros(n, dtype=bool)
+    if n < 2:
+        return None, none
+    zs = src[:, 0] + 1j * src[:, 1]
+    zd = dst[:, 0] + 1j * dst[:, 1]
+    i, j = np.triu_indices(n, 1)
+    if i.size > max_hypotheses:
+        pick = np.random.default_rng(0).choice(i.size, size=int(max_hypotheses), replace=False)
+        i, j = i[pick], j[pick]
+    dz = zs[j] - zs[i]
+    ok = np.abs(dz) > 1.0
+    i, j, dz = i[ok], j[ok], dz[ok]
+    if i.size == 0:
+        return None, none
+    a = (zd[j] - zd[i]) / dz
+    b = zd[i] - a * zs[i]
+
+    def agree(a_: np.ndarray, b_: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        scale = np.abs(a_)
+        rot = np.degrees(np.angle(a_))
+        thr = np.maximum(min_threshold_px, threshold_px * scale)
+        err = np.abs(a_[:, None] * zs[None, :] + b_[:, None] - zd[None, :])
+        good = (
+            (err < thr[:, None])
+            & (np.abs(_wrap_deg(da[None, :] - rot[:, None])) < angle_tol_deg)
+            & (np.abs(ls[None, :] - np.log2(np.maximum(scale, 1e-12))[:, None]) < scale_tol_oct)
+        )
+        return good, np.where(good, err, 0.0).sum(1)
+
+    # a hypothesis must fit its own two correspondences in scale and orientation: checked
+    # first, on the pairs alone, which discards most of them before the (H, n) residuals
+    scale = np.abs(a)
+    rot = np.degrees(np.angle(a))
+    log_sc = np.log2(np.maximum(scale, 1e-12))
+    valid = (scale >= scale_range[0]) & (scale <= scale_range[1])
+    for e in (i, j):
+        valid &= np.abs(_wrap_deg(da[e] - rot)) < angle_tol_deg
+        valid &= np.abs(ls[e] - log_sc) < scale_tol_oct
+    i, j, a, b = i[valid], j[valid], a[valid], b[valid]
+    if i.size == 0:
+        return None, none
+    good, err = agree(a, b)
+    count = good.sum(1)
+    if count.max() < 2:
+        return None, none
+    best = int(np.lexsort((err, -count))[0])
+    inl = good[best]
+    # least-squares similarity on the inliers (complex form), then the inliers once more
+    ms, md = zs[inl].mean(), zd[inl].mean()
+    cs, cd = zs[inl] - ms, zd[inl] - md
+    den = float(np.sum(np.abs(cs) ** 2))
+    a_ls = np.sum(np.conj(cs) * cd) / den if den > 0 else a[best]
+    b_ls = md - a_ls * ms
+    if scale_range[0] <= abs(a_ls) <= scale_range[1]:
+        g2, _ = agree(np.array([a_ls]), np.array([b_ls]))
+        if g2[0].sum() >= inl.sum():
+            a_best, b_best, inl = a_ls, b_ls, g2[0]
+        else:
+            a_best, b_best = a[best], b[best]
+    else:
+        a_best, b_best = a[best], b[best]
+    m = np.array([[a_best.real, -a_best.imag, b_best.real], [a_best.imag, a_best.real, b_best.imag]])
+    return m, inl
 
 
 @dataclass(frozen=True)
@@ -153,6 +308,15 @@ class Recognizer:
         Verify each view's matches together with those of the next view (views are taken
         to be in order around the object, as :func:`~wsrn.vision.build_cloud` numbers them):
         a frame seen between two photos matches both.
+    verification : {"pose", "ransac"}
+        ``"pose"``: :func:`fit_similarity_consistent`, inliers must agree with the fitted
+        similarity in position *and* in keypoint scale ratio and orientation difference, and
+        each cloud descriptor counts once. ``"ransac"``: OpenCV's RANSAC on positions only
+        (the earlier behaviour, kept for comparison). Only used for clouds with keypoints.
+    feature_params : dict, optional
+        Passed to :func:`~wsrn.vision.extract` for the frames (e.g. ``{"contrast_threshold":
+        0.02}``: a small or motion-blurred object has low-contrast extrema that the default
+        0.04 drops). Checked here: an unknown parameter raises :class:`VisionError`.
 
     Raises
     ------
@@ -170,6 +334,8 @@ class Recognizer:
         method: str = "sift",
         index: str = "flann",
         pool_views: bool = True,
+        verification: str = "pose",
+        feature_params: dict | None = None,
     ) -> None:
         if not 0.0 < float(ratio) <= 1.0:
             raise VisionError(f"ratio must be in (0, 1], got {ratio!r}")
@@ -179,6 +345,10 @@ class Recognizer:
             raise VisionError(f"unknown feature method {method!r}; expected one of {METHODS}")
         if index not in INDEXES:
             raise VisionError(f"unknown index {index!r}; expected one of {INDEXES}")
+        if verification not in VERIFICATIONS:
+            raise VisionError(f"unknown verification {verification!r}; expected one of {VERIFICATIONS}")
+        params = dict(feature_params or {})
+        extract(np.zeros((16, 16), np.uint8), method, **params)  # raises VisionError on a bad parameter
         clouds = list(clouds)
         if not clouds:
             raise CloudError("no clouds: the recognizer needs at least one object")
@@ -192,6 +362,8 @@ class Recognizer:
         self.method = method
         self.index = index
         self.pool_views = bool(pool_views)
+        self.verification = verification
+        self.feature_params = params
 
         n_total = sum(len(c) for c in clouds)
         if n_total == 0:
@@ -201,6 +373,8 @@ class Recognizer:
         self._view = np.concatenate([c.view_index.astype(np.int64) for c in clouds])
         # Cloud keypoint positions in each photo's own pixels (NaN where a cloud has none).
         xy = np.full((n_total, 2), np.nan, dtype=np.float64)
+        size = np.full(n_total, np.nan, dtype=np.float64)
+        angle = np.zeros(n_total, dtype=np.float64)
         off = 0
         for c in clouds:
             n = len(c)
@@ -208,8 +382,12 @@ class Recognizer:
                 d = np.asarray(c.distances, dtype=np.float64)
                 factor = d[0] / d[c.distance_tag.astype(np.int64)]
                 xy[off : off + n] = c.keypoints[:, :2].astype(np.float64) / factor[:, None]
+                size[off : off + n] = c.keypoints[:, 2].astype(np.float64) / factor
+                angle[off : off + n] = c.keypoints[:, 3].astype(np.float64)
             off += n
         self._xy = xy
+        self._size = np.maximum(size, 1e-3)
+        self._angle = angle
         self._has_kp = np.array([c.keypoints is not None for c in clouds])
         # Extent of each (object, view) in its photo: the bounding box of its cloud keypoints.
         self._extent: dict[tuple[int, int], np.ndarray] = {}
@@ -282,9 +460,10 @@ class Recognizer:
     # ------------------------------------------------------------------ verification
 
     def _verify_geometric(
-        self, o: int, fxy: np.ndarray, pf: np.ndarray, pc: np.ndarray
+        self, o: int, fkp: np.ndarray, pf: np.ndarray, pc: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray | None, int]:
         """Best (object, view) similarity fit: inlier frame rows, the 2x3 transform, the view."""
+        fxy = fkp[:, :2].astype(np.float64)
         best_rows = np.zeros(0, dtype=np.int64)
         best_m: np.ndarray | None = None
         best_v = -1
@@ -300,22 +479,36 @@ class Recognizer:
             _, first = np.unique(np.round(fxy[f_rows], 1), axis=0, return_index=True)
             if first.size < max(_MIN_GROUP, best_rows.size + 1):
                 continue
-            src = self._xy[c_rows].astype(np.float32)
-            dst = fxy[f_rows].astype(np.float32)
-            m, mask = cv2.estimateAffinePartial2D(
-                src,
-                dst,
-                method=cv2.RANSAC,
-                ransacReprojThreshold=RANSAC_THRESHOLD_PX,
-                maxIters=_RANSAC_ITERS,
-                confidence=0.995,
-            )
-            if m is None or mask is None:
-                continue
-            scale = float(np.hypot(m[0, 0], m[1, 0]))
-            if not SCALE_RANGE[0] <= scale <= SCALE_RANGE[1]:
-                continue
-            inl = f_rows[mask.ravel().astype(bool)]
+            if self.verification == "pose":
+                m, mask = fit_similarity_consistent(
+                    self._xy[c_rows],
+                    fxy[f_rows],
+                    np.log2(np.maximum(fkp[f_rows, 2].astype(np.float64), 1e-3) / self._size[c_rows]),
+                    fkp[f_rows, 3].astype(np.float64) - self._angle[c_rows],
+                )
+                if m is None:
+                    continue
+                keep = np.flatnonzero(mask)
+                # one-to-one: a cloud descriptor supports one frame keypoint
+                _, first_c = np.unique(c_rows[keep], return_index=True)
+                inl = f_rows[keep[np.sort(first_c)]]
+            else:
+                src = self._xy[c_rows].astype(np.float32)
+                dst = fxy[f_rows].astype(np.float32)
+                m, cv_mask = cv2.estimateAffinePartial2D(
+                    src,
+                    dst,
+                    method=cv2.RANSAC,
+                    ransacReprojThreshold=RANSAC_THRESHOLD_PX,
+                    maxIters=_RANSAC_ITERS,
+                    confidence=0.995,
+                )
+                if m is None or cv_mask is None:
+                    continue
+                scale = float(np.hypot(m[0, 0], m[1, 0]))
+                if not SCALE_RANGE[0] <= scale <= SCALE_RANGE[1]:
+                    continue
+                inl = f_rows[cv_mask.ravel().astype(bool)]
             _, first = np.unique(np.round(fxy[inl], 1), axis=0, return_index=True)
             inl = inl[np.sort(first)]
             if inl.size > best_rows.size:
@@ -356,8 +549,45 @@ class Recognizer:
         VisionError
             Invalid image.
         """
-        feats = extract(image, self.method)
-        h, w = np.asarray(image).shape[:2]
+        feats = extract(image, self.method, **self.feature_params)
+        return self.recognize_features(feats, np.asarray(image).shape[:2])
+
+    def recognize_features(self, feats: Features, shape: tuple[int, ...]) -> Recognition:
+        """Recognise the clouds' objects from a frame's already extracted features.
+
+        The robot (or a benchmark) that extracts a frame's features once for several
+        purposes calls this instead of :meth:`recognize`.
+
+        Parameters
+        ----------
+        feats : Features
+            The frame's features (from :func:`~wsrn.vision.extract` with this recognizer's
+            ``method``).
+        shape : tuple of int
+            The frame's ``(H, W, ...)`` shape (the detected regions are clipped to it).
+
+        Returns
+        -------
+        Recognition
+
+        Raises
+        ------
+        VisionError
+            Features of the wrong shape, or a bad frame shape.
+        """
+        if not isinstance(feats, Features):
+            raise VisionError(f"feats must be Features, got {type(feats).__name__}")
+        if len(shape) < 2 or int(shape[0]) < 1 or int(shape[1]) < 1:
+            raise VisionError(f"frame shape must be (H, W, ...) with H, W >= 1, got {tuple(shape)!r}")
+        if feats.keypoints.ndim != 2 or feats.keypoints.shape[1] != 5 or feats.descriptors.shape != (
+            feats.keypoints.shape[0],
+            128,
+        ):
+            raise VisionError(
+                f"features must be (N, 5) keypoints and (N, 128) descriptors, got {feats.keypoints.shape}, "
+                f"{feats.descriptors.shape}"
+            )
+        h, w = int(shape[0]), int(shape[1])
         n = len(feats)
         if n == 0:
             return Recognition(best=None, detections=[], n_keypoints=0)
@@ -370,7 +600,7 @@ class Recognizer:
             m = None
             v = -1
             if self._has_kp[o]:
-                inl, m, v = self._verify_geometric(int(o), fxy, pf[sel], pc[sel])
+                inl, m, v = self._verify_geometric(int(o), feats.keypoints, pf[sel], pc[sel])
             else:
                 inl = self._verify_spatial(fxy, pf[sel], CLUSTER_RADIUS_FRACTION * min(h, w))
             if inl.size < self.min_inliers:
@@ -519,6 +749,7 @@ def paste_object(
     xy: tuple[int, int],
     occlusion: float = 0.0,
     rng: np.random.Generator | int | None = None,
+    mask: str = "silhouette",
 ) -> tuple[np.ndarray, tuple[int, int, int, int]]:
     """Paste an object photo (dark background masked out) into a frame.
 
@@ -538,6 +769,11 @@ def paste_object(
         fresh clutter (:func:`cluttered_background`).
     rng : numpy.random.Generator or int, optional
         Randomness of the occluder.
+    mask : {"silhouette", "threshold"}
+        Which pixels are the object: ``"silhouette"`` (:func:`~wsrn.vision._cloud.object_mask`:
+        the thresholded region, closed and with enclosed dark parts filled) or
+        ``"threshold"`` (every pixel at or above the level in some channel; the earlier
+        behaviour, which replaces an object's dark parts by clutter).
 
     Returns
     -------
@@ -564,11 +800,16 @@ def paste_object(
         raise VisionError(f"scale must be > 0, got {scale!r}")
     if not 0.0 <= float(occlusion) < 1.0:
         raise VisionError(f"occlusion must be in [0, 1), got {occlusion!r}")
-    mask = (ob >= BACKGROUND_LEVEL).any(axis=2).astype(np.float32)
+    if mask == "silhouette":
+        fg = object_mask(ob, BACKGROUND_LEVEL - 1).astype(np.float32)
+    elif mask == "threshold":
+        fg = (ob >= BACKGROUND_LEVEL).any(axis=2).astype(np.float32)
+    else:
+        raise VisionError(f"unknown mask {mask!r}; expected 'silhouette' or 'threshold'")
     size = (max(1, round(ob.shape[1] * scale)), max(1, round(ob.shape[0] * scale)))
     interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
     obj = cv2.resize(ob, size, interpolation=interp)
-    m = cv2.resize(mask, size, interpolation=interp) >= 0.5
+    m = cv2.resize(fg, size, interpolation=interp) >= 0.5
     H, W = bg.shape[:2]
     x, y = int(xy[0]), int(xy[1])
     fx0, fy0, fx1, fy1 = max(0, x), max(0, y), min(W, x + size[0]), min(H, y + size[1])
