@@ -48,16 +48,19 @@ CLOUD_ANGLES = range(0, 360, 30)
 RIG = StereoRig()  # 1032 x 778, f 1000 px, b 0.12 m, axes 0.6 m above the floor
 
 
-def _conditions(quick: bool) -> dict[str, tuple[Lighting, Motion]]:
+def _conditions(quick: bool) -> dict[str, tuple[Lighting, Motion, tuple[float, ...], int]]:
+    """Condition -> (light, motion, distances, number of objects)."""
+    all_d = (1.0, 2.0, 3.0, 5.0) if quick else (1.0, 1.5, 2.0, 3.0, 4.0, 5.0)
     out = {
-        "lit, still": (Lighting(), Motion()),
+        "lit, still": (Lighting(), Motion(), all_d, 4 if quick else len(OBJECTS)),
         "dim, driving": (Lighting(level=0.05), Motion(v_m_s=0.3, omega_rad_s=0.15, max_subframe_shift_px=2.0,
-                                                      max_subframes=12)),
+                                                      max_subframes=12), all_d, 4 if quick else 5),
     }
     kdir = DATA / "motion_blur_kernels_levin09"
     if kdir.is_dir():
         for i in (1, 4) if quick else range(1, 9):
-            out[f"shake k{i}"] = (Lighting(), Motion(shake_kernel=load_blur_kernel(kdir / f"kernel_{i:02d}.csv")))
+            out[f"shake k{i}"] = (Lighting(), Motion(shake_kernel=load_blur_kernel(kdir / f"kernel_{i:02d}.csv")),
+                                  (1.5,), 4 if quick else 5)
     return out
 
 
@@ -129,20 +132,36 @@ def main(quick: bool = False) -> dict:
     apps = {o: load_coil_appearance(coil, o, HEIGHT_M) for o in OBJECTS}
     size = (0.2, 0.2, HEIGHT_M)
     methods = ("sift",) if quick else ("sift", "mobif")
-    clouds = {(m, o): build_cloud([apps[o].views[int(a / 5)] for a in CLOUD_ANGLES], f"obj{o}", size_m=size,
-                                  per_view=20, method=m) for m in methods for o in OBJECTS}
-    recognizers = {m: Recognizer([clouds[(m, o)] for o in OBJECTS], method=m) for m in methods}
-    distances = (1.0, 2.0, 3.0, 5.0) if quick else (1.0, 1.5, 2.0, 3.0, 4.0, 5.0)
-    objects = OBJECTS[:4] if quick else OBJECTS
+    # The photographs stand for about 2.5 m from this rig (a 0.25 m object ~100 px at f = 1000 px);
+    # upsampled x2.5 they stand for 1 m, and the cloud's virtual distances 1, 1.6, 2.5, 4 m cover
+    # what the robot sees (the paper: photos at 1, 3 and 5 m). SIFT: "informative" = survives a
+    # paste into clutter (outline keypoints on the black background dropped) plus blurred copies;
+    # MoBIF (the descriptor meant for blur): the spread selection, no blurred copies.
+    up = 2.5
+    cloud_kw = {
+        "sift": {"selection": "clutter", "background_level": 55, "virtual_blur_px": 6.0},
+        "mobif": {"selection": "spread", "background_level": 55},
+    }
+    clouds = {}
+    for m in methods:
+        for o in OBJECTS:
+            views = [cv2.resize(apps[o].views[int(a / 5)], None, fx=up, fy=up, interpolation=cv2.INTER_CUBIC)
+                     for a in CLOUD_ANGLES]
+            clouds[(m, o)] = build_cloud(views, f"obj{o}", size_m=size, per_view=10, distances=(1.0, 1.6, 2.5, 4.0),
+                                         method=m, **cloud_kw[m])
+    frame_params = {"sift": {"contrast_threshold": 0.02}, "mobif": {}}
+    recognizers = {m: Recognizer([clouds[(m, o)] for o in OBJECTS], method=m, feature_params=frame_params[m])
+                   for m in methods}
+    print({f"{m} obj{o}": round(c.nbytes / 1e3, 1) for (m, o), c in clouds.items()}, "kB", flush=True)
     conditions = _conditions(quick)
     rng = np.random.default_rng(2012)
     sift = cv2.SIFT_create()
     calib = RIG.calibration()
     max_disp = RIG.f_px * RIG.baseline_m / 0.5  # nothing nearer than 0.5 m
     trials = []
-    for cond, (light, motion) in conditions.items():
+    for cond, (light, motion, distances, n_objects) in conditions.items():
         for d in distances:
-            for o in objects:
+            for o in OBJECTS[:n_objects]:
                 obj_xy, pose = _trial_pose(rng, lo, hi, d, base.boxes)
                 occluded = bool(rng.random() < 0.3)
                 stand = (tuple(np.r_[obj_xy - 0.06, 0.0]), tuple(np.r_[obj_xy + 0.06, BASE_M]))
@@ -164,8 +183,11 @@ def main(quick: bool = False) -> dict:
                     if m == "mobif" and cond == "lit, still":
                         continue  # MoBIF is for blur; SIFT's case is the still frame
                     t0 = time.perf_counter()
-                    rec = recognizers[m].recognize(fr.left)
-                    t_rec = time.perf_counter() - t0
+                    feats = (extract(fr.left, m, **frame_params[m]), extract(fr.right, m, **frame_params[m]))
+                    t_extract = time.perf_counter() - t0
+                    t0 = time.perf_counter()
+                    rec = recognizers[m].recognize_features(feats[0], fr.left.shape)
+                    t_rec = time.perf_counter() - t0 + t_extract / 2  # one image's extraction + matching
                     det = next((x for x in rec.detections if x.object == target), None)
                     row = {"condition": cond, "method": m, "distance_m": d, "object": o, "occluded": occluded,
                            "visible_fraction": truth.visible_fraction, "truth_depth_m": truth.depth_m,
@@ -178,9 +200,8 @@ def main(quick: bool = False) -> dict:
                     # recognise-then-measure inside the detection's box
                     t0 = time.perf_counter()
                     plain = stereo_object_distance(fr.left, fr.right, calib, clouds[(m, o)], method=m,
-                                                   max_disparity_px=max_disp)
-                    row["stereo_s"] = time.perf_counter() - t0
-                    feats = (extract(fr.left, m), extract(fr.right, m))
+                                                   max_disparity_px=max_disp, features=feats)
+                    row["stereo_s"] = t_extract + time.perf_counter() - t0  # the whole pair, extraction included
                     results = {"depth_only": plain,
                                "spatial": stereo_object_distance(fr.left, fr.right, calib, clouds[(m, o)], method=m,
                                                                  max_disparity_px=max_disp, spatial=True,
@@ -196,7 +217,7 @@ def main(quick: bool = False) -> dict:
                     trials.append(row)
                     print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
     rows = []
-    for cond in conditions:
+    for cond, (_, _, distances, _) in conditions.items():
         for m in methods:
             for d in distances:
                 sel = [t for t in trials if t["condition"] == cond and t["method"] == m and t["distance_m"] == d]
