@@ -150,8 +150,11 @@ def main(quick: bool = False) -> dict:
             clouds[(m, o)] = build_cloud(views, f"obj{o}", size_m=size, per_view=10, distances=(1.0, 1.6, 2.5, 4.0),
                                          method=m, **cloud_kw[m])
     frame_params = {"sift": {"contrast_threshold": 0.02}, "mobif": {}}
-    recognizers = {m: Recognizer([clouds[(m, o)] for o in OBJECTS], method=m, feature_params=frame_params[m])
-                   for m in methods}
+    # min_inliers 4: chosen on a held-out set of rendered frames (other seed; 10 known + 10
+    # unknown objects at 1-4 m): 3 gave 17 % false detections, 4 none at top-1 0.63, 6 (the
+    # library default) none at 0.45
+    recognizers = {m: Recognizer([clouds[(m, o)] for o in OBJECTS], method=m, feature_params=frame_params[m],
+                                 min_inliers=4) for m in methods}
     print({f"{m} obj{o}": round(c.nbytes / 1e3, 1) for (m, o), c in clouds.items()}, "kB", flush=True)
     conditions = _conditions(quick)
     rng = np.random.default_rng(2012)

@@ -136,10 +136,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spatial", action="store_true",
                    help="RANSAC over the object (depth and image extent from the cloud's size), not depth alone")
     p.add_argument("--region", type=_bbox, default=None, metavar="X0,Y0,X1,Y1",
-                   help="the object's box in the left image (e.g. from `wsrn recognize`): measure inside it")
+                   help="the object's box in the rectified left image (for a rectified pair, as `wsrn recognize` "
+                        "gives it): measure inside it")
     p.set_defaults(func=cmd_stereo_distance)
 
-    p = sub.add_parser("render", help="render the robot's stereo pair of a scenario, with ground truth")
+    p = sub.add_parser("render", help="render the robot's stereo pair of a scenario, with ground truth "
+                       "(default --out runs/render-<scenario>-<seed>/)")
     _common(p)
     p.add_argument("--pose", type=_pose, required=True, metavar="X,Y,HEADING",
                    help="robot pose at mid-exposure (m, m, rad)")
@@ -566,6 +568,8 @@ def cmd_render(args: argparse.Namespace) -> int:
         raise ConfigError(f"--objects: expected comma-separated COIL ids, got {args.objects!r}") from None
     if not ids:
         raise ConfigError("--objects: at least one COIL id is needed")
+    if args.config is not None:
+        raise ConfigError("render: --config is not used by this command (set the camera and light with its options)")
     scenario = resolve_scenario(args.scenario or "indoor")
     apps = [load_coil_appearance(args.coil, i, args.object_height) for i in ids]
     scene = Scene.from_scenario(scenario, apps, seed=args.seed)

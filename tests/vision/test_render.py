@@ -23,7 +23,7 @@ from wsrn.vision._render import (
     load_coil_appearance,
     render_stereo,
 )
-from wsrn.vision._stereo import stereo_object_distance
+from wsrn.vision._stereo import StereoError, stereo_object_distance
 
 RIG = StereoRig(width=320, height=240, f_px=300.0, baseline_m=0.12, height_m=0.5, forward_m=0.0)
 QUIET = Lighting(noise=False)
@@ -144,8 +144,12 @@ def test_motion_blur_integrates_the_exposure():
     # 0.8 rad/s x 66 ms x 300 px ~ 16 px of image motion: about 17 sub-frames
     assert 12 <= turning.subframes <= 20
     assert _sharpness(turning.left) < 0.6 * _sharpness(still.left)
-    # the truth is the mid-exposure geometry
+    # the truth is the mid-exposure geometry, also when few sub-frames are allowed (odd count)
     assert turning.objects[0].bbox_left == still.objects[0].bbox_left
+    coarse = render_stereo(scene, RIG, (1.0, 2.0, 0.0), dark, Motion(omega_rad_s=1.0, max_subframe_shift_px=8.0))
+    assert coarse.subframes % 2 == 1 and coarse.objects[0].bbox_left == still.objects[0].bbox_left
+    capped = render_stereo(scene, RIG, (1.0, 2.0, 0.0), dark, Motion(omega_rad_s=0.8, max_subframes=4))
+    assert capped.subframes == 3 and capped.objects[0].bbox_left == still.objects[0].bbox_left
     # a horizontal line kernel blurs horizontally only: columns keep their vertical edges
     k = np.zeros((1, 15))
     k[0, :] = 1
@@ -184,7 +188,7 @@ def test_stereo_distance_on_a_rendered_pair():
     again = stereo_object_distance(fr.left, fr.right, rig.calibration(), cloud, region=(x0, y0, x1, y1),
                                    features=(extract(fr.left), extract(fr.right)))
     assert again.distance_m == boxed.distance_m and again.features == boxed.features
-    with pytest.raises(Exception, match="region"):
+    with pytest.raises(StereoError, match="region"):
         stereo_object_distance(fr.left, fr.right, rig.calibration(), cloud, region=(10, 10, 5, 20))
 
 
@@ -200,6 +204,8 @@ def test_bad_inputs_fail_clearly(tmp_path):
         Lighting(level=-1)
     with pytest.raises(VisionError, match="shake_kernel"):
         Motion(shake_kernel=np.array([[-1.0, 2.0]]))
+    with pytest.raises(VisionError, match=r"objects\[0\].*label must be an integer"):
+        Scene([PlacedObject(app, (1, 1, 0), label=-1)])
     with pytest.raises(VisionError, match="labels must be distinct"):
         Scene([PlacedObject(app, (1, 1, 0), label=1), PlacedObject(app, (2, 1, 0), label=1)])
     with pytest.raises(VisionError, match="angles_deg"):
@@ -209,6 +215,9 @@ def test_bad_inputs_fail_clearly(tmp_path):
     with pytest.raises(VisionError, match="k.csv"):
         load_blur_kernel(bad)
     with pytest.raises(VisionError, match="no views"):
+        load_coil_appearance(tmp_path, 5)
+    cv2.imwrite(str(tmp_path / "obj5__x.png"), app.views[0])
+    with pytest.raises(VisionError, match="obj5__x.png"):
         load_coil_appearance(tmp_path, 5)
 
 
@@ -224,6 +233,22 @@ def test_open_field_and_scenario_scene():
     assert [t.label for t in fr.objects] == [0]
     assert fr.objects[0].depth_m == pytest.approx(2.0, abs=1e-6)
     assert np.isinf(fr.depth_left[0]).any()  # sky at the top of the frame
+
+
+def test_dark_parts_of_an_object_stay_opaque_and_shake_is_centred():
+    # a photo with a dark band across the object: a threshold mask would let the wall through
+    app = _appearance(n_views=1)
+    views = app.views.copy()
+    views[0, 60:70, 32:96] = 10
+    dark = ObjectAppearance("banded", views, np.zeros(1), 0.3)
+    assert dark.masks[0, 60:70, 40:90].all()
+    # an off-centre kernel (its mass 4 px right of the centre) does not move the object
+    k = np.zeros((9, 9))
+    k[4, 8] = 1.0
+    scene = _scene(app)
+    base = render_stereo(scene, RIG, (1.0, 2.0, 0.0), QUIET).left.astype(float)
+    shaken = render_stereo(scene, RIG, (1.0, 2.0, 0.0), QUIET, Motion(shake_kernel=k)).left.astype(float)
+    assert np.abs(base - shaken).mean() < 1.0
 
 
 def test_real_coil_views_and_levin_kernels():

@@ -66,6 +66,7 @@ import cv2
 import numpy as np
 
 from wsrn.config import atomic_write
+from wsrn.vision._cloud import object_mask
 from wsrn.vision._features import VisionError
 from wsrn.vision._recognition import BACKGROUND_LEVEL, cluttered_background
 from wsrn.vision._stereo import StereoCalibration, save_calibration_toml, write_pfm
@@ -91,6 +92,7 @@ TEXELS_PER_M = 200.0
 #: Label of pixels that show no object (walls, floor, boxes, sky).
 NO_OBJECT = -1
 _MIP_LEVELS = 6
+_MAX_TEXELS = 4096  # largest texture side; longer surfaces tile
 _REMAP_COLS = 1024
 _SKY = np.array([0.80, 0.72, 0.62], np.float32)  # BGR, a pale sky
 
@@ -241,7 +243,21 @@ class Motion:
             if k.ndim != 2 or k.size == 0 or not np.all(np.isfinite(k)) or (k < 0).any() or k.sum() <= 0:
                 raise VisionError(
                     "shake_kernel: must be a non-empty 2-D array of finite values >= 0 with a positive sum")
-            object.__setattr__(self, "shake_kernel", (k / k.sum()).astype(np.float32))
+            object.__setattr__(self, "shake_kernel", _centred_kernel(k / k.sum()))
+
+
+def _centred_kernel(k: np.ndarray) -> np.ndarray:
+    """A PSF padded so that its centroid is its centre pixel (to within half a pixel).
+
+    A measured kernel (Levin et al.'s are up to 3 px off) would otherwise shift the image
+    against its ground truth; shake is taken as blur about the mid-exposure position.
+    """
+    ys, xs = np.mgrid[: k.shape[0], : k.shape[1]]
+    cy, cx = float((ys * k).sum()), float((xs * k).sum())
+    dy = int(round(2 * cy - (k.shape[0] - 1)))
+    dx = int(round(2 * cx - (k.shape[1] - 1)))
+    k = np.pad(k, ((max(0, -dy), max(0, dy)), (max(0, -dx), max(0, dx))))
+    return k.astype(np.float32)
 
 
 # --------------------------------------------------------------------------- appearance
@@ -285,8 +301,9 @@ class ObjectAppearance:
             raise VisionError(
                 f"angles_deg of {self.name!r}: need one finite angle per view ({v.shape[0]}), got {a.shape[0]}")
         _positive(f"height_m of {self.name!r}", self.height_m)
-        masks = np.stack([(im >= self.background_level).any(axis=2) for im in v])
-        masks = np.stack([cv2.medianBlur(m.astype(np.uint8) * 255, 3) > 127 for m in masks])
+        # the silhouette (closing + flood fill from the border), not a threshold: an object's own
+        # dark parts (print, a shadowed side) stay opaque
+        masks = np.stack([object_mask(im, self.background_level - 1) for im in v]).astype(bool)
         rows = np.flatnonzero(masks.any(axis=(0, 2)))
         if rows.size == 0:
             raise VisionError(
@@ -298,7 +315,7 @@ class ObjectAppearance:
         object.__setattr__(self, "m_per_px", float(self.height_m) / extent)
         cols = [np.flatnonzero(m.any(axis=0)) for m in masks]
         object.__setattr__(self, "widths_m", np.array([(np.ptp(c) + 1 if c.size else 0) * self.m_per_px for c in cols]))
-        object.__setattr__(self, "base_row", float(rows.max()) + 0.5)
+        object.__setattr__(self, "base_row", float(rows.max()) + 1.0)  # the bottom edge of the last row
 
     def view_for(self, angle_deg: float) -> int:
         """Index of the view closest to a viewing angle (degrees)."""
@@ -318,7 +335,13 @@ def load_coil_appearance(directory: str | Path, obj_id: int, height_m: float = 0
     d = Path(directory)
     if not d.is_dir():
         raise VisionError(f"{d}: no such directory")
-    files = sorted(d.glob(f"obj{int(obj_id)}__*.png"), key=lambda p: int(p.stem.split("__")[1]))
+    files = []
+    for f in d.glob(f"obj{int(obj_id)}__*.png"):
+        try:
+            files.append((float(f.stem.split("__")[1]), f))
+        except ValueError:
+            raise VisionError(f"{f}: expected obj<N>__<angle>.png with a numeric angle") from None
+    files = [f for _, f in sorted(files)]
     if not files:
         raise VisionError(f"{d}: no views obj{int(obj_id)}__<angle>.png")
     views, angles = [], []
@@ -327,7 +350,7 @@ def load_coil_appearance(directory: str | Path, obj_id: int, height_m: float = 0
         if img is None:
             raise VisionError(f"{f}: not a readable image")
         views.append(img)
-        angles.append(float(f.stem.split("__")[1]))
+        angles.append(float(f.stem.split("__")[1]))  # checked above
     if len({im.shape for im in views}) != 1:
         raise VisionError(f"{d}: the views of object {obj_id} differ in size")
     return ObjectAppearance(name or f"obj{int(obj_id)}", np.stack(views), np.array(angles), height_m)
@@ -417,6 +440,10 @@ class Scene:
         labels = [o.label for o in self.objects]
         if len(set(labels)) != len(labels):
             raise VisionError(f"object labels must be distinct, got {labels}")
+        for i, o in enumerate(self.objects):
+            if isinstance(o.label, bool) or not isinstance(o.label, (int, np.integer)) or not 0 <= o.label < 65535:
+                raise VisionError(f"objects[{i}] ({o.appearance.name!r}): label must be an integer in [0, 65535), "
+                                  f"got {o.label!r}")
         self.room = None if room is None else (np.asarray(room[0], float), np.asarray(room[1], float))
         if self.room is not None and not np.all(self.room[1] > self.room[0]):
             raise VisionError(f"room: hi corner {self.room[1].tolist()} must exceed lo {self.room[0].tolist()}")
@@ -480,8 +507,8 @@ class Scene:
     def _texture(self, key: str, size_m: tuple[float, float], shade: float) -> _Texture:
         tex = self._textures.get(key)
         if tex is None:
-            w = int(np.clip(round(size_m[0] * TEXELS_PER_M), 16, 4096))
-            h = int(np.clip(round(size_m[1] * TEXELS_PER_M), 16, 4096))
+            w = int(np.clip(round(size_m[0] * TEXELS_PER_M), 16, _MAX_TEXELS))
+            h = int(np.clip(round(size_m[1] * TEXELS_PER_M), 16, _MAX_TEXELS))
             rng = np.random.default_rng([self.seed, *key.encode()])
             img = cluttered_background((h, w), rng).astype(np.float32) / 255.0
             levels = [img]
@@ -552,7 +579,6 @@ class _Buffers:
     colour: np.ndarray  # (N, 3) float32 radiance
     label: np.ndarray  # (N,) int object label or NO_OBJECT
     full: dict[int, int]  # object label -> in-frame pixels of its unoccluded sprite
-    views: dict[int, int]  # object label -> view index drawn
 
 
 def _closer(buf: _Buffers, t: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -632,8 +658,9 @@ def _cast_open(scene: Scene, buf, origin, dirs, dnorm, f_px) -> None:
         idx = np.flatnonzero(ok)
         hit = origin[:2] + t[idx, None] * dirs[idx, :2] - scene.backdrop_centre
         ang = np.arctan2(hit[:, 1], hit[:, 0])
-        tex = scene._texture("backdrop", (2 * math.pi * r / 8, scene.backdrop_height_m), 0.9)
-        s = np.mod(ang, 2 * math.pi / 8) * r  # the backdrop texture repeats 8 times around
+        tiles = max(8, math.ceil(2 * math.pi * r * TEXELS_PER_M / _MAX_TEXELS))
+        tex = scene._texture("backdrop", (2 * math.pi * r / tiles, scene.backdrop_height_m), 0.9)
+        s = np.mod(ang, 2 * math.pi / tiles) * r  # the backdrop's texture repeats `tiles` times around
         normal_cos = (hit[:, 0] * dirs[idx, 0] + hit[:, 1] * dirs[idx, 1]) / (r * dnorm[idx])
         fp = _footprint(t[idx], normal_cos, f_px)
         buf.colour[idx] = _sample_texture(tex, s, scene.backdrop_height_m - z[idx], fp)
@@ -671,9 +698,9 @@ def _cast_box(scene: Scene, i: int, buf, origin, dirs_all, dnorm_all, f_px, sel:
         inv = 1.0 / dirs
         t0 = (lo - origin) * inv
         t1 = (hi - origin) * inv
-    tmin = np.where(np.isnan(t0), -np.inf, np.minimum(t0, t1))
-    tmax = np.where(np.isnan(t0), np.inf, np.maximum(t0, t1))
-    # rays parallel to a slab and outside it miss
+    tmin = np.minimum(t0, t1)
+    tmax = np.maximum(t0, t1)
+    # rays parallel to a slab: inside it no constraint, outside it a miss
     par = dirs == 0
     outside = par & ((origin < lo) | (origin > hi))
     tmin[par & ~outside], tmax[par & ~outside] = -np.inf, np.inf
@@ -755,7 +782,6 @@ def _cast_sprite(scene: Scene, obj: PlacedObject, frame: tuple, buf, origin, dir
     idx, u, v = idx[on], u[on], v[on]
     if count_full:
         buf.full[obj.label] = int(idx.size)
-        buf.views[obj.label] = view
     near = t[idx] < buf.depth[sel[idx]]
     idx, u, v = idx[near], u[near], v[near]
     g = sel[idx]
@@ -776,11 +802,10 @@ def _rays(rig: StereoRig, heading: float) -> np.ndarray:
 
 
 def _render_view(scene: Scene, rig: StereoRig, origin: np.ndarray, heading: float, frames: dict,
-                 truth: bool) -> _Buffers:
-    dirs = _rays(rig, heading)
-    dnorm = np.linalg.norm(dirs, axis=1)
+                 truth: bool, rays: tuple[np.ndarray, np.ndarray]) -> _Buffers:
+    dirs, dnorm = rays
     n = dirs.shape[0]
-    buf = _Buffers(np.full(n, np.inf), np.tile(_SKY, (n, 1)), np.full(n, NO_OBJECT, np.int32), {}, {})
+    buf = _Buffers(np.full(n, np.inf), np.tile(_SKY, (n, 1)), np.full(n, NO_OBJECT, np.int32), {})
     if scene.room is not None:
         _cast_room(scene, buf, origin, dirs, dnorm, rig.f_px)
     else:
@@ -901,7 +926,9 @@ def _arc_pose(pose: np.ndarray, v: float, w: float, dt: float) -> np.ndarray:
 
 def _subframe_count(rig: StereoRig, motion: Motion, exposure: float, nearest_m: float) -> int:
     shift = (abs(motion.omega_rad_s) * rig.f_px + abs(motion.v_m_s) * rig.f_px * 0.5 / max(nearest_m, 0.3)) * exposure
-    return int(np.clip(math.ceil(shift / motion.max_subframe_shift_px) + 1, 1, motion.max_subframes))
+    n = int(np.clip(math.ceil(shift / motion.max_subframe_shift_px) + 1, 1, motion.max_subframes))
+    # odd, so that one sub-frame is at mid-exposure (the ground truth's instant)
+    return n if n % 2 else max(1, n - 1)
 
 
 def _sensor(radiance: np.ndarray, lighting: Lighting, exposure: float, rng: np.random.Generator) -> np.ndarray:
@@ -949,14 +976,13 @@ def render_stereo(
     p = np.asarray(pose, dtype=np.float64).ravel()
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise VisionError(f"pose: need finite (x, y, heading), got {pose!r}")
+    mid_l, mid_r = rig.camera_centres(p)
     if scene.room is not None:
         lo, hi = scene.room
-        cl, cr = rig.camera_centres(p)
-        for c in (cl, cr):
+        for c in (mid_l, mid_r):
             if not (np.all(c > lo) and np.all(c < hi)):
                 raise VisionError(f"pose {p.tolist()}: a camera centre {c.round(3).tolist()} is outside the room")
     exposure = lighting.exposure_s()
-    mid_l, mid_r = rig.camera_centres(p)
     mid = 0.5 * (mid_l + mid_r)
     frames = {o.label: _sprite_frame(o, mid[:2]) for o in scene.objects}
     nearest = min([float(np.hypot(*(np.asarray(o.position[:2]) - mid[:2]))) for o in scene.objects] + [3.0])
@@ -970,8 +996,10 @@ def render_stereo(
     for k, dt in enumerate(offsets):
         q = _arc_pose(p, motion.v_m_s, motion.omega_rad_s, dt)
         cl, cr = rig.camera_centres(q)
+        dirs = _rays(rig, float(q[2]))  # both eyes share the heading
+        rays = (dirs, np.linalg.norm(dirs, axis=1))
         for eye, c in enumerate((cl, cr)):
-            buf = _render_view(scene, rig, c, float(q[2]), frames, truth=k == 0)
+            buf = _render_view(scene, rig, c, float(q[2]), frames, truth=k == 0, rays=rays)
             acc[eye] += buf.colour
             if k == 0:
                 truth.append(buf)
@@ -1001,7 +1029,7 @@ def render_stereo(
             depth_m=float((centre - mid_l) @ fwd),
             surface_depth_m=float((_sprite_origin(o, *frames[o.label]) - mid_l) @ fwd),
             range_m=float(np.linalg.norm(centre - mid_l)),
-            view=int(tl.views.get(o.label, frames[o.label][1])),
+            view=int(frames[o.label][1]),
         ))
     return StereoFrame(images[0], images[1], depth, disparity, lab_l.astype(np.int32), lab_r.astype(np.int32),
                        objects, float(exposure), n_sub)

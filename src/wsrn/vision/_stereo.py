@@ -517,14 +517,16 @@ def ransac_depth(
         Boolean inlier mask ``(N,)``; all false when ``N == 0``.
     """
     z = np.asarray(depths, dtype=np.float64).ravel()
+    if (xy is None) != (extent_px_m is None):
+        raise StereoError("ransac_depth: give both xy and extent_px_m for the spatial hypothesis, or neither")
+    spatial = xy is not None
+    if spatial and not (math.isfinite(float(extent_px_m)) and extent_px_m > 0):
+        raise StereoError(f"extent_px_m must be > 0, got {extent_px_m!r}")
     if z.size == 0:
         return np.zeros(0, dtype=bool)
     inl = np.abs(z[None, :] - z[:, None]) <= tolerance * z[:, None]
-    spatial = xy is not None and extent_px_m is not None
     if spatial:
         p = np.asarray(xy, dtype=np.float64).reshape(z.size, 2)
-        if not (math.isfinite(float(extent_px_m)) and extent_px_m > 0):
-            raise StereoError(f"extent_px_m must be > 0, got {extent_px_m!r}")
         gap = np.linalg.norm(p[None, :, :] - p[:, None, :], axis=2)
         inl &= gap <= extent_px_m / z[:, None]
     counts = inl.sum(axis=1)
@@ -689,18 +691,18 @@ def stereo_object_distance(
     cd = cloud.descriptors
     obj_l = _object_mask(fl.descriptors, cd, ratio)
     obj_r = _object_mask(fr.descriptors, cd, ratio)
+    max_disp = float(rect.size[0] if max_disparity_px is None else max_disparity_px)
     if region is not None:
         x0, y0, x1, y1 = (float(c) for c in region)
         if not (all(math.isfinite(c) for c in (x0, y0, x1, y1)) and x1 > x0 and y1 > y0):
             raise StereoError(f"region must be finite (x0, y0, x1, y1) with x1 > x0 and y1 > y0, got {region!r}")
-        reach = float(rect.size[0] if max_disparity_px is None else max_disparity_px)
         kl, kr = fl.keypoints, fr.keypoints
         obj_l &= (kl[:, 0] >= x0) & (kl[:, 0] <= x1) & (kl[:, 1] >= y0) & (kl[:, 1] <= y1)
-        obj_r &= ((kr[:, 0] >= x0 - reach - rect.doffs_px) & (kr[:, 0] <= x1)
+        # the pairing bounds the raw disparity x_l - x_r by max_disp: the same bound here
+        obj_r &= ((kr[:, 0] >= x0 - max_disp) & (kr[:, 0] <= x1)
                   & (kr[:, 1] >= y0 - max_dy_px) & (kr[:, 1] <= y1 + max_dy_px))
     il = np.flatnonzero(obj_l)
     ir = np.flatnonzero(obj_r)
-    max_disp = float(rect.size[0] if max_disparity_px is None else max_disparity_px)
     pairs = _epipolar_pairs(
         fl.keypoints[il], fl.descriptors[il], fr.keypoints[ir], fr.descriptors[ir],
         max_dy_px, max_disp, stereo_ratio,
