@@ -278,8 +278,9 @@ LEVIN_UPSAMPLE = 2
 
 
 def _levin_kernels() -> list[np.ndarray]:
-    d = DATA / LEVIN_DIR
-    return [np.loadtxt(d / f"kernel_{k:02d}.csv", delimiter=",") for k in range(1, 9)]
+    from wsrn.vision._render import load_blur_kernel
+
+    return [load_blur_kernel(DATA / LEVIN_DIR / f"kernel_{k:02d}.csv") for k in range(1, 9)]
 
 
 def _grey_up(img: np.ndarray) -> np.ndarray:

@@ -172,11 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _size_triplet(text: str) -> tuple[float, float, float]:
-    try:
-        vals = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected w,d,h in metres, got {text!r}") from None
-    if len(vals) != 3 or min(vals) <= 0:
+    vals = _floats(text, 3, "w,d,h in metres")
+    if min(vals) <= 0:
         raise argparse.ArgumentTypeError(f"expected three positive sizes w,d,h, got {text!r}")
     return vals  # type: ignore[return-value]
 

@@ -188,7 +188,7 @@ def test_fit_similarity_consistent_uses_scale_and_orientation():
     np.testing.assert_allclose(m[:, 2], m_true[:, 2], atol=2.0)
     # angles wrap: -350 degrees is 10 degrees, outside a 5 degree tolerance; -360 is 0
     m2, inl2 = fit_similarity_consistent(src, src + 5.0, np.zeros(12), np.full(12, -350.0), angle_tol_deg=5.0)
-    assert m2 is None or inl2.sum() < 2
+    assert m2 is None
     m3, inl3 = fit_similarity_consistent(src, src + 5.0, np.zeros(12), np.full(12, -360.0))
     assert m3 is not None and inl3.all()
     # degenerate input
