@@ -120,35 +120,58 @@ def _summarise(sel: list[dict]) -> dict:
     return r
 
 
+def room_scene(coil: Path) -> Scene:
+    """The benches' scene: the built-in indoor room and its furniture, no objects yet."""
+    return Scene.from_scenario(builtin_scenario("indoor"), [load_coil_appearance(coil, OBJECTS[0], HEIGHT_M)],
+                               seed=11, pedestals=False)
+
+
+#: Cloud options per descriptor. SIFT: "informative" = survives a paste into clutter (outline
+#: keypoints on the black background dropped) plus blurred copies; MoBIF (the descriptor meant
+#: for blur): the spread selection, no blurred copies.
+CLOUD_OPTIONS = {
+    "sift": {"selection": "clutter", "background_level": 55, "virtual_blur_px": 6.0},
+    "mobif": {"selection": "spread", "background_level": 55},
+}
+
+
+def robot_cloud(app, name: str, method: str = "sift"):
+    """An object's cloud for this rig, from its views 30 degrees apart.
+
+    The photographs stand for about 2.5 m from the rig (a 0.25 m object ~100 px at f = 1000 px);
+    upsampled x2.5 they stand for 1 m, and the virtual distances 1, 1.6, 2.5, 4 m cover what the
+    robot sees (the paper: photos at 1, 3 and 5 m).
+    """
+    views = [cv2.resize(app.views[int(a / 5)], None, fx=2.5, fy=2.5, interpolation=cv2.INTER_CUBIC)
+             for a in CLOUD_ANGLES]
+    return build_cloud(views, name, size_m=(0.2, 0.2, HEIGHT_M), per_view=10, distances=(1.0, 1.6, 2.5, 4.0),
+                       method=method, **CLOUD_OPTIONS[method])
+
+
+def render_trial(base: Scene, app, rng: np.random.Generator, distance: float, light: Lighting, motion: Motion,
+                 occlusion_prob: float = 0.0):
+    """One object on its stand at a random place, the robot ``distance`` from it: (frame, occluded)."""
+    lo, hi = base.room
+    obj_xy, pose = _trial_pose(rng, lo, hi, distance, base.boxes)
+    occluded = bool(rng.random() < occlusion_prob) if occlusion_prob > 0 else False
+    stand = (tuple(np.r_[obj_xy - 0.06, 0.0]), tuple(np.r_[obj_xy + 0.06, BASE_M]))
+    boxes = [*base.boxes, stand] + ([_occluder(obj_xy, pose, rng)] if occluded else [])
+    placed = PlacedObject(app, (float(obj_xy[0]), float(obj_xy[1]), BASE_M), float(rng.uniform(-math.pi, math.pi)),
+                          label=0)
+    fr = render_stereo(base.with_objects([placed], boxes), RIG, pose, light, motion, rng=int(rng.integers(1 << 31)))
+    return fr, occluded
+
+
 def main(quick: bool = False) -> dict:
     coil = DATA / "coil"
     if not coil.is_dir():
         print("skipped: ../shared/data/coil is absent")
         return {"skipped": "coil absent"}
     t_start = time.perf_counter()
-    sc = builtin_scenario("indoor")
-    base = Scene.from_scenario(sc, [load_coil_appearance(coil, OBJECTS[0], HEIGHT_M)], seed=11, pedestals=False)
-    lo, hi = base.room
+    base = room_scene(coil)
     apps = {o: load_coil_appearance(coil, o, HEIGHT_M) for o in OBJECTS}
-    size = (0.2, 0.2, HEIGHT_M)
     methods = ("sift",) if quick else ("sift", "mobif")
-    # The photographs stand for about 2.5 m from this rig (a 0.25 m object ~100 px at f = 1000 px);
-    # upsampled x2.5 they stand for 1 m, and the cloud's virtual distances 1, 1.6, 2.5, 4 m cover
-    # what the robot sees (the paper: photos at 1, 3 and 5 m). SIFT: "informative" = survives a
-    # paste into clutter (outline keypoints on the black background dropped) plus blurred copies;
-    # MoBIF (the descriptor meant for blur): the spread selection, no blurred copies.
-    up = 2.5
-    cloud_kw = {
-        "sift": {"selection": "clutter", "background_level": 55, "virtual_blur_px": 6.0},
-        "mobif": {"selection": "spread", "background_level": 55},
-    }
-    clouds = {}
-    for m in methods:
-        for o in OBJECTS:
-            views = [cv2.resize(apps[o].views[int(a / 5)], None, fx=up, fy=up, interpolation=cv2.INTER_CUBIC)
-                     for a in CLOUD_ANGLES]
-            clouds[(m, o)] = build_cloud(views, f"obj{o}", size_m=size, per_view=10, distances=(1.0, 1.6, 2.5, 4.0),
-                                         method=m, **cloud_kw[m])
+    clouds = {(m, o): robot_cloud(apps[o], f"obj{o}", m) for m in methods for o in OBJECTS}
     frame_params = {"sift": {"contrast_threshold": 0.02}, "mobif": {}}
     # min_inliers 4: chosen on a held-out set of rendered frames (other seed; 10 known + 10
     # unknown objects at 1-4 m): 3 gave 17 % false detections, 4 none at top-1 0.63, 6 (the
@@ -165,15 +188,8 @@ def main(quick: bool = False) -> dict:
     for cond, (light, motion, distances, n_objects) in conditions.items():
         for d in distances:
             for o in OBJECTS[:n_objects]:
-                obj_xy, pose = _trial_pose(rng, lo, hi, d, base.boxes)
-                occluded = bool(rng.random() < 0.3)
-                stand = (tuple(np.r_[obj_xy - 0.06, 0.0]), tuple(np.r_[obj_xy + 0.06, BASE_M]))
-                boxes = [*base.boxes, stand] + ([_occluder(obj_xy, pose, rng)] if occluded else [])
-                placed = PlacedObject(apps[o], (float(obj_xy[0]), float(obj_xy[1]), BASE_M),
-                                      float(rng.uniform(-math.pi, math.pi)), label=0)
-                scene = base.with_objects([placed], boxes)
                 t0 = time.perf_counter()
-                fr = render_stereo(scene, RIG, pose, light, motion, rng=int(rng.integers(1 << 31)))
+                fr, occluded = render_trial(base, apps[o], rng, d, light, motion, occlusion_prob=0.3)
                 t_render = time.perf_counter() - t0
                 truth = next((t for t in fr.objects if t.label == 0), None)
                 if truth is None:

@@ -10,30 +10,22 @@ result fixes ``min_inliers=4`` in ``bench.render``.
 
 from __future__ import annotations
 
-import math
 import time
 
-import cv2
 import numpy as np
 
 from bench._common import cli, save
 from bench.render import (
-    BASE_M,
-    CLOUD_ANGLES,
     DATA,
     HEIGHT_M,
     OBJECTS,
-    RIG,
     Lighting,
     Motion,
-    PlacedObject,
     Recognizer,
-    Scene,
-    _trial_pose,
-    build_cloud,
-    builtin_scenario,
     load_coil_appearance,
-    render_stereo,
+    render_trial,
+    robot_cloud,
+    room_scene,
 )
 from wsrn.vision import extract
 
@@ -47,29 +39,16 @@ def main(quick: bool = False) -> dict:
         print("skipped: ../shared/data/coil is absent")
         return {"skipped": "coil absent"}
     t_start = time.perf_counter()
-    base = Scene.from_scenario(builtin_scenario("indoor"), [load_coil_appearance(coil, OBJECTS[0], HEIGHT_M)],
-                               seed=11, pedestals=False)
-    lo, hi = base.room
+    base = room_scene(coil)
     apps = {o: load_coil_appearance(coil, o, HEIGHT_M) for o in OBJECTS + UNKNOWN}
-    clouds = []
-    for o in OBJECTS:
-        views = [cv2.resize(apps[o].views[int(a / 5)], None, fx=2.5, fy=2.5, interpolation=cv2.INTER_CUBIC)
-                 for a in CLOUD_ANGLES]
-        clouds.append(build_cloud(views, f"obj{o}", size_m=(0.2, 0.2, HEIGHT_M), per_view=10,
-                                  distances=(1.0, 1.6, 2.5, 4.0), selection="clutter", background_level=55,
-                                  virtual_blur_px=6.0))
+    clouds = [robot_cloud(apps[o], f"obj{o}") for o in OBJECTS]
     recs = {k: Recognizer(clouds, min_inliers=k, feature_params={"contrast_threshold": 0.02}) for k in THRESHOLDS}
     rng = np.random.default_rng(7)
     hits = {k: {"known": [], "unknown": []} for k in THRESHOLDS}
     for d in (1.0, 2.0) if quick else (1.0, 2.0, 3.0, 4.0):
         for kind, ids in (("known", OBJECTS), ("unknown", UNKNOWN)):
             for o in ids:
-                obj_xy, pose = _trial_pose(rng, lo, hi, d, base.boxes)
-                stand = (tuple(np.r_[obj_xy - 0.06, 0.0]), tuple(np.r_[obj_xy + 0.06, BASE_M]))
-                placed = PlacedObject(apps[o], (float(obj_xy[0]), float(obj_xy[1]), BASE_M),
-                                      float(rng.uniform(-math.pi, math.pi)), label=0)
-                fr = render_stereo(base.with_objects([placed], [*base.boxes, stand]), RIG, pose, Lighting(),
-                                   Motion(), rng=int(rng.integers(1 << 31)))
+                fr, _ = render_trial(base, apps[o], rng, d, Lighting(), Motion())
                 f = extract(fr.left, "sift", contrast_threshold=0.02)
                 for k, r in recs.items():
                     best = r.recognize_features(f, fr.left.shape).best
