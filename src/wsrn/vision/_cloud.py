@@ -770,7 +770,8 @@ def build_cloud(
         view, so that the cloud covers all directions), as a further image of the same view
         and distance with its own ``per_view`` quota; within a rank the sharp images come
         first. The descriptors of a blurred structure differ from the sharp ones (SIFT is not
-        blur-invariant), and a moving robot's frames show the blurred ones. 0: none.
+        blur-invariant), and a moving robot's frames show the blurred ones. At most 1 px
+        (0 included) adds no copies: a blur within a pixel changes nothing.
     seed : int
         ``"clutter"`` selection: seed of the synthetic clutter (the cloud is reproducible).
     min_side_px : int
