@@ -173,9 +173,9 @@ def main(quick: bool = False) -> dict:
     methods = ("sift",) if quick else ("sift", "mobif")
     clouds = {(m, o): robot_cloud(apps[o], f"obj{o}", m) for m in methods for o in OBJECTS}
     frame_params = {"sift": {"contrast_threshold": 0.02}, "mobif": {}}
-    # min_inliers 4: chosen on a held-out set of rendered frames (other seed; 10 known + 10
-    # unknown objects at 1-4 m): 3 gave 17 % false detections, 4 none at top-1 0.63, 6 (the
-    # library default) none at 0.45
+    # min_inliers 4: chosen on a held-out set of rendered frames (bench.render_threshold, another
+    # seed; 10 known + 10 unknown objects at 1-4 m): 3 gave 17.5 % false detections, 4 none at
+    # top-1 0.725, 6 (the library default) none at 0.675
     recognizers = {m: Recognizer([clouds[(m, o)] for o in OBJECTS], method=m, feature_params=frame_params[m],
                                  min_inliers=4) for m in methods}
     print({f"{m} obj{o}": round(c.nbytes / 1e3, 1) for (m, o), c in clouds.items()}, "kB", flush=True)
