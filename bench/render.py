@@ -120,6 +120,15 @@ def _summarise(sel: list[dict]) -> dict:
     return r
 
 
+def coil_dir() -> Path | None:
+    """The COIL folder, or ``None`` (with a message) when ../shared/data has none."""
+    coil = DATA / "coil"
+    if not coil.is_dir():
+        print("skipped: ../shared/data/coil is absent")
+        return None
+    return coil
+
+
 def room_scene(coil: Path) -> Scene:
     """The benches' scene: the built-in indoor room and its furniture, no objects yet."""
     return Scene.from_scenario(builtin_scenario("indoor"), [load_coil_appearance(coil, OBJECTS[0], HEIGHT_M)],
@@ -163,9 +172,8 @@ def render_trial(base: Scene, app, rng: np.random.Generator, distance: float, li
 
 
 def main(quick: bool = False) -> dict:
-    coil = DATA / "coil"
-    if not coil.is_dir():
-        print("skipped: ../shared/data/coil is absent")
+    coil = coil_dir()
+    if coil is None:
         return {"skipped": "coil absent"}
     t_start = time.perf_counter()
     base = room_scene(coil)

@@ -16,12 +16,12 @@ import numpy as np
 
 from bench._common import cli, save
 from bench.render import (
-    DATA,
     HEIGHT_M,
     OBJECTS,
     Lighting,
     Motion,
     Recognizer,
+    coil_dir,
     load_coil_appearance,
     render_trial,
     robot_cloud,
@@ -34,9 +34,8 @@ THRESHOLDS = (3, 4, 6)
 
 
 def main(quick: bool = False) -> dict:
-    coil = DATA / "coil"
-    if not coil.is_dir():
-        print("skipped: ../shared/data/coil is absent")
+    coil = coil_dir()
+    if coil is None:
         return {"skipped": "coil absent"}
     t_start = time.perf_counter()
     base = room_scene(coil)

@@ -365,21 +365,27 @@ def levin(quick: bool) -> dict:
         def feats(img: np.ndarray, m: str, psf: tuple[float, float] = psf):
             return extract(img, "mobif", blur=psf) if m == "mobif_psf" else extract(img, m)
 
+        # the blurred images, once per kernel for all methods
+        blurred_rep = {} if kernel is None else {k: _blur(v, kernel) for k, v in sharp_rep.items()}
+        tests = []
+        for objs in (known, unknown):
+            for o in objs:
+                for a in test_angles:
+                    g = _grey_up(_coil_view(o, a))
+                    tests.append((o, objs is known, g if kernel is None else _blur(g, kernel)))
         for m in methods:
             if kernel is not None:
                 h = _kernel_shift(kernel)
-                rep, ms = zip(*(repeatability_and_matching_score(sharp_f[m][k], feats(_blur(v, kernel), m), h,
+                rep, ms = zip(*(repeatability_and_matching_score(sharp_f[m][k], feats(blurred_rep[k], m), h,
                                                                  v.shape) for k, v in sharp_rep.items()))
                 row[f"{m}_repeatability"], row[f"{m}_matching_score"] = float(np.mean(rep)), float(np.mean(ms))
             top1, false = [], []
-            for objs, acc in ((known, top1), (unknown, false)):
-                for o in objs:
-                    for a in test_angles:
-                        g = _grey_up(_coil_view(o, a))
-                        if kernel is not None:
-                            g = _blur(g, kernel)
-                        r = recs[m].recognize_features(feats(g, m), g.shape)
-                        acc.append(r.best == f"obj{o}" if objs is known else r.best is not None)
+            for o, is_known, g in tests:
+                r = recs[m].recognize_features(feats(g, m), g.shape)
+                if is_known:
+                    top1.append(r.best == f"obj{o}")
+                else:
+                    false.append(r.best is not None)
             row[f"{m}_top1"], row[f"{m}_false"] = float(np.mean(top1)), float(np.mean(false))
         rows.append(row)
         print(row, flush=True)

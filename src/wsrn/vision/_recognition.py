@@ -194,16 +194,17 @@ def fit_similarity_consistent(
     a = (zd[j] - zd[i]) / dz
     b = zd[i] - a * zs[i]
 
+    def pose_agrees(rot_deg: np.ndarray, log_scale: np.ndarray, d_ang: np.ndarray, log_s: np.ndarray) -> np.ndarray:
+        """A correspondence's orientation and size change against a hypothesis' (broadcast)."""
+        return (np.abs(_wrap_deg(d_ang - rot_deg)) < angle_tol_deg) & (np.abs(log_s - log_scale) < scale_tol_oct)
+
     def agree(a_: np.ndarray, b_: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         scale = np.abs(a_)
         rot = np.degrees(np.angle(a_))
         thr = np.maximum(min_threshold_px, threshold_px * scale)
         err = np.abs(a_[:, None] * zs[None, :] + b_[:, None] - zd[None, :])
-        good = (
-            (err < thr[:, None])
-            & (np.abs(_wrap_deg(da[None, :] - rot[:, None])) < angle_tol_deg)
-            & (np.abs(ls[None, :] - np.log2(np.maximum(scale, 1e-12))[:, None]) < scale_tol_oct)
-        )
+        good = (err < thr[:, None]) & pose_agrees(rot[:, None], np.log2(np.maximum(scale, 1e-12))[:, None],
+                                                  da[None, :], ls[None, :])
         return good, np.where(good, err, 0.0).sum(1)
 
     # a hypothesis must fit its own two correspondences in scale and orientation: checked
@@ -213,8 +214,7 @@ def fit_similarity_consistent(
     log_sc = np.log2(np.maximum(scale, 1e-12))
     valid = (scale >= scale_range[0]) & (scale <= scale_range[1])
     for e in (i, j):
-        valid &= np.abs(_wrap_deg(da[e] - rot)) < angle_tol_deg
-        valid &= np.abs(ls[e] - log_sc) < scale_tol_oct
+        valid &= pose_agrees(rot, log_sc, da[e], ls[e])
     i, j, a, b = i[valid], j[valid], a[valid], b[valid]
     if i.size == 0:
         return None, none
