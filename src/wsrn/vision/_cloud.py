@@ -608,6 +608,10 @@ def clutter_survival(
         obj = cv2.resize(img, size, interpolation=interp)
         m = cv2.resize(fg, size, interpolation=interp) >= 0.5
         pad = max(8, min(size) // 4)
+        # predicted position / size of each photo keypoint in the frame (pixel centres)
+        px = (kp[:, 0] + 0.5) * (size[0] / w) - 0.5 + pad
+        py = (kp[:, 1] + 0.5) * (size[1] / h) - 0.5 + pad
+        psize = kp[:, 2] * s_
         for _ in range(int(trials)):
             frame = cluttered_background((size[1] + 2 * pad, size[0] + 2 * pad), g)
             region = frame[pad : pad + size[1], pad : pad + size[0]]
@@ -617,10 +621,6 @@ def clutter_survival(
             done += 1
             if fkp.shape[0] < 2:
                 continue
-            # predicted position / size of each photo keypoint in the frame (pixel centres)
-            px = (kp[:, 0] + 0.5) * (size[0] / w) - 0.5 + pad
-            py = (kp[:, 1] + 0.5) * (size[1] / h) - 0.5 + pad
-            psize = kp[:, 2] * s_
             for q, pair in enumerate(matcher.knnMatch(query, np.asarray(fdesc, dtype=np.float32), k=2)):
                 if len(pair) < 2 or not pair[0].distance < ratio * pair[1].distance:
                     continue
