@@ -25,8 +25,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from bench._common import cli, median, save, table  # noqa: E402
-from wsrn.vision import Recognizer, build_cloud, extract, stereo_object_distance  # noqa: E402
-from wsrn.vision._render import (  # noqa: E402
+from wsrn.camera import (  # noqa: E402
     Lighting,
     Motion,
     PlacedObject,
@@ -36,6 +35,7 @@ from wsrn.vision._render import (  # noqa: E402
     load_coil_appearance,
     render_stereo,
 )
+from wsrn.vision import Recognizer, build_cloud, extract, stereo_object_distance  # noqa: E402
 from wsrn.world import builtin_scenario, segments_cross_box  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"

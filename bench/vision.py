@@ -29,8 +29,8 @@ from wsrn.vision import (  # noqa: E402
     stereo_object_distance,
 )
 from wsrn.vision._evaluation import repeatability_and_matching_score  # noqa: E402
-from wsrn.vision._recognition import cluttered_background, paste_object  # noqa: E402
 from wsrn.vision._stereo import read_pfm  # noqa: E402
+from wsrn.vision._synthetic import cluttered_background, paste_object  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 COIL_OBJECTS = (5, 7, 9, 13, 14, 18, 24, 26, 39, 43, 45, 48, 49, 54, 55, 60, 62, 65, 71, 90)
@@ -278,7 +278,7 @@ LEVIN_UPSAMPLE = 2
 
 
 def _levin_kernels() -> list[np.ndarray]:
-    from wsrn.vision._render import load_blur_kernel
+    from wsrn.camera import load_blur_kernel
 
     return [load_blur_kernel(DATA / LEVIN_DIR / f"kernel_{k:02d}.csv") for k in range(1, 9)]
 

@@ -547,7 +547,7 @@ def cmd_stereo_distance(args: argparse.Namespace) -> int:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    from wsrn.vision._render import (
+    from wsrn.camera import (
         Lighting,
         Motion,
         Scene,

@@ -289,7 +289,7 @@ def test_render_then_cloud_then_stereo_distance(tmp_path, capsys):
     """The simulated rig's pair, read back by the stereo tools, gives the rendered depth."""
     import cv2
 
-    from tests.vision.test_render import _appearance
+    from tests.camera.test_render import _appearance
     from wsrn.vision._stereo import load_calibration, read_pfm
 
     coil = tmp_path / "coil"

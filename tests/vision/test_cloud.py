@@ -377,7 +377,7 @@ def _textured_object(seed: int = 3, side: int = 160, box: tuple[int, int] = (40,
 
 
 def test_object_mask_keeps_enclosed_dark_parts() -> None:
-    from wsrn.vision._cloud import object_mask
+    from wsrn.vision._synthetic import object_mask
 
     img = np.full((100, 100, 3), 25, np.uint8)
     img[20:80, 20:80] = 200  # a bright object ...

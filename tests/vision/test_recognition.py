@@ -11,13 +11,8 @@ import pytest
 from tests.conftest import shared_dataset
 from wsrn.vision._cloud import CloudError, build_cloud
 from wsrn.vision._features import VisionError, apply_motion_blur, extract
-from wsrn.vision._recognition import (
-    Recognizer,
-    cluttered_background,
-    fit_similarity_consistent,
-    paste_object,
-    recognize_images,
-)
+from wsrn.vision._recognition import Recognizer, fit_similarity_consistent, recognize_images
+from wsrn.vision._synthetic import cluttered_background, paste_object
 
 # --------------------------------------------------------------------------- synthetic
 

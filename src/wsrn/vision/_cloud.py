@@ -79,6 +79,7 @@ import numpy as np
 
 from wsrn.config import atomic_write
 from wsrn.errors import WsrnError
+from wsrn.vision._synthetic import SILHOUETTE_CLOSE_FRACTION, cluttered_background, object_mask
 
 __all__ = [
     "CLOUD_MAGIC",
@@ -126,8 +127,6 @@ MIN_VIEW_SIDE_PX = 32
 #: Non-maximum-suppression radius of ``"spread"``, as a fraction of the image's shorter side.
 SPREAD_RADIUS_FRACTION = 0.08
 SELECTIONS = ("response", "distinctive", "spread", "clutter")
-#: :func:`object_mask`: closing diameter, as a fraction of the image's shorter side.
-SILHOUETTE_CLOSE_FRACTION = 0.12
 #: ``"clutter"`` selection: scales (relative to the image) at which a view is pasted into clutter.
 CLUTTER_SCALES = (1.0, 0.7, 0.5)
 #: ``"clutter"`` selection: random clutter frames per scale.
@@ -454,46 +453,6 @@ def sift_extract(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return kp, np.clip(np.rint(desc), 0, 255).astype(np.uint8)
 
 
-def object_mask(image: np.ndarray, level: int, close_fraction: float = SILHOUETTE_CLOSE_FRACTION) -> np.ndarray:
-    """Silhouette of an object photographed on a plain dark background (COIL-style).
-
-    A plain threshold (any channel above ``level``) also marks the object's own *dark*
-    parts (a green label, a barcode, a shadowed side) as background, which punches holes in
-    the object: pasting it into clutter replaces them by clutter, and the outline test of
-    :func:`build_cloud` discards the keypoints on them. Here the thresholded foreground is
-    closed morphologically (a disc of ``close_fraction`` of the shorter side, which seals
-    thin dark rims through which the background would leak), and the background is only
-    what is below the threshold *and* connected to the image border (flood fill); enclosed
-    dark regions belong to the object.
-
-    Parameters
-    ----------
-    image : numpy.ndarray
-        ``(H, W)`` grey or ``(H, W, C)`` uint8 photo.
-    level : int
-        Pixels at or below this in every channel may be background.
-    close_fraction : float
-        Closing diameter over the shorter side; 0 disables the closing.
-
-    Returns
-    -------
-    numpy.ndarray
-        ``(H, W)`` bool, True on the object.
-    """
-    import cv2
-
-    img = np.asarray(image)
-    fg = ((img.max(axis=2) if img.ndim == 3 else img) > level).astype(np.uint8)
-    h, w = fg.shape
-    k = int(round(close_fraction * min(h, w))) | 1  # odd: a centred disc does not shift the mask
-    if k >= 3:
-        fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
-    # flood the background from a one-pixel frame around the image
-    free = np.pad(1 - fg, 1, constant_values=1).astype(np.uint8)
-    cv2.floodFill(free, np.zeros((h + 4, w + 4), np.uint8), (0, 0), 2)
-    return free[1:-1, 1:-1] != 2
-
-
 def _on_object(img: np.ndarray, kp: np.ndarray, level: int, margin: float) -> np.ndarray:
     """Keypoints whose support disc (``margin * size``) lies inside the object's silhouette."""
     import cv2
@@ -575,8 +534,6 @@ def clutter_survival(
         Bad parameters.
     """
     import cv2
-
-    from wsrn.vision._recognition import cluttered_background
 
     if trials < 1:
         raise CloudError(f"clutter trials must be >= 1, got {trials}")

@@ -44,11 +44,7 @@ united with the projection (through the fitted transform) of the bounding box of
 winning view's cloud keypoints (the object's extent in that photo), clipped to the frame;
 ``centroid`` is the mean of the inlier frame keypoints.
 
-The test-set generators :func:`cluttered_background` and :func:`paste_object` put COIL
-views (near-black background masked out) into synthetic clutter at reduced scale, with
-optional partial occlusion. The object's mask is its silhouette
-(:func:`~wsrn.vision._cloud.object_mask`); a plain threshold would replace the object's
-own dark parts (labels, print, shadowed sides) by clutter.
+The synthetic test scenes (clutter, pasted objects) are in :mod:`wsrn.vision._synthetic`.
 """
 
 from __future__ import annotations
@@ -60,7 +56,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from wsrn.vision._cloud import CloudError, DescriptorCloud, object_mask
+from wsrn.vision._cloud import CloudError, DescriptorCloud
 from wsrn.vision._features import METHODS, Features, VisionError, extract
 
 __all__ = [
@@ -73,13 +69,10 @@ __all__ = [
     "RANSAC_THRESHOLD_PX",
     "SCALE_RANGE",
     "CLUSTER_RADIUS_FRACTION",
-    "BACKGROUND_LEVEL",
     "Detection",
     "Recognition",
     "Recognizer",
     "recognize_images",
-    "cluttered_background",
-    "paste_object",
 ]
 
 #: Nearest-neighbour back ends: OpenCV FLANN KD-trees (approximate) or exact brute force.
@@ -103,8 +96,6 @@ RANSAC_THRESHOLD_PX = 6.0
 SCALE_RANGE = (0.15, 4.0)
 #: Radius of the spatial-consistency fallback, as a fraction of the frame's shorter side.
 CLUSTER_RADIUS_FRACTION = 0.2
-#: COIL background: a pixel below this in all channels is background (see :func:`paste_object`).
-BACKGROUND_LEVEL = 55
 
 _FLANN_INDEX_KDTREE = 1
 _FLANN_TREES = 4
@@ -688,149 +679,3 @@ def recognize_images(
             }
         )
     return {"results": results}
-
-
-# --------------------------------------------------------------------------- test-set generators
-
-
-def _rng(rng: np.random.Generator | int | None) -> np.random.Generator:
-    return rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
-
-
-def cluttered_background(shape: tuple[int, int], rng: np.random.Generator | int | None = None) -> np.ndarray:
-    """A cluttered BGR frame: smoothed noise, random textured rectangles, ellipses and lines.
-
-    Parameters
-    ----------
-    shape : tuple of int
-        ``(H, W)`` of the frame.
-    rng : numpy.random.Generator or int, optional
-        Source of randomness; the frame is a deterministic function of it.
-
-    Returns
-    -------
-    numpy.ndarray
-        ``(H, W, 3)`` uint8.
-    """
-    h, w = int(shape[0]), int(shape[1])
-    if h < 1 or w < 1:
-        raise VisionError(f"background shape must be positive, got {shape!r}")
-    g = _rng(rng)
-    base = g.uniform(40, 200, size=(max(2, h // 16), max(2, w // 16), 3)).astype(np.float32)
-    img = cv2.resize(base, (w, h), interpolation=cv2.INTER_CUBIC)
-    n_shapes = max(4, int(h * w / 1500))
-    for _ in range(n_shapes):
-        colour = tuple(float(c) for c in g.uniform(0, 255, 3))
-        kind = g.integers(0, 4)
-        cx, cy = int(g.integers(0, w)), int(g.integers(0, h))
-        sx, sy = int(g.integers(3, max(4, w // 6))), int(g.integers(3, max(4, h // 6)))
-        if kind == 0:
-            cv2.rectangle(img, (cx - sx, cy - sy), (cx + sx, cy + sy), colour, -1)
-        elif kind == 1:
-            cv2.ellipse(img, (cx, cy), (sx, sy), float(g.uniform(0, 180)), 0, 360, colour, -1)
-        elif kind == 2:
-            x2, y2 = int(g.integers(0, w)), int(g.integers(0, h))
-            cv2.line(img, (cx, cy), (x2, y2), colour, int(g.integers(1, 4)))
-        else:  # a striped (textured) rectangle
-            x0, y0, x1, y1 = max(0, cx - sx), max(0, cy - sy), min(w, cx + sx), min(h, cy + sy)
-            if x1 > x0 and y1 > y0:
-                period = int(g.integers(3, 9))
-                yy, xx = np.mgrid[y0:y1, x0:x1]
-                stripes = ((xx + yy * int(g.integers(0, 3))) // period) % 2 == 0
-                img[y0:y1, x0:x1][stripes] = colour
-    img += g.normal(0.0, 6.0, size=img.shape).astype(np.float32)
-    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
-
-
-def paste_object(
-    background: np.ndarray,
-    obj_image: np.ndarray,
-    scale: float,
-    xy: tuple[int, int],
-    occlusion: float = 0.0,
-    rng: np.random.Generator | int | None = None,
-    mask: str = "silhouette",
-) -> tuple[np.ndarray, tuple[int, int, int, int]]:
-    """Paste an object photo (dark background masked out) into a frame.
-
-    Parameters
-    ----------
-    background : numpy.ndarray
-        ``(H, W, 3)`` uint8 frame (not modified).
-    obj_image : numpy.ndarray
-        ``(h, w, 3)`` uint8 photo on a near-black background: pixels below
-        :data:`BACKGROUND_LEVEL` in all channels are background.
-    scale : float
-        Resize factor of the photo (``< 1``: the object is farther than in its photo).
-    xy : tuple of int
-        Frame position of the resized photo's top-left corner (may lie partly outside).
-    occlusion : float
-        Fraction in ``[0, 1)`` of the object's bounding box covered by a random rectangle of
-        fresh clutter (:func:`cluttered_background`).
-    rng : numpy.random.Generator or int, optional
-        Randomness of the occluder.
-    mask : {"silhouette", "threshold"}
-        Which pixels are the object: ``"silhouette"`` (:func:`~wsrn.vision._cloud.object_mask`:
-        the thresholded region, closed and with enclosed dark parts filled) or
-        ``"threshold"`` (every pixel at or above the level in some channel; the earlier
-        behaviour, which replaces an object's dark parts by clutter).
-
-    Returns
-    -------
-    frame : numpy.ndarray
-        The composed ``(H, W, 3)`` uint8 frame.
-    bbox : tuple of int
-        ``(x0, y0, x1, y1)`` (exclusive end) of the pasted object's mask in the frame,
-        before occlusion.
-
-    Raises
-    ------
-    VisionError
-        Bad images or parameters, or an object that falls entirely outside the frame.
-    """
-    bg = np.asarray(background)
-    ob = np.asarray(obj_image)
-    if bg.ndim != 3 or bg.shape[2] != 3 or bg.dtype != np.uint8 or bg.size == 0:
-        raise VisionError(f"background must be (H, W, 3) uint8, got {bg.shape} {bg.dtype}")
-    if ob.ndim == 2:
-        ob = cv2.cvtColor(ob, cv2.COLOR_GRAY2BGR)
-    if ob.ndim != 3 or ob.shape[2] != 3 or ob.dtype != np.uint8 or ob.size == 0:
-        raise VisionError(f"object image must be (h, w, 3) uint8, got {ob.shape} {ob.dtype}")
-    if not (np.isfinite(scale) and scale > 0):
-        raise VisionError(f"scale must be > 0, got {scale!r}")
-    if not 0.0 <= float(occlusion) < 1.0:
-        raise VisionError(f"occlusion must be in [0, 1), got {occlusion!r}")
-    if mask == "silhouette":
-        fg = object_mask(ob, BACKGROUND_LEVEL - 1).astype(np.float32)
-    elif mask == "threshold":
-        fg = (ob >= BACKGROUND_LEVEL).any(axis=2).astype(np.float32)
-    else:
-        raise VisionError(f"unknown mask {mask!r}; expected 'silhouette' or 'threshold'")
-    size = (max(1, round(ob.shape[1] * scale)), max(1, round(ob.shape[0] * scale)))
-    interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
-    obj = cv2.resize(ob, size, interpolation=interp)
-    m = cv2.resize(fg, size, interpolation=interp) >= 0.5
-    H, W = bg.shape[:2]
-    x, y = int(xy[0]), int(xy[1])
-    fx0, fy0, fx1, fy1 = max(0, x), max(0, y), min(W, x + size[0]), min(H, y + size[1])
-    if fx1 <= fx0 or fy1 <= fy0:
-        raise VisionError("the pasted object falls entirely outside the frame")
-    sub_m = m[fy0 - y : fy1 - y, fx0 - x : fx1 - x]
-    if not sub_m.any():
-        raise VisionError("the pasted object has no foreground inside the frame")
-    frame = bg.copy()
-    region = frame[fy0:fy1, fx0:fx1]
-    region[sub_m] = obj[fy0 - y : fy1 - y, fx0 - x : fx1 - x][sub_m]
-    ys, xs = np.nonzero(sub_m)
-    bbox = (int(fx0 + xs.min()), int(fy0 + ys.min()), int(fx0 + xs.max() + 1), int(fy0 + ys.max() + 1))
-    if occlusion > 0:
-        g = _rng(rng)
-        bw, bh = bbox[2] - bbox[0], bbox[3] - bbox[1]
-        area = occlusion * bw * bh
-        aspect = float(g.uniform(0.5, 2.0))
-        ow = int(np.clip(round(np.sqrt(area * aspect)), 1, bw))
-        oh = int(np.clip(round(area / max(ow, 1)), 1, bh))
-        ox = bbox[0] + int(g.integers(0, bw - ow + 1))
-        oy = bbox[1] + int(g.integers(0, bh - oh + 1))
-        frame[oy : oy + oh, ox : ox + ow] = cluttered_background((oh, ow), g)
-    return frame, bbox

@@ -9,9 +9,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import shared_dataset
-from wsrn.vision._cloud import build_cloud
-from wsrn.vision._features import VisionError
-from wsrn.vision._render import (
+from wsrn.camera._render import (
     NO_OBJECT,
     Lighting,
     Motion,
@@ -23,6 +21,8 @@ from wsrn.vision._render import (
     load_coil_appearance,
     render_stereo,
 )
+from wsrn.vision._cloud import build_cloud
+from wsrn.vision._features import VisionError
 from wsrn.vision._stereo import StereoError, stereo_object_distance
 
 RIG = StereoRig(width=320, height=240, f_px=300.0, baseline_m=0.12, height_m=0.5, forward_m=0.0)

@@ -6,7 +6,7 @@ and the smart objects, each shown by its real photographs: a set of turntable vi
 72 views, 5 degrees apart, on a black background) of which the one closest to the current
 viewing direction is drawn on a vertical planar *sprite* standing at the object's position,
 turned to face the rig, with the object's physical height. Every surface is textured with
-seeded clutter (:func:`wsrn.vision._recognition.cluttered_background`) in world coordinates,
+seeded clutter (:func:`wsrn.vision._synthetic.cluttered_background`) in world coordinates,
 so both cameras, and every frame, see the same world.
 
 Geometry
@@ -66,12 +66,12 @@ import cv2
 import numpy as np
 
 from wsrn.config import atomic_write
-from wsrn.vision._cloud import object_mask
 from wsrn.vision._features import VisionError
-from wsrn.vision._recognition import BACKGROUND_LEVEL, cluttered_background
 from wsrn.vision._stereo import StereoCalibration, save_calibration_toml, write_pfm
+from wsrn.vision._synthetic import BACKGROUND_LEVEL, cluttered_background, object_mask
 
 __all__ = [
+    "NO_OBJECT",
     "StereoRig",
     "Lighting",
     "Motion",
