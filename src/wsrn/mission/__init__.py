@@ -1,6 +1,7 @@
 """Mission: the controller that runs the phases (now: discovery and RSSI harvesting)."""
 
 from wsrn.mission._config import RunConfig, load_run_config
+from wsrn.mission._log import MissionLog, MissionLogError
 from wsrn.mission._radio_run import (
     RSSI_CSV_COLUMNS,
     RadioRun,
@@ -11,6 +12,8 @@ from wsrn.mission._radio_run import (
 )
 
 __all__ = [
+    "MissionLog",
+    "MissionLogError",
     "RSSI_CSV_COLUMNS",
     "RadioRun",
     "RunConfig",
