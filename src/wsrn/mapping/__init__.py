@@ -26,10 +26,13 @@ __all__ = [
     "GroundTruth",
     "MapResult",
     "Mapper",
+    "MapEstimate",
     "MappingError",
     "ObjectRanges",
     "Observations",
     "Odometry",
+    "OnlineMapParams",
+    "OnlineRangeMap",
     "PathLossModel",
     "RangingError",
     "RobotRanges",
@@ -41,3 +44,15 @@ __all__ = [
     "register",
     "rssi_to_distance",
 ]
+
+#: Exported lazily: the online map imports gtsam, which ``import wsrn.mapping`` must not pay for.
+_LAZY = {"MapEstimate": "wsrn.mapping._online", "OnlineMapParams": "wsrn.mapping._online",
+         "OnlineRangeMap": "wsrn.mapping._online"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'wsrn.mapping' has no attribute {name!r}")
