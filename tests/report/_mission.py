@@ -86,14 +86,23 @@ def scripted_summary(scenario) -> dict:
     """A summary as the controller writes it, with a headline and one missing-key object."""
     objects = []
     for k, o in enumerate(scenario.objects):
-        row = {"id": o.id, "name": o.name, "true_xy": list(o.position[:2]), "outcome": "not_targeted",
+        row = {"id": o.id, "name": o.name, "true_xy": list(o.position[:2]), "outcome": "not-attempted",
                "map_error_m": 0.4 + 0.1 * k, "phase_s": {"map": 15.0}}  # fmt: skip
         if o.id == TARGET_ID:
-            row.update(outcome="approached", fused_error_m=0.21, approach_error_m=0.08,
+            row.update(outcome="approached", fused_error_m=0.21, approach_error_m=0.08, fused_xy=[5.3, 0.55],
+                       stop_pose=[5.0, 1.1, -1.2],
                        phase_s={"map": 15.0, "transfer": 4.0, "search": 1.0, "approach": 3.5})  # fmt: skip
         if k == 4:
-            row = {"id": o.id, "outcome": "failed", "reason": "lost in transfer"}
+            row = {"id": o.id, "outcome": "transfer-failed", "reason": "lost in transfer", "fused_xy": None}
         objects.append(row)
     head = {"objects_approached": 1, "mean_map_error_m": 0.55, "mean_fused_error_m": 0.21,
             "mean_approach_error_m": 0.08, "mission_time_s": 33.0}  # fmt: skip
-    return {"scenario": scenario.name, "seed": 1, "headline": head, "objects": objects}
+    mission = {"explore": "info_gain", "until": "approach"}
+    return {
+        "scenario": scenario.name,
+        "seed": 1,
+        "complete": True,
+        "mission": mission,
+        "headline": head,
+        "objects": objects,
+    }

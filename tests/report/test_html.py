@@ -60,7 +60,7 @@ def test_contents(report, scenario) -> None:
     row = re.search(rf"<tr class=\"good\"><td><code>{TARGET_ID}</code></td>(.*?)</tr>", text).group(1)
     assert "plush" in row and "approached" in row and "0.21" in row and "0.08" in row and "3.5" in row
     assert "lost in transfer" in text and "mug" in text  # name taken from the scenario when missing
-    assert text.count('<tr class="bad">') == 4
+    assert text.count('<tr class="bad">') == 1 and text.count('<tr class="none">') == 3
     for head in ("objects approached", "mean map error (m)", "mission time (s)"):
         assert head in text
     assert ">33.00<" in text
@@ -69,7 +69,14 @@ def test_contents(report, scenario) -> None:
     assert "<h3>HARVEST</h3>" in text and "<h3>TRANSFER</h3>" in text
     assert "5: 0101, 0102, 0103, 0104, 0105" in text  # the members, compact
     assert "<td>left</td><td>3</td><td>1</td><td>2</td>" in text  # Table 2 style counts
-    assert "seed 1" in text
+    assert "seed 1" in text and "explore info_gain" in text
+    assert "did not finish" not in text
+
+
+def test_incomplete_banner(tmp_path, scenario) -> None:
+    summary = scripted_summary(scenario) | {"complete": False}
+    text = write_report_html(tmp_path / "r.html", summary, scripted_mission(scenario), scenario).read_text()
+    assert "did not finish" in text
 
 
 def test_deterministic(tmp_path, scenario) -> None:
@@ -137,3 +144,20 @@ def test_chromium_renders_report(report, tmp_path) -> None:
     b, g, r = (img[..., i].astype(int) for i in range(3))
     assert np.count_nonzero((r > 180) & (g < 90) & (b < 90)) > 50
     assert np.count_nonzero((b > 150) & (r < 90)) > 50
+
+
+def test_map_layers(scenario) -> None:
+    from matplotlib.figure import Figure
+
+    from wsrn.report._html import draw_mission_map
+
+    ax = Figure().add_subplot()
+    draw_mission_map(ax, scripted_mission(scenario), scenario, scripted_summary(scenario)["objects"])
+    labels = set(ax.get_legend_handles_labels()[1])
+    assert labels == {"obstacle", "true object", "true path", "start", "estimated path", "station", "visual fix",
+                      "fused estimate", "approach stop", "95 % ellipse", "estimate"}  # fmt: skip
+    station_labels = [t.get_text() for t in ax.texts if t.get_text().isdigit()]
+    assert station_labels == ["0", "1", "2"]
+    ax = Figure().add_subplot()
+    draw_mission_map(ax, MissionLog())  # nothing to draw: no error, no legend
+    assert ax.get_legend() is None

@@ -19,6 +19,7 @@ from wsrn.world import resolve_scenario
 EXPECTED_SCHEMAS = {
     "/robot/pose_true": "foxglove.PoseInFrame",
     "/robot/pose_est": "foxglove.PoseInFrame",
+    "/tf": "foxglove.FrameTransform",
     "/robot/odometry": "wsrn.Odometry",
     "/map/estimates": "foxglove.SceneUpdate",
     "/map/estimates_data": "wsrn.ObjectEstimates",
@@ -81,6 +82,7 @@ def test_message_counts(mcap_file) -> None:
     counts = Counter(t for t, *_ in messages)
     assert counts["/robot/pose_true"] == len(log.poses) == 16
     assert counts["/robot/pose_est"] == 16
+    assert counts["/tf"] == 16
     assert counts["/robot/odometry"] == 12
     assert counts["/map/estimates"] == counts["/map/estimates_data"] == 3
     assert counts["/radio/events"] == len(log.radio_events) == 14

@@ -30,8 +30,9 @@ from wsrn.report._plots import covariance_ellipse
 
 __all__ = ["write_report_html", "draw_mission_map", "draw_timeline", "draw_stereo_matches"]
 
-#: Outcomes shown in green in the table; any other outcome is shown in amber, a missing one in grey.
+#: Outcomes shown in green in the table; neutral ones (and a missing one) in grey, any other in amber.
 GOOD_OUTCOMES = frozenset({"approached", "recognised", "reached", "ok", "success", "done", "completed"})
+NEUTRAL_OUTCOMES = frozenset({"not-attempted", "not_attempted", "not-targeted", "not_targeted"})
 _SVG_RC = {"svg.hashsalt": "wsrn-report", "svg.fonttype": "path"}
 _KEYPOINT_LABELS = {"both": "object, both cameras", "left": "object, left only", "right": "object, right only",
                     "background": "not the object"}  # fmt: skip
@@ -67,7 +68,7 @@ def _truth_by_id(scenario) -> dict[str, tuple[str, np.ndarray]]:
     return {o.id: (o.name, np.asarray(o.position[:2], float)) for o in scenario.objects}
 
 
-def draw_mission_map(ax, log, scenario=None) -> None:
+def draw_mission_map(ax, log, scenario=None, objects=None) -> None:
     """The mission on the floor plan, as in the paper's Fig. 5a.
 
     Parameters
@@ -78,6 +79,9 @@ def draw_mission_map(ax, log, scenario=None) -> None:
         (means with their 95 % ellipses, dotted to the true position of the same id).
     scenario : wsrn.world.Scenario, optional
         Room outline (``environment.size_m``), obstacles (lo/hi boxes) and true objects.
+    objects : list of dict, optional
+        ``summary["objects"]``: their ``fused_xy`` (map after the visual fix) and ``stop_pose``
+        (where the approach ended) are drawn when present.
     """
     from matplotlib.patches import Rectangle
 
@@ -93,7 +97,16 @@ def draw_mission_map(ax, log, scenario=None) -> None:
                 )
             )
             ax.annotate(
-                ob.name, (ob.lo[0] + w / 2, ob.lo[1] + h / 2), ha="center", va="center", fontsize=7, color="0.3"
+                ob.name,
+                ob.lo[:2],
+                xytext=(2, 2),
+                textcoords="offset points",
+                fontsize=6.5,
+                color="0.3",
+                fontstyle="italic",
+                ha="left",
+                va="bottom",
+                clip_on=True,
             )
     truth = _truth_by_id(scenario)
     for k, (name, xy) in enumerate(truth.values()):
@@ -120,6 +133,15 @@ def draw_mission_map(ax, log, scenario=None) -> None:
     if fixes:
         f = np.asarray(fixes)
         ax.plot(f[:, 0], f[:, 1], "D", color="tab:green", ms=5, mfc="none", label="visual fix", zorder=5)
+    objects = [o for o in objects or [] if isinstance(o, Mapping)]
+    fused = [o["fused_xy"] for o in objects if _xy(o.get("fused_xy")) is not None]
+    if fused:
+        f = np.asarray(fused, float)[:, :2]
+        ax.plot(f[:, 0], f[:, 1], "*", color="tab:purple", ms=9, label="fused estimate", zorder=6)
+    stops = [o["stop_pose"] for o in objects if _xy(o.get("stop_pose")) is not None]
+    if stops:
+        f = np.asarray([p[:2] for p in stops], float)
+        ax.plot(f[:, 0], f[:, 1], "^", color="tab:green", ms=7, label="approach stop", zorder=6)
     est = log.last_estimates()
     if est is not None:
         placed = est.placed()
@@ -145,14 +167,23 @@ def draw_mission_map(ax, log, scenario=None) -> None:
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
 
 
-def _map_uri(log, scenario) -> str:
+def _xy(v) -> tuple[float, float] | None:
+    """The first two numbers of ``v`` when both are finite, else None."""
+    try:
+        x, y = float(v[0]), float(v[1])
+    except (TypeError, ValueError, IndexError, KeyError):
+        return None
+    return (x, y) if math.isfinite(x) and math.isfinite(y) else None
+
+
+def _map_uri(log, scenario, objects) -> str:
     aspect = 0.6
     if scenario is not None:
         lx, ly = (float(v) for v in scenario.environment.size_m[:2])
         aspect = min(1.2, max(0.3, ly / lx))
     fig = _new_figure(10.0, 1.2 + 7.4 * aspect)
     ax = fig.add_subplot()
-    draw_mission_map(ax, log, scenario)
+    draw_mission_map(ax, log, scenario, objects)
     fig.tight_layout()
     return _svg_uri(fig)
 
@@ -331,7 +362,8 @@ def _objects_section(summary: Mapping, scenario) -> str:
             + [_e(o.get(k)) for k, _ in _ERROR_COLUMNS]
             + [_e(phase_s.get(p), 1) for p in phase_names]
         )
-        classes.append("none" if outcome is None else ("good" if _good(str(outcome)) else "bad"))
+        neutral = outcome is None or str(outcome).lower() in NEUTRAL_OUTCOMES
+        classes.append("none" if neutral else ("good" if _good(str(outcome)) else "bad"))
     return _table(header, rows, "objects", classes)
 
 
@@ -419,7 +451,7 @@ table{border-collapse:collapse;font-size:13px;margin:6px 0}th,td{border:1px soli
 th{background:#eef1f5}tr.good td{background:#e7f6e7}tr.bad td{background:#fdf1dc}table.narrow{width:auto}
 img{max-width:100%;height:auto}figure{margin:8px 0}figcaption{font-size:12px;color:#555}
 .empty{color:#777;font-style:italic}
-code{font-size:12px}
+code{font-size:12px}.warn{background:#fdecea;border:1px solid #f5c2bd;padding:6px 10px;border-radius:4px}
 """
 
 
@@ -458,6 +490,9 @@ def write_report_html(path: str | Path, summary: Mapping | None, log, scenario=N
         sub.append(f"scenario <b>{html.escape(str(sc_name))}</b>")
     if summary.get("seed") is not None:
         sub.append(f"seed {_e(summary.get('seed'))}")
+    mission = summary.get("mission")
+    if isinstance(mission, Mapping):
+        sub += [f"{html.escape(k)} {_e(mission[k])}" for k in ("explore", "until") if mission.get(k) is not None]
     if scenario is not None and scenario.description:
         sub.append(html.escape(scenario.description))
     cards = "".join(
@@ -478,10 +513,14 @@ def write_report_html(path: str | Path, summary: Mapping | None, log, scenario=N
         timeline = "<p class='empty'>No phases recorded.</p>"
     body = [
         f"<h1>{title}</h1><p class='sub'>{' · '.join(sub)}</p>",
+        "<p class='warn'>The mission did not finish: the results below are partial.</p>"
+        if summary.get("complete") is False
+        else "",
         f"<div class='cards'>{cards}</div>",
         "<h2>Map</h2><p class='sub'>Room and obstacles, true objects (black), last map estimates (red ×) with "
-        "95 % ellipses, true and estimated robot paths, harvesting stations (blue +, numbered), visual fixes.</p>",
-        f"<img alt='mission map' src='{_map_uri(log, scenario)}'>",
+        "95 % ellipses, true and estimated robot paths, harvesting stations (blue +, numbered), visual fixes, "
+        "fused estimates and approach stops.</p>",
+        f"<img alt='mission map' src='{_map_uri(log, scenario, summary.get('objects'))}'>",
         "<h2>Objects</h2>",
         _objects_section(summary, scenario),
         "<h2>Timeline</h2>",

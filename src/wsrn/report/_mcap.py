@@ -11,6 +11,7 @@ time order, so each channel is monotonic. All coordinates are in the frame ``"ma
 Topics
 ------
 /robot/pose_true, /robot/pose_est   foxglove.PoseInFrame
+/tf                                 foxglove.FrameTransform (map -> base_link, the true pose)
 /robot/odometry                     wsrn.Odometry
 /map/estimates                      foxglove.SceneUpdate (mean, 95 % ellipse, label per placed object)
 /map/estimates_data                 wsrn.ObjectEstimates (the numbers: means and covariances)
@@ -40,10 +41,12 @@ import numpy as np
 
 from wsrn.config import atomic_write
 
-__all__ = ["write_mcap", "FRAME_ID", "CHI2_2D_95", "KEYPOINT_COLOURS"]
+__all__ = ["write_mcap", "FRAME_ID", "BASE_FRAME_ID", "CHI2_2D_95", "KEYPOINT_COLOURS"]
 
 #: The fixed frame of every pose and scene entity.
 FRAME_ID = "map"
+#: The robot's body frame, placed by ``/tf`` at the true pose (so a 3-D panel can follow it).
+BASE_FRAME_ID = "base_link"
 #: Chi-square quantile of 2 degrees of freedom at 95 %: the ellipse is ``sqrt(CHI2_2D_95)`` sigma.
 CHI2_2D_95 = 5.991464547107979
 #: RGBA (0-1) of each keypoint class, as in the paper's Fig. 9: green both, blue left only,
@@ -252,6 +255,17 @@ _IMAGE_ANNOTATIONS = _obj(
         ),
     },
     "Array of annotations for a 2D image",
+)
+_FRAME_TRANSFORM = _obj(
+    "foxglove.FrameTransform",
+    {
+        "timestamp": _TIME,
+        "parent_frame_id": _STR,
+        "child_frame_id": _STR,
+        "translation": _VEC3,
+        "rotation": _QUAT,
+    },
+    "A transform between two reference frames in 3D space",
 )
 _NULLABLE_NUM = {"type": ["number", "null"]}
 _ODOMETRY = _obj(
@@ -545,6 +559,9 @@ def _collect(log, scenario) -> _Messages:
             ns,
             {"timestamp": _stamp(ns), "frame_id": FRAME_ID, "pose": _pose(*p.true_xyh[:2], 0.0, p.true_xyh[2])},
         )
+        pose = _pose(*p.true_xyh[:2], 0.0, p.true_xyh[2])
+        tf = {"timestamp": _stamp(ns), "parent_frame_id": FRAME_ID, "child_frame_id": BASE_FRAME_ID}
+        out.add("/tf", _FRAME_TRANSFORM, ns, tf | {"translation": pose["position"], "rotation": pose["orientation"]})
         if p.est_xyh is not None:
             out.add(
                 "/robot/pose_est",
