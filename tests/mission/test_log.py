@@ -88,6 +88,15 @@ def test_frame_jpeg_round_trip() -> None:
     assert np.abs(back[50:80, 60:100].astype(int) - left[50:80, 60:100]).mean() < 4
 
 
+def test_grey_frame_becomes_bgr() -> None:
+    log = MissionLog()
+    grey = np.tile(np.arange(0, 256, 4, dtype=np.uint8), (32, 1))
+    log.frame(0.0, "left", grey)
+    back = log.frames[0].image()
+    assert back.shape == (32, 64, 3)
+    assert np.abs(back[..., 0].astype(int) - grey).max() < 12
+
+
 def test_matches_keeps_latest_per_target() -> None:
     log = MissionLog()
     left, right = stereo_pair()
@@ -127,7 +136,8 @@ def test_scripted_matches_counts(scenario) -> None:
         (lambda log: log.station(0.0, True, (0, 0), "fixed"), "index must be a non-negative integer"),
         (lambda log: log.phase("map", 5.0, 4.0), "t_end 4.0 is before t_start 5.0"),
         (lambda log: log.phase("", 0.0, 1.0), "name must be a non-empty string"),
-        (lambda log: log.frame(0.0, "left", np.zeros((4, 4), np.uint8)), r"\(H, W, 3\) uint8"),
+        (lambda log: log.frame(0.0, "left", np.zeros((4, 4, 4), np.uint8)), r"\(H, W, 3\) uint8"),
+        (lambda log: log.frame(0.0, "left", np.zeros((0, 4), np.uint8)), r"\(H, W, 3\) uint8"),
         (lambda log: log.frame(0.0, "left", np.zeros((4, 4, 3), float)), r"\(H, W, 3\) uint8"),
         (lambda log: log.detection(0.0, "a", True, 1.0, 3, fix_xy=(1.0,)), "fix_xy must have 2 values"),
     ],

@@ -300,7 +300,7 @@ class MissionLog:
         )
 
     def frame(self, t: float, name: str, image_bgr: np.ndarray) -> None:
-        """A camera frame ``name`` ("left", "right", ...), stored JPEG-compressed."""
+        """A camera frame ``name`` ("left", "right", ...): (H, W, 3) uint8 BGR or (H, W) grey, kept as JPEG."""
         if not isinstance(name, str) or not name:
             raise MissionLogError(f"frame: name must be a non-empty string, got {name!r}")
         img = _image(image_bgr, "image_bgr")
@@ -404,9 +404,12 @@ def _vector(x, n: int, what: str) -> tuple[float, ...]:
 
 
 def _image(img, what: str) -> np.ndarray:
+    """(H, W, 3) uint8 BGR; a grey (H, W) or (H, W, 1) image is repeated into three channels."""
     a = np.asarray(img)
+    if a.dtype == np.uint8 and (a.ndim == 2 or (a.ndim == 3 and a.shape[2] == 1)):
+        a = np.repeat(a.reshape(a.shape[0], a.shape[1], 1), 3, axis=2)
     if a.dtype != np.uint8 or a.ndim != 3 or a.shape[2] != 3 or a.shape[0] == 0 or a.shape[1] == 0:
-        raise MissionLogError(f"{what} must be an (H, W, 3) uint8 BGR image, got {a.dtype} {a.shape}")
+        raise MissionLogError(f"{what} must be an (H, W, 3) uint8 BGR (or (H, W) grey) image, got {a.dtype} {a.shape}")
     return a
 
 

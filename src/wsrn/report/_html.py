@@ -374,13 +374,19 @@ def _compact(v: Any) -> Any:
     return v
 
 
+#: The radio events shown as tables, with their leading columns (other fields follow).
+_RADIO_TABLES = {
+    "HARVEST": ("station", "members", "rounds", "samples"),
+    "TRANSFER": ("object", "ok", "reason", "bytes", "duration", "seconds", "requests"),
+}
+
+
 def _radio_section(log) -> str:
     if not log.radio_events:
         return "<p class='empty'>No radio events recorded.</p>"
     counts = Counter(e.kind for e in log.radio_events)
     parts = [_table(["event", "count"], [[html.escape(k), str(n)] for k, n in counts.items()], "narrow")]
-    for kind, keys in (("HARVEST", ("station", "members", "rounds", "samples")),
-                       ("TRANSFER", ("object", "ok", "bytes", "duration", "requests"))):  # fmt: skip
+    for kind, keys in _RADIO_TABLES.items():
         events = sorted((e for e in log.radio_events if e.kind == kind), key=lambda e: e.t)
         if not events:
             continue
