@@ -1,4 +1,5 @@
-"""Protocol: discovery (HELLO/SYNC) and RSSI-harvesting (RSSI_GET/RSSI_REPORT) messages."""
+"""Protocol: discovery (HELLO/SYNC), RSSI-harvesting (RSSI_GET/RSSI_REPORT) and descriptor
+transfer (DESCRIPTOR_REQUEST/DESCRIPTOR_DATA) messages."""
 
 from wsrn.protocol._messages import (
     CHANNEL_MAX,
@@ -37,10 +38,25 @@ from wsrn.protocol._messages import (
     report_frame,
     sync_frame,
 )
+from wsrn.protocol._params import TransferParams
+from wsrn.protocol._transfer import (
+    DescriptorData,
+    DescriptorHeader,
+    DescriptorRequest,
+    TransferResult,
+    cloud_crc32,
+    data_frame,
+    link_limit_s,
+    max_request_bitmap_bytes,
+    request_frame,
+)
 
 __all__ = [
     "CHANNEL_MAX",
     "CHANNEL_MIN",
+    "DescriptorData",
+    "DescriptorHeader",
+    "DescriptorRequest",
     "GET_MAC_HEADER_BYTES",
     "HELLO_INFO_MAX_BYTES",
     "HELLO_MAC_HEADER_BYTES",
@@ -61,17 +77,24 @@ __all__ = [
     "Sync",
     "TMP_ADDR_MAX",
     "TMP_ADDR_MIN",
+    "TransferParams",
+    "TransferResult",
     "WSRN_PAN_ID",
+    "cloud_crc32",
+    "data_frame",
     "decode_message",
     "decode_on_air",
     "encode_message",
     "frame_message",
     "get_frame",
     "hello_frame",
+    "link_limit_s",
     "max_get_order",
     "max_hello_info_bytes",
     "max_payload_bytes",
     "max_report_entries",
+    "max_request_bitmap_bytes",
     "report_frame",
+    "request_frame",
     "sync_frame",
 ]

@@ -121,6 +121,9 @@ class MsgType(IntEnum):
     SYNC = 2
     RSSI_GET = 3
     RSSI_REPORT = 4
+    # 5 is unassigned. The descriptor transfer (§4) lives in _transfer.py.
+    DESCRIPTOR_REQUEST = 6
+    DESCRIPTOR_DATA = 7
 
 
 def _is_int(value: object) -> bool:
@@ -348,6 +351,10 @@ def encode_message(msg: Message) -> bytes:
             + struct.pack("<BHBB", msg.tmp_addr, msg.round, msg.next_channel, len(codes))
             + struct.pack(f"<{len(codes)}b", *codes)
         )
+    from wsrn.protocol import _transfer
+
+    if isinstance(msg, _transfer._TRANSFER_TYPES):
+        return _transfer.encode_transfer(msg)
     raise RadioError(f"not a protocol message: {type(msg).__name__}")
 
 
@@ -442,6 +449,10 @@ def decode_message(payload: bytes) -> Message:
             order = tuple(r.take(count, "order"))
             r.end()
             msg = RssiGet(round=rnd, next_channel=ch, slot_us=slot_us, order=order)
+        elif mtype in (MsgType.DESCRIPTOR_REQUEST, MsgType.DESCRIPTOR_DATA):
+            from wsrn.protocol._transfer import decode_transfer
+
+            msg = decode_transfer(mtype, r)
         else:
             tmp_addr, rnd, ch, count = r.unpack("BHBB", "tmp_addr/round/next_channel/count")
             codes = r.unpack(f"{count}b", "rssi_dbm")
@@ -622,6 +633,10 @@ def frame_message(frame: MacFrame) -> Message:
     elif isinstance(msg, RssiGet):
         ok = frame.src_mode == short and frame.dst_mode == short and frame.dst == BROADCAST_SHORT
         rule = "short source → broadcast"
+    elif not isinstance(msg, RssiReport):
+        from wsrn.protocol._transfer import transfer_addressing
+
+        ok, rule = transfer_addressing(frame, msg)
     else:
         ok = (
             frame.src_mode == short

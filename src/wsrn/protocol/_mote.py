@@ -21,11 +21,17 @@ Rules implemented (each one has a test in ``tests/protocol``):
 * **Ttimeout**: an Active mote that hears no harvesting traffic (RSSI_GET, RSSI_REPORT) for
   ``Ttimeout`` goes back to Quiet. Discovery traffic of others (HELLO, SYNC to other motes)
   does not keep it awake.
+* **Descriptor transfer** (§4, :mod:`wsrn.protocol._transfer`): a DESCRIPTOR_REQUEST to its MAC
+  (or, when Active, to its Temporary Address) is served when Active or during a Quiet ON phase:
+  the radio stays on while the burst of DESCRIPTOR_DATA frames goes out (neither ``Tlisten``
+  nor ``Ttimeout`` cut it), and at least ``linger_s`` after it; ``Ttimeout`` counts from the end
+  of the burst. A mote without a cloud ignores requests.
 """
 
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
 from typing import Any
@@ -33,7 +39,7 @@ from typing import Any
 import numpy as np
 import simpy
 
-from wsrn.errors import DecodeError
+from wsrn.errors import DecodeError, ProtocolError
 from wsrn.protocol._messages import (
     Hello,
     RssiGet,
@@ -44,6 +50,7 @@ from wsrn.protocol._messages import (
     report_frame,
 )
 from wsrn.protocol._params import ProtocolParams
+from wsrn.protocol._transfer import CloudServer, DescriptorRequest, cloud_crc32, cloud_fragments
 from wsrn.radio._frames import AddrMode, encode_frame
 from wsrn.radio._medium import TURNAROUND_S, Medium, Radio, csma_ca_send
 from wsrn.world import SmartObject
@@ -91,6 +98,9 @@ class SmartObjectMote:
         For CSMA backoffs.
     trace : callable, optional
         Receives a :class:`MoteEvent` for every state change.
+    cloud : bytes, optional
+        The object's descriptor cloud as opaque bytes (§4), served to DESCRIPTOR_REQUESTs; its
+        CRC-32 is computed here, as when the mote is provisioned (:attr:`cloud_crc32`).
     """
 
     def __init__(
@@ -101,6 +111,7 @@ class SmartObjectMote:
         params: ProtocolParams,
         rng: np.random.Generator,
         trace: Callable[[MoteEvent], None] | None = None,
+        cloud: bytes | None = None,
     ) -> None:
         self.env = env
         self.obj = obj
@@ -127,6 +138,17 @@ class SmartObjectMote:
         self._last_harvest_traffic = 0.0
         self._round: _Round | None = None
         self._round_generation = 0
+        if isinstance(cloud, bytearray | memoryview):
+            cloud = bytes(cloud)
+        if cloud is not None and not isinstance(cloud, bytes):
+            raise ProtocolError(f"cloud: must be bytes, got {type(cloud).__name__}")
+        if cloud is not None:
+            cloud_fragments(cloud, params.transfer.fragment_bytes)  # raises if it cannot be sent
+        self.cloud = cloud
+        self.cloud_crc32 = cloud_crc32(cloud) if cloud is not None else None
+        self.cloud_server: CloudServer | None = None
+        self._linger_until = -math.inf
+        self._in_on_phase = False
         self.process = env.process(self._run())
 
     # -- helpers -----------------------------------------------------------------------------
@@ -189,6 +211,7 @@ class SmartObjectMote:
         if self._quiet_since is None:
             self._quiet_since = self.env.now
         t_on = self.env.now
+        self._in_on_phase = True
         self.radio.set_channel(d.channel)
         self.radio.turn_on()
         hello = Hello(
@@ -203,13 +226,14 @@ class SmartObjectMote:
             self.hellos_sent += 1
         self._last_activity = self.env.now
         t_listen = self.local(d.t_listen_s)
-        while self.state is MoteState.QUIET:
-            remaining = self._last_activity + t_listen - self.env.now
-            if remaining <= 0:
+        while self.state is MoteState.QUIET or self._serving():
+            remaining = max(self._last_activity + t_listen, self._linger_until) - self.env.now
+            if remaining <= 0 and not self._serving():
                 break
             self._kick = self.env.event()
-            yield self.env.timeout(remaining) | self._kick
+            yield (self.env.timeout(remaining) | self._kick) if remaining > 0 else self._kick
         self.radio.turn_off()
+        self._in_on_phase = False
         self.quiet_on_s += self.env.now - t_on
 
     def _activate(self) -> None:
@@ -224,11 +248,11 @@ class SmartObjectMote:
         t_timeout = self.local(self.params.harvest.t_timeout_s)
         while self.state is MoteState.ACTIVE:
             remaining = self._last_harvest_traffic + t_timeout - self.env.now
-            if remaining <= 0:
+            if remaining <= 0 and not self._serving():
                 self._go_quiet("timeout")
                 break
             self._kick = self.env.event()
-            yield self.env.timeout(remaining) | self._kick
+            yield (self.env.timeout(remaining) | self._kick) if remaining > 0 else self._kick
 
     def _go_quiet(self, why: str) -> None:
         self.state = MoteState.QUIET
@@ -264,6 +288,8 @@ class SmartObjectMote:
                 self.synced_at.append(self.env.now)
                 self._leave_quiet()
                 self._log("synced", tmp_addr=msg.tmp_addr, rendezvous_s=msg.rendezvous_us * 1e-6)
+            elif isinstance(msg, DescriptorRequest) and self._addressed(frame, by_tmp_addr=False):
+                self._serve(msg)
             self._wake()
             return
         if self.state is not MoteState.ACTIVE:
@@ -299,6 +325,39 @@ class SmartObjectMote:
                 self.radio.retune(msg.next_channel, self.params.harvest.switch_s)
                 self._log("resync", channel=msg.next_channel, round=msg.round)
             self._wake()
+        elif isinstance(msg, DescriptorRequest) and self._addressed(frame, by_tmp_addr=True):
+            self._last_harvest_traffic = self.env.now
+            self._serve(msg)
+            self._wake()
+
+    # -- descriptor transfer (§4) ------------------------------------------------------------
+    def _serving(self) -> bool:
+        return self.cloud_server is not None and self.cloud_server.busy
+
+    def _addressed(self, frame: Any, by_tmp_addr: bool) -> bool:
+        """A unicast to this mote: its MAC, or (Active only) its Temporary Address."""
+        if frame.dst_mode is AddrMode.EXTENDED:
+            return frame.dst == self.obj.mac
+        return by_tmp_addr and self.tmp_addr is not None and frame.dst == self.tmp_addr
+
+    def _serve(self, request: DescriptorRequest) -> None:
+        if self.cloud is None:
+            return
+        if self.cloud_server is None:
+            self.cloud_server = CloudServer(self)
+        self.cloud_server.on_request(request)
+        self._log("descriptor-request", first=request.first, tail=request.tail)
+
+    def _transfer_done(self) -> None:
+        """End of a burst (called by the :class:`CloudServer`): stay on a while, then resume."""
+        now = self.env.now
+        self._last_activity = now
+        if self.state is MoteState.ACTIVE:
+            self._last_harvest_traffic = now
+        self._linger_until = now + self.local(self.params.transfer.linger_s)
+        if self.state is MoteState.QUIET and not self._in_on_phase and self.radio.is_on and not self.radio.transmitting:
+            self.radio.turn_off()  # it left Active during the burst (released): nothing keeps it on
+        self._wake()
 
     def _report_in_slot(self, r: _Round, generation: int) -> Generator[simpy.Event, Any, None]:
         slot_start = r.t0 + self.local(r.position * r.slot_s)

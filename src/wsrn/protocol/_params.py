@@ -1,13 +1,14 @@
-"""Protocol parameters: discovery (§2) and multichannel RSSI harvesting (§3.1)."""
+"""Protocol parameters: discovery (§2), multichannel RSSI harvesting (§3.1), descriptor transfer (§4)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Literal
 
+from wsrn.protocol._transfer import MAX_FRAGMENT_BYTES
 from wsrn.radio._medium import TURNAROUND_S, CsmaParams
 
-__all__ = ["DiscoveryParams", "HarvestParams", "ProtocolParams", "spaced_channels"]
+__all__ = ["DiscoveryParams", "HarvestParams", "ProtocolParams", "TransferParams", "spaced_channels"]
 
 #: A HELLO with a typical profile: 9-byte MAC header with extended source + FCS + payload.
 TYPICAL_HELLO_AIRTIME_S = (6 + 45) * 32e-6
@@ -151,6 +152,68 @@ class HarvestParams:
 
 
 @dataclass(frozen=True)
+class TransferParams:
+    """Descriptor cloud transfer over the radio (§4): DESCRIPTOR_REQUEST / DESCRIPTOR_DATA.
+
+    Parameters
+    ----------
+    fragment_bytes : int
+        Cloud bytes per DESCRIPTOR_DATA frame, 1..105 (105 fills a 127-byte MPDU).
+    max_requests : int
+        The robot gives up (reason ``"max-requests"``) after sending this many requests.
+    request_timeout_s : float
+        How long the robot waits for the first frame of a reply before asking again; the
+        reply needs up to ≈ 7 ms (turnaround, CSMA-CA backoff, air time), so at least 10 ms.
+    immediate_retries : int
+        Unanswered requests repeated every ``request_timeout_s`` once the object's
+        ``linger_s`` after its last burst is over (within it they always are); after them the
+        interval doubles up to ``max_retry_interval_s`` (a Quiet object answers after its next
+        HELLO, which the robot answers at once).
+    max_retry_interval_s : float
+        Longest interval between unanswered requests.
+    linger_s : float
+        After a burst the object's radio stays on this long (at least; Quiet: and ``Tlisten``
+        after the last frame it hears) for the robot's next request.
+    burst_guard_s : float
+        Margin the robot adds to the expected end of a burst before it asks again.
+    """
+
+    fragment_bytes: int = MAX_FRAGMENT_BYTES
+    max_requests: int = 100
+    request_timeout_s: float = 0.030
+    immediate_retries: int = 3
+    max_retry_interval_s: float = 0.5
+    linger_s: float = 0.500
+    burst_guard_s: float = 0.001
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.fragment_bytes <= MAX_FRAGMENT_BYTES:
+            raise ValueError(f"fragment_bytes: must be in 1..{MAX_FRAGMENT_BYTES}, got {self.fragment_bytes}")
+        if self.max_requests < 1:
+            raise ValueError(f"max_requests: must be >= 1, got {self.max_requests}")
+        if not 0.010 <= self.request_timeout_s <= 10.0:
+            raise ValueError(
+                f"request_timeout_s: must be in [0.01, 10] s (a reply needs up to 7 ms to start), "
+                f"got {self.request_timeout_s}"
+            )
+        if self.immediate_retries < 0:
+            raise ValueError(f"immediate_retries: must be >= 0, got {self.immediate_retries}")
+        if self.max_retry_interval_s < self.request_timeout_s:
+            raise ValueError(
+                f"max_retry_interval_s: must be >= request_timeout_s = {self.request_timeout_s}, "
+                f"got {self.max_retry_interval_s}"
+            )
+        if not 0 <= self.linger_s <= 10.0:
+            raise ValueError(f"linger_s: must be in [0, 10] s, got {self.linger_s}")
+        if not 0 <= self.burst_guard_s < self.request_timeout_s:
+            raise ValueError(
+                f"burst_guard_s: must be in [0, request_timeout_s = {self.request_timeout_s}) s, "
+                f"got {self.burst_guard_s}"
+            )
+
+
+@dataclass(frozen=True)
 class ProtocolParams:
     discovery: DiscoveryParams = field(default_factory=DiscoveryParams)
     harvest: HarvestParams = field(default_factory=HarvestParams)
+    transfer: TransferParams = field(default_factory=TransferParams)

@@ -45,6 +45,7 @@ from wsrn.protocol._messages import (
     sync_frame,
 )
 from wsrn.protocol._params import ProtocolParams
+from wsrn.protocol._transfer import TransferResult, _CloudFetch, fetch_cloud
 from wsrn.radio._frames import AddrMode, airtime_s, encode_frame
 from wsrn.radio._medium import TURNAROUND_S, Medium, Radio, csma_ca_send
 from wsrn.world import Robot
@@ -215,6 +216,7 @@ class RobotNode:
         self.odometry: list[tuple[float, float, float]] = []  # time, delta_dist, delta_heading
         self.true_path: list[tuple[float, float, float, float]] = []  # time, x, y, heading
         self.station_times: list[float] = []
+        self._cloud_fetch: _CloudFetch | None = None  # the descriptor transfer in progress (§4)
         self.env.process(self._expire_table())
 
     # -- table --------------------------------------------------------------------------------
@@ -248,6 +250,8 @@ class RobotNode:
             frame, msg = decode_on_air(mpdu)
         except DecodeError:
             return
+        if self._cloud_fetch is not None:
+            self._cloud_fetch.on_frame(frame, msg, t_end)
         if isinstance(msg, Hello) and frame.src_mode is AddrMode.EXTENDED:
             self._on_hello(frame.src, msg)
         elif isinstance(msg, RssiReport):
@@ -301,6 +305,27 @@ class RobotNode:
                 e.syncs_sent += 1
             else:
                 self.syncs_failed += 1
+
+    # -- descriptor transfer (§4) ------------------------------------------------------------
+    def fetch_cloud(self, mac: int, deadline_s: float) -> Generator[simpy.Event, Any, TransferResult]:
+        """Fetch the descriptor cloud of object ``mac`` over the radio, until ``deadline_s``.
+
+        ``res = yield from robot.fetch_cloud(mac, deadline_s=env.now + 20)``. Works whether the
+        object is Active or Quiet (a Quiet one is asked right after its next HELLO); asks again
+        for missing fragments only; checks the CRC-32. See :func:`wsrn.protocol._transfer.fetch_cloud`.
+
+        Parameters
+        ----------
+        mac : int
+            The object's 64-bit MAC.
+        deadline_s : float
+            Simulated time at which to give up.
+
+        Returns
+        -------
+        TransferResult
+        """
+        return (yield from fetch_cloud(self, mac, deadline_s))
 
     # -- harvesting ---------------------------------------------------------------------------
     def slot_s(self, n: int) -> float:
