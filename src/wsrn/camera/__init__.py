@@ -1,4 +1,4 @@
-"""Camera: the robot's simulated stereo rig (a ray-casting renderer with exact ground truth).
+"""Camera: the robot's simulated stereo rig (a ray-casting renderer with exact ground truth) and the objects' looks.
 
 Part of the simulated world (``docs/rendering.md``): what the cameras see, rendered from the
 scenario. The robot's algorithms over the images are in :mod:`wsrn.vision`. The names are
@@ -11,6 +11,18 @@ import importlib
 from typing import Any
 
 _EXPORTS = {
+    "_appearance": (
+        "CLOUD_DISTANCES_M",
+        "CLOUD_OPTIONS",
+        "CLOUD_PER_VIEW",
+        "CLOUD_STEP_DEG",
+        "LOOK_VIEWS",
+        "appearances_for",
+        "builtin_appearance",
+        "cloud_views",
+        "coil_appearance",
+        "object_cloud",
+    ),
     "_render": (
         "NO_OBJECT",
         "TEXELS_PER_M",

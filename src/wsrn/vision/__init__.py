@@ -1,4 +1,4 @@
-"""Vision layer: local features (SIFT, MoBIF), descriptor clouds, recognition, stereo distance."""
+"""Vision layer: local features (SIFT, MoBIF), descriptor clouds, recognition, stereo distance, the visual fix."""
 
 from wsrn.vision._cloud import CloudError, DescriptorCloud, build_cloud, cloud_info
 from wsrn.vision._features import (
@@ -14,6 +14,7 @@ from wsrn.vision._features import (
     motion_blur_kernel,
     save_features,
 )
+from wsrn.vision._fix import VisualFix, object_fix
 from wsrn.vision._recognition import Detection, Recognition, Recognizer, recognize_images
 from wsrn.vision._stereo import (
     Rectifier,
@@ -39,6 +40,7 @@ __all__ = [
     "StereoError",
     "StereoResult",
     "VisionError",
+    "VisualFix",
     "apply_motion_blur",
     "build_cloud",
     "cloud_info",
@@ -49,6 +51,7 @@ __all__ = [
     "load_features",
     "match_descriptors",
     "motion_blur_kernel",
+    "object_fix",
     "recognize_images",
     "save_features",
     "stereo_object_distance",

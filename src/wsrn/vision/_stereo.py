@@ -565,6 +565,14 @@ class StereoResult:
         ``(M, 2)`` left-image positions of the inliers.
     inlier_disparities : numpy.ndarray
         ``(M,)`` disparities (pixels) of the inliers.
+    object_left, object_right : numpy.ndarray
+        Indices (into the left / right features) of the features matched to the cloud (inside
+        the region, when one is given).
+    pairs : numpy.ndarray
+        ``(P, 2)`` index pairs (left feature, right feature) paired along the epipolar lines:
+        the ``both`` class.
+    pair_inliers : numpy.ndarray
+        ``(P,)`` bool, the pairs the RANSAC kept.
     """
 
     recognised: bool
@@ -574,6 +582,10 @@ class StereoResult:
     centroid_left: tuple[float, float] | None = None
     inlier_left_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     inlier_disparities: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    object_left: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    object_right: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=int))
+    pair_inliers: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
 
 def _object_mask(desc: np.ndarray, cloud_desc: np.ndarray, ratio: float) -> np.ndarray:
@@ -714,8 +726,10 @@ def stereo_object_distance(
         "right_only": int(ir.size - n_both),
         "background": int((len(fl) - il.size) + (len(fr) - ir.size)),
     }
+    full_pairs = np.stack([il[pairs[:, 0]], ir[pairs[:, 1]]], axis=1).reshape(-1, 2)
     if n_both == 0:
-        return StereoResult(recognised=False, distance_m=None, features=counts)
+        return StereoResult(recognised=False, distance_m=None, features=counts, object_left=il, object_right=ir,
+                            pairs=full_pairs)
     xy_l = fl.keypoints[il[pairs[:, 0]], :2].astype(np.float64)
     xy_r = fr.keypoints[ir[pairs[:, 1]], :2].astype(np.float64)
     disp = xy_l[:, 0] - xy_r[:, 0]
@@ -740,6 +754,10 @@ def stereo_object_distance(
         centroid_left=centroid,
         inlier_left_xy=xy_l[mask],
         inlier_disparities=disp[mask],
+        object_left=il,
+        object_right=ir,
+        pairs=full_pairs,
+        pair_inliers=mask,
     )
 
 

@@ -1,0 +1,91 @@
+"""The visual fix on rendered frames: depth, bearing, range, Fig. 9's feature classes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tests.camera.test_appearance import FRAME_PARAMS, RIG, facing_pose, indoor_setup
+from wsrn.camera import Lighting, render_stereo
+from wsrn.vision import Recognizer, VisionError, VisualFix, object_fix
+from wsrn.vision._fix import MIN_DEPTH_M
+
+
+@pytest.fixture(scope="module")
+def setup():
+    sc, scene, clouds = indoor_setup()
+    return sc, scene, Recognizer(clouds, min_inliers=4, feature_params=FRAME_PARAMS)
+
+
+def _visible_bearing(frame, label: int) -> float:
+    cols = np.nonzero(frame.labels_left == label)[1]
+    return math.atan2(RIG.cx - cols.mean(), RIG.f_px)
+
+
+@pytest.mark.parametrize("distance, aim_deg", [(1.0, 0.0), (1.5, -6.0)])
+def test_fix_measures_depth_bearing_and_range(setup, distance, aim_deg):
+    sc, scene, rec = setup
+    target = sc.objects[0]
+    pose = facing_pose(target.position[:2], distance, 80.0, aim_deg=aim_deg)
+    frame = render_stereo(scene, RIG, pose, Lighting(noise=True), rng=5)
+    truth = frame.objects[0]
+    fix = object_fix(frame.left, frame.right, RIG.calibration(), rec, target.name)
+    assert isinstance(fix, VisualFix) and fix.recognised and fix.inliers >= 4
+    assert fix.distance_m == pytest.approx(truth.surface_depth_m, abs=0.03)
+    # the features' mean column: the object's visible pixels' bearing to about a degree, the
+    # object turned to the left of the axis when the robot aims to its right
+    assert abs(math.degrees(fix.bearing_rad - _visible_bearing(frame, 0))) < 1.5
+    if aim_deg < 0:
+        assert fix.bearing_rad > math.radians(2)
+    assert fix.range_m == pytest.approx(fix.distance_m / math.cos(fix.bearing_rad))
+    assert 0 < fix.sigma_range_m < 0.05 and 0 < fix.sigma_bearing_rad < math.radians(4)
+    x0, y0, x1, y1 = fix.bbox_left
+    bx0, by0, bx1, by1 = truth.bbox_left
+    assert x0 < bx1 and bx0 < x1 and y0 < by1 and by0 < y1  # the detection overlaps the object
+
+
+def test_fix_classes_are_consistent(setup):
+    sc, scene, rec = setup
+    target = sc.objects[0]
+    frame = render_stereo(scene, RIG, facing_pose(target.position[:2], 1.2, 80.0), rng=6)
+    fix = object_fix(frame.left, frame.right, RIG.calibration(), rec, target.name)
+    assert fix.kp_left.shape == (fix.class_left.size, 2) and fix.kp_right.shape == (fix.class_right.size, 2)
+    assert set(fix.class_left) <= {"both", "left", "background"}
+    assert set(fix.class_right) <= {"both", "right", "background"}
+    both_l, both_r = fix.kp_left[fix.class_left == "both"], fix.kp_right[fix.class_right == "both"]
+    assert both_l.shape[0] == both_r.shape[0] >= fix.n_both >= 4
+    max_disp = RIG.f_px * RIG.baseline_m / MIN_DEPTH_M
+    for u, v in both_l:  # a partner on the same row within the disparity range
+        d = u - both_r[:, 0]
+        assert np.any((np.abs(both_r[:, 1] - v) <= 2.0) & (d > 0) & (d <= max_disp))
+    c = fix.counts()
+    assert c["both"] == both_l.shape[0] and c["background"] > 10 * c["both"]
+    # the object's features lie on the object: most of them on its pixels
+    lab = frame.labels_left[np.clip(np.rint(both_l[:, 1]).astype(int), 0, RIG.height - 1),
+                            np.clip(np.rint(both_l[:, 0]).astype(int), 0, RIG.width - 1)]
+    assert np.mean(lab == 0) > 0.8
+
+
+def test_frame_without_the_object_is_not_recognised(setup):
+    sc, scene, rec = setup
+    target = sc.objects[0]
+    # the same place, looking away from the object
+    x, y, th = facing_pose(target.position[:2], 1.2, 80.0)
+    frame = render_stereo(scene, RIG, (x, y, th + math.pi), rng=7)
+    assert not any(o.label == 0 for o in frame.objects)
+    fix = object_fix(frame.left, frame.right, RIG.calibration(), rec, target.name)
+    assert not fix.recognised and fix.distance_m is None and fix.bearing_rad is None and fix.range_m is None
+    assert fix.bbox_left is None and not np.any(fix.class_left == "both")
+
+
+def test_fix_rejects_bad_arguments(setup):
+    sc, scene, rec = setup
+    img = np.zeros((RIG.height, RIG.width, 3), np.uint8)
+    with pytest.raises(VisionError, match="not among"):
+        object_fix(img, img, RIG.calibration(), rec, "no such object")
+    with pytest.raises(VisionError, match="calibration"):
+        object_fix(img[:-1], img[:-1], RIG.calibration(), rec, sc.objects[0].name)
+    with pytest.raises(VisionError, match="min_depth_m"):
+        object_fix(img, img, RIG.calibration(), rec, sc.objects[0].name, min_depth_m=0.0)
