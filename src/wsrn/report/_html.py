@@ -523,9 +523,9 @@ def write_report_html(path: str | Path, summary: Mapping | None, log, scenario=N
         if summary.get("complete") is False
         else "",
         f"<div class='cards'>{cards}</div>",
-        "<h2>Map</h2><p class='sub'>Room and obstacles, true objects (black), last map estimates (red ×) with "
-        "95 % ellipses, true and estimated robot paths, harvesting stations (blue +, numbered), visual fixes, "
-        "fused estimates and approach stops.</p>",
+        "<h2>Map</h2><p class='sub'>Floor plan (outline, obstacles), true objects (black), last map estimates "
+        "(red ×) with 95 % ellipses, true and estimated robot paths, harvesting stations (blue +, numbered), "
+        "visual fixes, fused estimates and approach stops.</p>",
         f"<img alt='mission map' src='{_map_uri(log, scenario, summary.get('objects'))}'>",
         "<h2>Objects</h2>",
         _objects_section(summary, scenario),
