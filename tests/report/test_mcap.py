@@ -191,3 +191,47 @@ def test_unsorted_records_are_written_in_time_order(tmp_path) -> None:
     assert xs == [1.0, 2.0, 3.0]
     assert "/robot/pose_est" not in {t for t, *_ in messages}
     assert [json.loads(d)["name"] for t, *_, d in messages if t == "/mission/phases"] == ["discover", "map"]
+
+
+_JSON_TYPES = {"object": dict, "array": list, "string": str, "boolean": bool, "null": type(None)}
+
+
+def _conforms(value, schema: dict, path: str) -> list[str]:
+    """Mini JSON-schema check: declared types, enum constants, no undeclared keys (enough here)."""
+    errors = []
+    if "oneOf" in schema:
+        if value not in [o["const"] for o in schema["oneOf"]]:
+            errors.append(f"{path}: {value!r} not one of the enum constants")
+        return errors
+    types = schema.get("type")
+    types = [types] if isinstance(types, str) else (types or [])
+    ok = not types
+    for t in types:
+        if t == "number":
+            ok |= isinstance(value, int | float) and not isinstance(value, bool)
+        elif t == "integer":
+            ok |= isinstance(value, int) and not isinstance(value, bool)
+        else:
+            ok |= isinstance(value, _JSON_TYPES[t])
+    if not ok:
+        return [f"{path}: {type(value).__name__} is not {types}"]
+    if isinstance(value, dict) and "properties" in schema:
+        for k, v in value.items():
+            if k not in schema["properties"]:
+                errors.append(f"{path}.{k}: not declared in the schema")
+            else:
+                errors += _conforms(v, schema["properties"][k], f"{path}.{k}")
+    if isinstance(value, list) and "items" in schema:
+        for i, v in enumerate(value):
+            errors += _conforms(v, schema["items"], f"{path}[{i}]")
+    return errors
+
+
+def test_messages_conform_to_their_schemas(mcap_file) -> None:
+    _, path = mcap_file
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        errors = []
+        for sc, ch, m in reader.iter_messages():
+            errors += _conforms(json.loads(m.data), json.loads(sc.data), ch.topic)
+    assert errors == []
