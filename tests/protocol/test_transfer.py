@@ -447,3 +447,21 @@ def test_mote_without_cloud_ignores_requests_and_one_transfer_at_a_time():
         yield first
 
     env2.run(env2.process(twice()))
+
+
+def test_docs_examples():
+    """The hex dumps of docs/protocol.md §7 are what the code produces."""
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "protocol.md").read_text("utf-8")
+    mac = 0x00124B0001020304
+    cloud = bytes(range(250))
+    header, parts = cloud_fragments(cloud, 105)
+    assert header.crc32 == 0xB87B99AC
+    frames = [
+        request_frame(0x05, mac, DescriptorRequest.everything()),
+        request_frame(0x06, mac, DescriptorRequest.for_missing([2, 3, 9])),
+        data_frame(0x07, mac, DescriptorHeader(250, 3, 105, 0xB87B99AC, left=3), pending=True),
+        data_frame(0x08, mac, DescriptorData(index=3, chunk=parts[2], left=0)),
+    ]
+    for frame in frames:
+        dump = encode_frame(frame).hex(" ")
+        assert f"\n{dump}\n" in doc, dump

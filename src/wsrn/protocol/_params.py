@@ -179,7 +179,7 @@ class TransferParams:
     """
 
     fragment_bytes: int = MAX_FRAGMENT_BYTES
-    max_requests: int = 100
+    max_requests: int = 500
     request_timeout_s: float = 0.030
     immediate_retries: int = 3
     max_retry_interval_s: float = 0.5
