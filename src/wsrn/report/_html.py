@@ -159,12 +159,34 @@ def draw_mission_map(ax, log, scenario=None, objects=None) -> None:
             else:
                 ax.annotate(est.names[i], p, fontsize=7, color="tab:red", xytext=(4, 4), textcoords="offset points")
             first = False
-    ax.set_aspect("equal", adjustable="datalim")
+    _frame_limits(ax, scenario, truth, log, est, objects)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.grid(True, lw=0.3, color="0.85")
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+
+
+def _frame_limits(ax, scenario, truth, log, est, objects) -> None:
+    """Limits around the floor plan and every drawn point (not the ellipses: a wide one is clipped)."""
+    pts = [xy for _, xy in truth.values()]
+    if scenario is not None:
+        pts += [np.zeros(2), np.asarray(scenario.environment.size_m[:2], float)]
+    pts += [r[1:3] for r in log.true_path()] + [r[1:3] for r in log.estimated_path()]
+    pts += [np.asarray(st.xy) for st in log.stations]
+    pts += [np.asarray(d.fix_xy) for d in log.detections if d.fix_xy is not None]
+    pts += [np.asarray(xy) for o in objects for xy in (_xy(o.get("fused_xy")), _xy(o.get("stop_pose"))) if xy]
+    if est is not None:
+        pts += list(est.means[est.placed()])
+    if not pts:
+        ax.set_aspect("equal", adjustable="datalim")
+        return
+    a = np.asarray(pts, float)
+    lo, hi = a.min(axis=0), a.max(axis=0)
+    margin = max(0.5, 0.08 * float(np.max(hi - lo)))
+    ax.set_xlim(lo[0] - margin, hi[0] + margin)
+    ax.set_ylim(lo[1] - margin, hi[1] + margin)
+    ax.set_aspect("equal", adjustable="box")
 
 
 def _xy(v) -> tuple[float, float] | None:
