@@ -25,6 +25,7 @@ import simpy
 
 from wsrn import __version__
 from wsrn.config import atomic_write, dump_toml
+from wsrn.mission._body import RobotBody, visit_stations
 from wsrn.mission._config import RunConfig
 from wsrn.protocol._mote import MoteEvent, SmartObjectMote
 from wsrn.protocol._robot import HarvestRecord, RobotNode, RssiSample
@@ -249,7 +250,9 @@ def simulate_radio(
         if progress is not None:
             progress(k + 1, len(stations))
 
-    proc = env.process(robot.visit(stations, rb, on_station, np.random.default_rng(s_odometry)))
+    body = RobotBody(env, rb, np.random.default_rng(s_odometry), on_move=robot.radio.move_to)
+    robot.odometry, robot.true_path = body.odometry, body.true_path  # the run's outputs read them there
+    proc = env.process(visit_stations(robot, body, stations, on_station))
     chunk = max(1.0, config.protocol.discovery.tc_s)
     while (not proc.triggered) if until_s is None else (env.now < until_s):
         stop = env.now + chunk if until_s is None else min(env.now + chunk, until_s)

@@ -18,7 +18,8 @@ Rules implemented (each one has a test in ``tests/protocol``):
 * An object that fails to report in ``silent_rounds_to_delete`` (2) consecutive rounds is
   deleted and its Temporary Address released.
 * When harvesting is complete, the robot moves to the next station (answering HELLOs on the
-  way, with the next station's rendezvous) and repeats.
+  way, with the next station's rendezvous) and repeats. Where the robot goes is the mission's
+  (:mod:`wsrn.mission`: the body drives, the node keeps the radio).
 """
 
 from __future__ import annotations
@@ -48,7 +49,6 @@ from wsrn.protocol._params import ProtocolParams
 from wsrn.protocol._transfer import TransferResult, _CloudFetch, fetch_cloud
 from wsrn.radio._frames import AddrMode, airtime_s, encode_frame
 from wsrn.radio._medium import TURNAROUND_S, Medium, Radio, csma_ca_send
-from wsrn.world import Robot
 
 __all__ = [
     "RendezvousTime",
@@ -63,8 +63,6 @@ __all__ = [
 
 ROBOT_SHORT_ADDR = 0x0000
 ROBOT_ID = "robot"
-#: Motion updates of the robot's antenna position while it drives.
-MOTION_STEP_S = 0.1
 
 
 def report_mpdu_bytes(n: int) -> int:
@@ -212,7 +210,7 @@ class RobotNode:
         self._round_heard: set[int] = set()
         self._round_number = 0
         self._harvest_rec: HarvestRecord | None = None
-        self.pose = np.array([start_xyz[0], start_xyz[1], 0.0])
+        # the body's logs (wsrn.mission.RobotBody), set by the mission for the run's outputs
         self.odometry: list[tuple[float, float, float]] = []  # time, delta_dist, delta_heading
         self.true_path: list[tuple[float, float, float, float]] = []  # time, x, y, heading
         self.station_times: list[float] = []
@@ -437,73 +435,3 @@ class RobotNode:
                     continue
                 src = peer.id
             emit(RssiSample(t_end, st, src, e.id, ch, int(value)))
-
-    # -- the mission's radio part -------------------------------------------------------------
-    def visit(self, stations: np.ndarray, robot: Robot,
-              on_station: Callable[[int, HarvestRecord], None] | None = None,
-              odometry_rng: np.random.Generator | None = None,
-              ) -> Generator[simpy.Event, Any, None]:
-        """Drive through ``stations`` (m, 2), discovering and harvesting at each.
-
-        The robot turns in place to face the next station, then drives straight to it; its
-        wheel odometry (noisy increments, :attr:`odometry`) and its true path
-        (:attr:`true_path`) are logged every motion step.
-        """
-        d = self.params.discovery
-        wait = d.rendezvous_wait_cycles * d.tc_s
-        self.pose = np.array(robot.start, dtype=float)
-        self._odo_rng = odometry_rng if odometry_rng is not None else np.random.default_rng(0)
-        self._robot_cfg = robot
-        self.true_path.append((self.env.now, *self.pose))
-        # Rendezvous for the first station: after the drive there plus one listening window.
-        self.rendezvous.plan(self.env.now + self._leg_time(stations[0]) + wait)
-        for k, st in enumerate(stations):
-            yield from self._drive_to(np.asarray(st, float))
-            self.station = k
-            self.station_times.append(self.env.now)
-            rec = yield from self.harvest(k)
-            if k + 1 < len(stations):
-                self.rendezvous.plan(self.env.now + self._leg_time(stations[k + 1]) + wait)
-            else:
-                self.rendezvous.target_s = None
-            if on_station is not None:
-                on_station(k, rec)
-
-    def _leg(self, target: np.ndarray) -> tuple[float, float]:
-        delta = target - self.pose[:2]
-        dist = float(np.hypot(*delta))
-        turn = 0.0 if dist < 1e-9 else float(np.angle(np.exp(1j * (np.arctan2(delta[1], delta[0]) - self.pose[2]))))
-        return dist, turn
-
-    def _leg_time(self, target: np.ndarray) -> float:
-        """How long :meth:`_drive_to` takes to reach ``target``: turn in place, then drive."""
-        dist, turn = self._leg(np.asarray(target, float))
-        return abs(turn) / self._robot_cfg.turn_rate_rad_s + dist / self._robot_cfg.speed_m_s
-
-    def _drive_to(self, target: np.ndarray) -> Generator[simpy.Event, Any, None]:
-        rb = self._robot_cfg
-        dist, turn = self._leg(target)
-        if turn:
-            steps = max(1, math.ceil(abs(turn) / rb.turn_rate_rad_s / MOTION_STEP_S))
-            for _ in range(steps):
-                yield self.env.timeout(abs(turn) / rb.turn_rate_rad_s / steps)
-                self._step(0.0, turn / steps)
-        if dist > 0:
-            steps = max(1, math.ceil(dist / rb.speed_m_s / MOTION_STEP_S))
-            for _ in range(steps):
-                yield self.env.timeout(dist / rb.speed_m_s / steps)
-                self._step(dist / steps, 0.0)
-
-    def _step(self, dd: float, dh: float) -> None:
-        """Apply one true motion increment (mid-step model) and log its noisy odometry."""
-        rb, rng = self._robot_cfg, self._odo_rng
-        x, y, th = self.pose
-        mid = th + 0.5 * dh
-        self.pose = np.array([x + dd * math.cos(mid), y + dd * math.sin(mid), th + dh])
-        self.radio.move_to(np.array([self.pose[0], self.pose[1], rb.antenna_height_m]))
-        sd = rb.odometry_sigma_dist_frac * abs(dd)
-        sh = math.sqrt(rb.odometry_sigma_heading_rad_per_m**2 * abs(dd) + rb.odometry_sigma_heading_rad_per_step**2)
-        meas_d = dd + (float(rng.normal(0.0, sd)) if sd > 0 else 0.0)
-        meas_h = dh + (float(rng.normal(0.0, sh)) if sh > 0 else 0.0)
-        self.odometry.append((self.env.now, meas_d, meas_h))
-        self.true_path.append((self.env.now, *self.pose))
