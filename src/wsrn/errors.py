@@ -15,6 +15,7 @@ __all__ = [
     "PcapError",
     "ProtocolError",
     "DataFileError",
+    "PlanningError",
 ]
 
 
@@ -52,3 +53,7 @@ class ProtocolError(WsrnError):
 
 class DataFileError(WsrnError, ValueError):
     """A data file (CSV, log) is malformed: the message names file, line and column."""
+
+
+class PlanningError(WsrnError):
+    """No path on the floor plan: the goal is not on free floor, or it cannot be reached."""

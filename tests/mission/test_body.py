@@ -179,3 +179,35 @@ def test_noisy_odometry_is_drawn_from_the_given_generator():
     assert a.odometry == b.odometry and a.true_path == c.true_path  # the noise never moves the body
     assert a.odometry != c.odometry
 
+
+def test_follower_stays_on_the_free_floor_of_the_indoor_scenario():
+    from wsrn.mission._planner import OccupancyGrid, plan_path
+    from wsrn.world import builtin_scenario
+
+    sc = builtin_scenario("indoor")
+    grid = OccupancyGrid.from_scenario(sc)
+    cands = grid.free_points(0.5)
+    picks = cands[np.random.default_rng(SEED).choice(len(cands), 8, replace=False)]
+    goals = [np.array(s, float) for s in sc.robot.stations if grid.is_free(np.array(s, float))] + list(picks)
+    env = simpy.Environment()
+    body = RobotBody(env, sc.robot, np.random.default_rng(SEED))
+    errors = []
+
+    def tour():
+        for goal in goals:
+            yield from body.follow(plan_path(grid, body.pose[:2], goal))
+            errors.append(float(np.hypot(*(body.pose[:2] - goal))))
+
+    _run(body, tour())
+    assert len(errors) == len(goals) and max(errors) <= GOAL_TOLERANCE_M
+    tp = np.array(body.true_path)[:, 1:3]
+    f = np.linspace(0.0, 1.0, 11)[:, None, None]
+    dense = (tp[:-1][None] + f * np.diff(tp, axis=0)[None]).reshape(-1, 2)  # between the steps too
+    assert np.all(grid.is_free(dense))
+    lx, ly = sc.environment.size_m[:2]
+    clear = np.minimum.reduce([dense[:, 0], dense[:, 1], lx - dense[:, 0], ly - dense[:, 1]])
+    for ob in sc.obstacles:
+        dx = np.maximum(0.0, np.maximum(ob.lo[0] - dense[:, 0], dense[:, 0] - ob.hi[0]))
+        dy = np.maximum(0.0, np.maximum(ob.lo[1] - dense[:, 1], dense[:, 1] - ob.hi[1]))
+        clear = np.minimum(clear, np.hypot(dx, dy))
+    assert clear.min() >= sc.robot.radius_m  # the robot's disc touches no obstacle and no wall

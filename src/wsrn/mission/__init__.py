@@ -1,7 +1,9 @@
 """Mission: the controller that runs the phases (now: discovery and RSSI harvesting)."""
 
+from wsrn.mission._body import RobotBody, visit_stations
 from wsrn.mission._config import RunConfig, load_run_config
 from wsrn.mission._log import MissionLog, MissionLogError
+from wsrn.mission._planner import OccupancyGrid, distance_map, path_length, plan_path
 from wsrn.mission._radio_run import (
     RSSI_CSV_COLUMNS,
     RadioRun,
@@ -12,6 +14,12 @@ from wsrn.mission._radio_run import (
 )
 
 __all__ = [
+    "OccupancyGrid",
+    "RobotBody",
+    "distance_map",
+    "path_length",
+    "plan_path",
+    "visit_stations",
     "MissionLog",
     "MissionLogError",
     "RSSI_CSV_COLUMNS",

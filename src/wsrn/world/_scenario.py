@@ -160,6 +160,9 @@ class Robot:
         The robot mote's extended address.
     rssi_offset_db, tx_power_dbm : float
         As for :class:`SmartObject`.
+    radius_m : float
+        Radius of the disc that contains the robot's footprint: the floor plan's obstacles are
+        inflated by it (:class:`wsrn.mission.OccupancyGrid`).
     """
 
     start: tuple[float, float, float]
@@ -173,8 +176,11 @@ class Robot:
     odometry_sigma_dist_frac: float = 0.03
     odometry_sigma_heading_rad_per_m: float = 0.02
     odometry_sigma_heading_rad_per_step: float = 0.001
+    radius_m: float = 0.2
 
     def __post_init__(self) -> None:
+        if not 0 < self.radius_m < math.inf:
+            raise ValueError(f"robot.radius_m must be finite and > 0, got {self.radius_m}")
         if self.turn_rate_rad_s <= 0:
             raise ValueError("robot.turn_rate_rad_s must be > 0")
         if min(self.odometry_sigma_dist_frac, self.odometry_sigma_heading_rad_per_m,
