@@ -157,6 +157,33 @@ def test_expected_gain_prefers_near_candidates_and_is_zero_out_of_range():
     assert np.all(g_blur[:3] < g[:3]) and g_blur[0] / g[0] < g_blur[2] / g[2]
 
 
+@pytest.mark.parametrize("criterion", ["trace", "std"])
+def test_other_gain_criteria_also_prefer_near_candidates(criterion):
+    omap = _new_map()
+    robot = _Robot(omap, (1.0, 1.0, 0.0), {"a": OBJECT})
+    for xy in ((1.0, 1.0), (9.0, 1.0), (9.0, 9.0)):
+        robot.go(xy)
+        omap.update()
+    g = omap.expected_gain(np.array([[5.5, 5.0], [9.0, 5.0]]), n_samples=4, criterion=criterion)
+    assert g[0] > g[1] > 0.0
+    tr = np.trace(omap.estimate().covs[0])
+    assert g[0] < (tr if criterion == "trace" else np.sqrt(tr))  # cannot remove more than there is
+    with pytest.raises(MappingError, match="criterion"):
+        omap.expected_gain(np.zeros((1, 2)), 4, criterion="entropy")
+
+
+def test_a_height_offset_takes_the_gain_out_of_the_near_field():
+    gains = []
+    for h in (0.0, 0.8):
+        omap = _new_map(height_offset_m=h)
+        robot = _Robot(omap, (1.0, 1.0, 0.0), {"a": OBJECT})
+        for xy in ((1.0, 1.0), (9.0, 1.0), (9.0, 9.0)):
+            robot.go(xy)
+            omap.update()
+        gains.append(omap.expected_gain(np.array([[5.1, 5.0], [8.0, 5.0]]), n_samples=4))
+    assert gains[1][0] / gains[1][1] < gains[0][0] / gains[0][1]
+
+
 def test_expected_gain_is_larger_across_the_wide_axis_of_the_posterior():
     omap = _new_map((5.0, 1.0, 0.0), init_min_stations=2, init_max_std_m=5.0)
     robot = _Robot(omap, (5.0, 1.0, 0.0), {"a": OBJECT})
@@ -188,7 +215,8 @@ def test_best_station_divides_by_the_cost_and_skips_unreachable():
 @pytest.mark.parametrize(
     "field, value",
     [("cell_m", 0.0), ("init_min_stations", 0), ("max_range_m", -1.0), ("huber_k", float("nan")),
-     ("optimizer", "newton"), ("gain_samples", 1.5), ("sigma_per_average", 1)],
+     ("optimizer", "newton"), ("gain_samples", 1.5), ("sigma_per_average", 1), ("gain_criterion", "aopt"),
+     ("height_offset_m", -0.1), ("cov_refresh_every", 0)],
 )
 def test_params_are_validated(field, value):
     with pytest.raises(MappingError, match=field):

@@ -60,12 +60,14 @@ __all__ = [
     "compose_odometry",
     "replay_run",
     "MIN_RANGE_M",
+    "GAIN_CRITERIA",
 ]
 
 #: Ranges are clamped to this at the short end (as in :mod:`wsrn.mapping._from_run`).
 MIN_RANGE_M = 0.2
 OPTIMIZERS = ("dogleg", "gauss-newton")
-_GAIN_CHUNK = 4_000_000  # elements of the (candidates, objects, samples) block per chunk
+GAIN_CRITERIA = ("logdet", "trace", "std")
+_GAIN_CHUNK = 1_000_000  # elements of a (candidates, samples) block
 
 
 @dataclass(frozen=True)
@@ -100,6 +102,11 @@ class OnlineMapParams:
         there (see :meth:`OnlineRangeMap._polish`); 0 turns it off (pure iSAM2).
     polish_iterations : int
         Its iteration limit.
+    cov_refresh_every : int
+        iSAM2 marginals are recomputed for the objects whose factors changed in an update, and
+        for all of them every this many updates (and after every polish): an object the new
+        station did not range keeps its covariance until then (its change, through the poses,
+        is second order).
     landmark_prior_sigma_m : float
         Weak prior on an object when it enters iSAM2, centred on its initial value.
     start_sigma_m, start_sigma_rad : float
@@ -117,6 +124,14 @@ class OnlineMapParams:
         uncertainty at a candidate in :meth:`OnlineRangeMap.best_station`.
     gain_samples : int
         Posterior samples per object in :meth:`OnlineRangeMap.expected_gain`.
+    gain_criterion : {"logdet", "trace", "std"}
+        What :meth:`OnlineRangeMap.expected_gain` expects to drop, summed over objects:
+        ``log det Sigma`` (D-optimal), ``trace Sigma`` (A-optimal, m^2) or
+        ``sqrt(trace Sigma)`` (the RMS position error, m: what a mean-error target asks for).
+    height_offset_m : float
+        Typical height difference between the robot's antenna and the objects' motes: a range
+        is ``sqrt(d^2 + h^2)``, so a station right above an object tells little about its
+        horizontal position (the gain's near field; the range factors stay 2-D).
     seed : int
         Seed of those samples (the gain is deterministic between updates).
     """
@@ -132,6 +147,7 @@ class OnlineMapParams:
     optimizer: str = "dogleg"
     polish_max_variables: int = 200
     polish_iterations: int = 20
+    cov_refresh_every: int = 10
     landmark_prior_sigma_m: float = 10.0
     start_sigma_m: float = 1e-4
     start_sigma_rad: float = 1e-5
@@ -141,32 +157,35 @@ class OnlineMapParams:
     sigma_heading_rad_per_m: float = 0.02
     sigma_heading_rad_per_step: float = 0.002
     gain_samples: int = 200
+    gain_criterion: str = "logdet"
+    height_offset_m: float = 0.0
     seed: int = 0
 
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.name == "optimizer":
-                if v not in OPTIMIZERS:
-                    raise MappingError(f"online.optimizer: expected one of {OPTIMIZERS}, got {v!r}")
+            if f.name in ("optimizer", "gain_criterion"):
+                choices = OPTIMIZERS if f.name == "optimizer" else GAIN_CRITERIA
+                if v not in choices:
+                    raise MappingError(f"online.{f.name}: expected one of {choices}, got {v!r}")
                 continue
             if f.name in ("sigma_per_average",):
                 if not isinstance(v, bool):
                     raise MappingError(f"online.{f.name}: expected a bool, got {v!r}")
                 continue
             if f.name in ("max_grid_cells", "init_min_stations", "extra_updates", "gain_samples", "seed",
-                          "polish_max_variables", "polish_iterations"):
+                          "polish_max_variables", "polish_iterations", "cov_refresh_every"):
                 if not isinstance(v, (int, np.integer)) or isinstance(v, bool):
                     raise MappingError(f"online.{f.name}: expected an int, got {v!r}")
                 low = {"max_grid_cells": 100, "init_min_stations": 1, "gain_samples": 1,
-                       "polish_iterations": 1}.get(f.name, 0)
+                       "polish_iterations": 1, "cov_refresh_every": 1}.get(f.name, 0)
                 if v < low:
                     raise MappingError(f"online.{f.name}: must be >= {low}, got {v!r}")
                 continue
             if not (isinstance(v, (int, float, np.floating)) and np.isfinite(v)):
                 raise MappingError(f"online.{f.name}: expected a finite number, got {v!r}")
             if f.name in ("sigma_dist_frac", "sigma_heading_rad_per_m", "sigma_heading_rad_per_step",
-                          "reweight_tol"):
+                          "reweight_tol", "height_offset_m"):
                 if v < 0:
                     raise MappingError(f"online.{f.name}: must be >= 0, got {v!r}")
             elif v <= 0:
@@ -355,11 +374,13 @@ class OnlineRangeMap:
         self._placed = np.zeros(0, bool)
         self._means = np.zeros((0, 2))
         self._covs = np.zeros((0, 2, 2))
-        self._isam_covs_valid = False
+        self._cov_stale = np.zeros(0, bool)  # placed objects whose marginal must be recomputed
+        self._n_updates = 0
         self._ranges: dict[tuple[int, int], _Link] = {}  # (keyframe, object)
         self._pairs: dict[tuple[int, int], _Link] = {}  # (i, j), i < j
         self._links_of: list[list[tuple[int, int]]] = []  # per object: its (keyframe, object) keys
         self._pairs_of: list[list[tuple[int, int]]] = []  # per object: its pair keys
+        self._support: list[np.ndarray | None] = []  # per object: grid cells it can be in (None: all)
         self._fixes: list[tuple[int, int, float, float, float, float]] = []
         self._fix_factor: list[int] = []
         self._samples: np.ndarray | None = None
@@ -385,7 +406,9 @@ class OnlineRangeMap:
         self._index[oid] = len(self._ids)
         self._ids.append(oid)
         self._placed = np.append(self._placed, False)
+        self._cov_stale = np.append(self._cov_stale, False)
         self._links_of.append([])
+        self._support.append(None)
         self._pairs_of.append([])
         mean, cov = self._flat_prior()
         self._means = np.vstack([self._means, mean[None]])
@@ -507,44 +530,61 @@ class OnlineRangeMap:
         ext = self.bounds[1] - self.bounds[0]
         return 0.5 * (self.bounds[0] + self.bounds[1]), np.diag(ext**2 / 12.0)
 
-    def _grid_loglik(self, j: int, dist_cache: dict[int, np.ndarray]) -> tuple[np.ndarray, int]:
-        """Log-likelihood of object ``j`` on the grid, and its number of distinct stations."""
-        ll = np.zeros(len(self._cells))
+    def _grid_loglik(self, j: int) -> tuple[np.ndarray, np.ndarray, int]:
+        """Object ``j``'s grid posterior (unnormalised, log) on its support.
+
+        The support is the area's cells within radio range (``max_range_m`` plus three pose
+        stds and a metre) of every station that heard the object; it only shrinks, and is kept.
+
+        Returns
+        -------
+        cells : (G, 2) array
+        ll : (G,) array
+        n_stations : int
+            Distinct stations with a range to the object.
+        """
+        p = self.params
+        sup = self._support[j]
+        cells = self._cells if sup is None else self._cells[sup]
+        ll = np.zeros(len(cells))
         n_st = 0
-        k_h = self.params.huber_k
+        keep = np.ones(len(cells), bool)
         for k, _ in self._links_of[j]:
             link = self._ranges[(k, j)]
-            d = dist_cache.get(k)
-            if d is None:
-                d = dist_cache[k] = np.maximum(np.hypot(*(self._cells - self._poses[k, :2]).T), 1e-3)
+            d = np.maximum(np.hypot(cells[:, 0] - self._poses[k, 0], cells[:, 1] - self._poses[k, 1]), 1e-3)
+            keep &= d <= p.max_range_m + 3.0 * self._pose_sigma[k] + 1.0
             sig = np.sqrt(link.sigma_ln**2 + (self._pose_sigma[k] / d) ** 2)
-            ll -= _huber((np.log(link.range_m) - np.log(d)) / sig, k_h)
+            ll -= _huber((np.log(link.range_m) - np.log(d)) / sig, p.huber_k)
             n_st += 1
         for a, b in self._pairs_of[j]:
             link = self._pairs[(a, b)]
             o = b if a == j else a
             if not self._placed[o]:
                 continue
-            d = np.maximum(np.hypot(*(self._cells - self._means[o]).T), 1e-3)
+            d = np.maximum(np.hypot(cells[:, 0] - self._means[o, 0], cells[:, 1] - self._means[o, 1]), 1e-3)
             s2 = 0.5 * np.trace(self._covs[o])
             sig = np.sqrt(link.sigma_ln**2 + s2 / d**2)
-            ll -= _huber((np.log(link.range_m) - np.log(d)) / sig, k_h)
-        return ll, n_st
+            ll -= _huber((np.log(link.range_m) - np.log(d)) / sig, p.huber_k)
+        if n_st and keep.any() and not keep.all():
+            idx = np.flatnonzero(keep) if sup is None else sup[keep]
+            self._support[j] = idx
+            cells, ll = cells[keep], ll[keep]
+        return cells, ll, n_st
 
     @staticmethod
     def _weights(ll: np.ndarray) -> np.ndarray:
         w = np.exp(ll - ll.max())
         return w / w.sum()
 
-    def _grid_moments(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        mean = w @ self._cells
-        dev = self._cells - mean
+    def _grid_moments(self, cells: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        mean = w @ cells
+        dev = cells - mean
         cov = (dev * w[:, None]).T @ dev + np.diag(self._cell_var)
         return mean, cov
 
-    def _refine(self, j: int, ll: np.ndarray) -> np.ndarray:
+    def _refine(self, j: int, cells: np.ndarray, ll: np.ndarray) -> np.ndarray:
         """The grid's MAP refined on two finer grids (1/6 of the step, +-1.5 cells)."""
-        xy = self._cells[int(np.argmax(ll))]
+        xy = cells[int(np.argmax(ll))]
         step = self._cell.copy()
         anchors, ranges, sig = [], [], []
         for k, _ in self._links_of[j]:
@@ -563,13 +603,6 @@ class OnlineRangeMap:
         return np.clip(xy, self.bounds[0], self.bounds[1])
 
     # ------------------------------------------------------------------ update
-
-    def _range_factor(self, k: int, j: int, link: _Link, d_est: float) -> tuple[gtsam.NonlinearFactor, float]:
-        sigma = max(1e-3, float(_log_mean(np.array([link.range_m]), np.array([d_est]))[0]) * link.sigma_ln)
-        noise = gtsam.noiseModel.Robust.Create(self._huber, gtsam.noiseModel.Isotropic.Sigma(1, sigma))
-        if k < 0:  # object pair
-            return gtsam.RangeFactor2(L(-k - 1), L(j), link.range_m, noise), sigma
-        return gtsam.RangeFactor2D(X(k), L(j), link.range_m, noise), sigma
 
     def update(self) -> None:
         """One iSAM2 update with everything added since the last (plus ``extra_updates``).
@@ -604,7 +637,6 @@ class OnlineRangeMap:
         self._n_in_graph = len(self._poses)
 
         # 2. delayed initialisation: grid posteriors, entries
-        dist_cache: dict[int, np.ndarray] = {}
         fixed = {j: (k, r, b) for k, j, r, b, _, _ in self._fixes}
         for j in np.flatnonzero(~self._placed):
             if j in fixed:
@@ -612,15 +644,15 @@ class OnlineRangeMap:
                 q = self._poses[k]
                 xy = q[:2] + r * np.array([np.cos(q[2] + b), np.sin(q[2] + b)])
                 enter = True
+            elif not self._links_of[j]:
+                continue  # never ranged: still the flat prior
             else:
-                ll, n_st = self._grid_loglik(int(j), dist_cache)
-                if n_st == 0:
-                    continue
+                cells, ll, n_st = self._grid_loglik(int(j))
                 w = self._weights(ll)
-                self._means[j], self._covs[j] = self._grid_moments(w)
+                self._means[j], self._covs[j] = self._grid_moments(cells, w)
                 top = float(np.sqrt(np.linalg.eigvalsh(self._covs[j])[-1]))
                 enter = n_st >= p.init_min_stations and top < p.init_max_std_m
-                xy = self._refine(int(j), ll) if enter else None
+                xy = self._refine(int(j), cells, ll) if enter else None
             if enter:
                 self._placed[j] = True
                 self._means[j] = xy
@@ -628,35 +660,38 @@ class OnlineRangeMap:
                 prior = gtsam.noiseModel.Isotropic.Sigma(2, p.landmark_prior_sigma_m)
                 add(gtsam.PriorFactorPoint2(L(int(j)), np.asarray(xy, float), prior), ("other", None))
 
-        # 3. ranges (new or re-weighted) of placed objects
-        for (k, j), link in self._ranges.items():
-            if not self._placed[j]:
+        # 3. ranges (new or re-weighted) of placed objects, robot-object then object-object
+        touched = np.zeros(len(self._ids), bool)
+        for links, robot in ((self._ranges, True), (self._pairs, False)):
+            items = [(key, link) for key, link in links.items()
+                     if self._placed[key[1]] and (robot or self._placed[key[0]])]
+            if not items:
                 continue
-            d = float(np.hypot(*(self._poses[k, :2] - self._means[j])))
-            if link.factor >= 0 and not link.dirty:
-                s_new = max(1e-3, float(_log_mean(np.array([link.range_m]), np.array([d]))[0]) * link.sigma_ln)
-                if abs(s_new / link.sigma_used - 1.0) <= p.reweight_tol:
-                    continue
-            if link.factor >= 0:
-                remove.append(link.factor)
-            f, link.sigma_used = self._range_factor(k, j, link, d)
-            link.dirty = False
-            add(f, ("link", link))
-        for (a, b), link in self._pairs.items():
-            if not (self._placed[a] and self._placed[b]):
-                continue
-            d = float(np.hypot(*(self._means[a] - self._means[b])))
-            if link.factor >= 0 and not link.dirty:
-                s_new = max(1e-3, float(_log_mean(np.array([link.range_m]), np.array([d]))[0]) * link.sigma_ln)
-                if abs(s_new / link.sigma_used - 1.0) <= p.reweight_tol:
-                    continue
-            if link.factor >= 0:
-                remove.append(link.factor)
-            f, link.sigma_used = self._range_factor(-a - 1, b, link, d)
-            link.dirty = False
-            add(f, ("link", link))
+            ka = np.array([key[0] for key, _ in items])
+            jb = np.array([key[1] for key, _ in items])
+            a_xy = self._poses[ka, :2] if robot else self._means[ka]
+            d = np.hypot(*(a_xy - self._means[jb]).T)
+            r = np.array([link.range_m for _, link in items])
+            s_ln = np.array([link.sigma_ln for _, link in items])
+            s_new = np.maximum(1e-3, _log_mean(r, d) * s_ln)
+            s_old = np.array([link.sigma_used for _, link in items])
+            fresh = np.array([link.factor < 0 or link.dirty for _, link in items])
+            redo = fresh | (np.abs(s_new / np.where(np.isfinite(s_old), s_old, 1.0) - 1.0) > p.reweight_tol)
+            for q in np.flatnonzero(redo):
+                (a, b), link = items[q]
+                if link.factor >= 0:
+                    remove.append(link.factor)
+                noise = gtsam.noiseModel.Robust.Create(self._huber, gtsam.noiseModel.Isotropic.Sigma(1, s_new[q]))
+                f = gtsam.RangeFactor2D(X(a), L(b), link.range_m, noise) if robot else \
+                    gtsam.RangeFactor2(L(a), L(b), link.range_m, noise)
+                link.sigma_used, link.dirty = float(s_new[q]), False
+                add(f, ("link", link))
+                touched[b] = True
+                if not robot:
+                    touched[a] = True
         for q, (k, j, r, b, sr, sb) in enumerate(self._fixes):
             if self._fix_factor[q] < 0:
+                touched[j] = True
                 noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([sb, sr]))
                 add(gtsam.BearingRangeFactor2D(X(k), L(j), gtsam.Rot2(b), r, noise), ("fix", q))
 
@@ -669,7 +704,8 @@ class OnlineRangeMap:
         for _ in range(p.extra_updates):
             self._isam.update()
         n_vars = len(self._poses) + int(self._placed.sum())
-        if self._live and n_vars <= p.polish_max_variables:
+        polished = bool(self._live) and n_vars <= p.polish_max_variables
+        if polished:
             self._polish()
         est = self._isam.calculateEstimate()
         for k in range(len(self._poses)):
@@ -681,7 +717,10 @@ class OnlineRangeMap:
         self._pose_cov = np.asarray(self._isam.marginalCovariance(X(last)))
         c = self._pose_cov[:2, :2]
         self._pose_sigma[last] = np.sqrt(0.5 * np.trace(c))
-        self._isam_covs_valid = False
+        self._n_updates += 1
+        if polished or self._n_updates % p.cov_refresh_every == 0:
+            touched[:] = True
+        self._cov_stale |= touched & self._placed
         self._samples = None
 
     def _assign(self, indices: Sequence[int], entries: list[tuple[gtsam.NonlinearFactor, tuple[str, object]]]
@@ -717,11 +756,9 @@ class OnlineRangeMap:
     # ------------------------------------------------------------------ outputs
 
     def _refresh_covs(self) -> None:
-        if self._isam_covs_valid:
-            return
-        for j in np.flatnonzero(self._placed):
+        for j in np.flatnonzero(self._cov_stale):
             self._covs[j] = np.asarray(self._isam.marginalCovariance(L(int(j))))
-        self._isam_covs_valid = True
+        self._cov_stale[:] = False
 
     def estimate(self) -> MapEstimate:
         """The map now (see :class:`MapEstimate`); iSAM2 marginals are computed once per update."""
@@ -738,32 +775,37 @@ class OnlineRangeMap:
         rng = np.random.default_rng(p.seed)
         n, s = len(self._ids), p.gain_samples
         out = np.empty((n, s, 2))
-        dist_cache: dict[int, np.ndarray] = {}
         z = rng.standard_normal((s, 2))
         for j in range(n):
             if self._placed[j]:
                 chol = np.linalg.cholesky(self._covs[j] + 1e-12 * np.eye(2))
                 out[j] = self._means[j] + z @ chol.T
+            elif not self._links_of[j]:  # the flat prior
+                out[j] = self.bounds[0] + rng.random((s, 2)) * (self.bounds[1] - self.bounds[0])
             else:
-                ll, _ = self._grid_loglik(j, dist_cache)
+                cells, ll, _ = self._grid_loglik(j)
                 w = self._weights(ll)
                 idx = rng.choice(len(w), size=s, p=w)
-                out[j] = self._cells[idx] + (rng.random((s, 2)) - 0.5) * self._cell
+                out[j] = cells[idx] + (rng.random((s, 2)) - 0.5) * self._cell
         self._samples = out
         self._info = np.linalg.inv(self._covs)
         return out, self._info
 
     def expected_gain(self, candidates: np.ndarray, n_samples: int,
-                      pose_sigma: float | np.ndarray | None = None) -> np.ndarray:
-        """Expected drop of ``sum_i log det Sigma_i`` from harvesting at each candidate.
+                      pose_sigma: float | np.ndarray | None = None, criterion: str | None = None) -> np.ndarray:
+        """Expected drop of the map's uncertainty from harvesting at each candidate.
 
         For object ``i`` with posterior covariance ``Sigma_i`` (iSAM2's marginal, or the grid
-        posterior's for objects not yet placed), one channel-averaged log-normal range from
-        ``c`` has Fisher information ``J(c, p) = u u^T / (sigma_ln(n)^2 ||c - p||^2 +
+        posterior's for objects not yet placed), one channel-averaged log-normal range (eq. 2)
+        from ``c`` has Fisher information ``J(c, p) = u u^T / (sigma_ln(n)^2 ||c - p||^2 +
         sigma_p^2)`` at object position ``p`` (``u`` the unit vector; ``sigma_p`` the
-        candidate's position std, which reaches the log range as ``sigma_p / ||c - p||``),
-        zero beyond ``max_range_m``; it is averaged over samples of the object's posterior, and
-        ``gain_i = log det(Sigma_i^-1 + E[J]) - log det(Sigma_i^-1)``.
+        candidate's position std, which reaches the log range as ``sigma_p / ||c - p||``; with
+        ``height_offset_m = h`` the distance is ``sqrt(||c - p||^2 + h^2)`` and ``J`` shrinks
+        by its horizontal share), zero beyond ``max_range_m``. It is averaged over samples of
+        the object's posterior, ``Sigma_i+ = (Sigma_i^-1 + E[J])^-1``, and the gain is
+        ``log det Sigma_i - log det Sigma_i+`` (``"logdet"``, D-optimal, nats),
+        ``tr Sigma_i - tr Sigma_i+`` (``"trace"``, m^2) or ``sqrt(tr Sigma_i) - sqrt(tr
+        Sigma_i+)`` (``"std"``, m), summed over objects.
 
         Parameters
         ----------
@@ -772,12 +814,17 @@ class OnlineRangeMap:
             Readings per object at the candidate (matters with ``sigma_per_average=False``).
         pose_sigma : float or (m,) array, optional
             Position std of the robot at each candidate (m); default the current pose's.
+        criterion : {"logdet", "trace", "std"}, optional
+            Default :attr:`OnlineMapParams.gain_criterion`.
 
         Returns
         -------
         (m,) array
-            Summed over objects, in nats (>= 0).
+            Summed over objects (>= 0).
         """
+        crit = self.params.gain_criterion if criterion is None else criterion
+        if crit not in GAIN_CRITERIA:
+            raise MappingError(f"online.expected_gain: criterion must be one of {GAIN_CRITERIA}, got {crit!r}")
         c = np.asarray(candidates, float).reshape(-1, 2)
         if not np.all(np.isfinite(c)):
             raise MappingError("online.expected_gain: candidates must be finite")
@@ -790,22 +837,44 @@ class OnlineRangeMap:
         ps = np.broadcast_to(np.asarray(pose_sigma, float), (len(c),))
         samples, info = self._posterior_samples()
         s2 = self._sigma_ln(int(n_samples)) ** 2
-        n, s = samples.shape[:2]
-        base = _logdet2(info[:, 0, 0], info[:, 0, 1], info[:, 1, 1])
-        out = np.empty(len(c))
-        step = max(1, _GAIN_CHUNK // (n * s))
+        h2 = self.params.height_offset_m**2
+        n_s = samples.shape[1]
         r2max = self.params.max_range_m**2
-        for a in range(0, len(c), step):
-            cc = c[a:a + step]
-            dx = cc[:, None, None, 0] - samples[None, :, :, 0]
-            dy = cc[:, None, None, 1] - samples[None, :, :, 1]
-            d2 = np.maximum(dx * dx + dy * dy, MIN_RANGE_M**2)
-            wgt = np.where(d2 <= r2max, 1.0 / (d2 * (s2 * d2 + ps[a:a + step, None, None] ** 2)), 0.0)
-            jxx = np.mean(wgt * dx * dx, axis=2)
-            jxy = np.mean(wgt * dx * dy, axis=2)
-            jyy = np.mean(wgt * dy * dy, axis=2)
-            g = _logdet2(info[None, :, 0, 0] + jxx, info[None, :, 0, 1] + jxy, info[None, :, 1, 1] + jyy) - base
-            out[a:a + step] = np.maximum(g, 0.0).sum(axis=1)
+        base = _logdet2(info[:, 0, 0], info[:, 0, 1], info[:, 1, 1])
+        tr0 = self._covs[:, 0, 0] + self._covs[:, 1, 1]
+        out = np.zeros(len(c))
+        ps2 = ps**2
+        step = max(1, _GAIN_CHUNK // n_s)
+        for j, pts in enumerate(samples):
+            # candidates within radio range of the samples' bounding box
+            lo, hi = pts.min(axis=0), pts.max(axis=0)
+            gap = np.maximum(np.maximum(lo - c, c - hi), 0.0)
+            near = np.flatnonzero(gap[:, 0] ** 2 + gap[:, 1] ** 2 <= r2max)
+            for a in range(0, len(near), step):
+                sel = near[a:a + step]
+                dx = c[sel, 0, None] - pts[None, :, 0]
+                dy = c[sel, 1, None] - pts[None, :, 1]
+                d2 = dx * dx
+                d2 += dy * dy
+                far = d2 > r2max
+                d2 += h2
+                np.maximum(d2, MIN_RANGE_M**2, out=d2)
+                wgt = s2 * d2
+                wgt += ps2[sel, None]
+                wgt *= d2
+                np.divide(1.0 / n_s, wgt, out=wgt)
+                wgt[far] = 0.0
+                wx = wgt * dx
+                mxx = info[j, 0, 0] + np.einsum("ms,ms->m", wx, dx)
+                mxy = info[j, 0, 1] + np.einsum("ms,ms->m", wx, dy)
+                wgt *= dy
+                myy = info[j, 1, 1] + np.einsum("ms,ms->m", wgt, dy)
+                if crit == "logdet":
+                    g = _logdet2(mxx, mxy, myy) - base[j]
+                else:
+                    tr1 = (mxx + myy) / np.maximum(mxx * myy - mxy * mxy, 1e-300)
+                    g = tr0[j] - tr1 if crit == "trace" else np.sqrt(tr0[j]) - np.sqrt(tr1)
+                out[sel] += np.maximum(g, 0.0)
         return out
 
     def predicted_pose_sigma(self, path_lengths: np.ndarray) -> np.ndarray:
@@ -822,7 +891,7 @@ class OnlineRangeMap:
         return np.sqrt(var_now + (p.sigma_dist_frac * lengths) ** 2 + h2 * lengths**3 / 3.0)
 
     def best_station(self, candidates: np.ndarray, path_lengths: np.ndarray, n_samples: int,
-                     cost_per_station_m: float) -> tuple[int, np.ndarray]:
+                     cost_per_station_m: float, criterion: str | None = None) -> tuple[int, np.ndarray]:
         """The candidate with the largest expected gain per metre, and every candidate's score.
 
         ``score = expected_gain(c, n_samples, predicted_pose_sigma(L)) / (L + cost_per_station_m)``
@@ -841,7 +910,7 @@ class OnlineRangeMap:
         score = np.zeros(len(c))
         if ok.any():
             sig = self.predicted_pose_sigma(lengths[ok])
-            score[ok] = self.expected_gain(c[ok], n_samples, sig) / (lengths[ok] + cost_per_station_m)
+            score[ok] = self.expected_gain(c[ok], n_samples, sig, criterion) / (lengths[ok] + cost_per_station_m)
         score[~ok] = -np.inf
         return int(np.argmax(score)), score
 
