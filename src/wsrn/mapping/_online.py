@@ -381,6 +381,7 @@ class OnlineRangeMap:
         self._links_of: list[list[tuple[int, int]]] = []  # per object: its (keyframe, object) keys
         self._pairs_of: list[list[tuple[int, int]]] = []  # per object: its pair keys
         self._support: list[np.ndarray | None] = []  # per object: grid cells it can be in (None: all)
+        self._grid_cache: list[tuple | None] = []  # per object: (anchor signature, cells, ll, n_stations)
         self._fixes: list[tuple[int, int, float, float, float, float]] = []
         self._fix_factor: list[int] = []
         self._samples: np.ndarray | None = None
@@ -409,6 +410,7 @@ class OnlineRangeMap:
         self._cov_stale = np.append(self._cov_stale, False)
         self._links_of.append([])
         self._support.append(None)
+        self._grid_cache.append(None)
         self._pairs_of.append([])
         mean, cov = self._flat_prior()
         self._means = np.vstack([self._means, mean[None]])
@@ -535,6 +537,8 @@ class OnlineRangeMap:
 
         The support is the area's cells within radio range (``max_range_m`` plus three pose
         stds and a metre) of every station that heard the object; it only shrinks, and is kept.
+        The result is cached and reused while no anchor (station pose, placed partner) moved by
+        more than a quarter cell and no range changed.
 
         Returns
         -------
@@ -544,6 +548,19 @@ class OnlineRangeMap:
             Distinct stations with a range to the object.
         """
         p = self.params
+        sig_rows = [(self._poses[k, 0], self._poses[k, 1], self._pose_sigma[k], self._ranges[(k, j)].range_m,
+                     self._ranges[(k, j)].sigma_ln) for k, _ in self._links_of[j]]
+        for a, b in self._pairs_of[j]:
+            o = b if a == j else a
+            if self._placed[o]:
+                link = self._pairs[(a, b)]
+                sig_rows.append((self._means[o, 0], self._means[o, 1], np.sqrt(0.5 * np.trace(self._covs[o])),
+                                 link.range_m, link.sigma_ln))
+        signature = np.array(sig_rows, float).reshape(-1, 5)
+        cached = self._grid_cache[j]
+        if cached is not None and cached[0].shape == signature.shape and \
+                np.max(np.abs(cached[0] - signature), initial=0.0) <= 0.25 * float(self._cell.min()):
+            return cached[1], cached[2], cached[3]
         sup = self._support[j]
         cells = self._cells if sup is None else self._cells[sup]
         ll = np.zeros(len(cells))
@@ -569,6 +586,7 @@ class OnlineRangeMap:
             idx = np.flatnonzero(keep) if sup is None else sup[keep]
             self._support[j] = idx
             cells, ll = cells[keep], ll[keep]
+        self._grid_cache[j] = (signature, cells, ll, n_st)
         return cells, ll, n_st
 
     @staticmethod
