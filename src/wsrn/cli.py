@@ -62,9 +62,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write built-in scenario NAME as TOML into --out (default .)")
     p.set_defaults(func=cmd_scenarios)
 
-    p = sub.add_parser("run", help="run the mission (now: discovery and RSSI harvesting) on a scenario")
+    p = sub.add_parser("run", help="run the autonomous mission on a scenario: discover, map, recognise, approach")
     _common(p)
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--explore", choices=["information", "path"], default=None,
+                   help="how the robot chooses its harvesting stations: by expected information gain per metre "
+                        "(default) or the scenario's fixed path (the paper's behaviour)")
+    p.add_argument("--stations", type=_positive_int, default=None,
+                   help="station budget (default: the scenario's number of stations)")
+    p.add_argument("--until", choices=["discover", "map", "approach"], default=None,
+                   help="stop after this phase (default approach: the whole mission)")
+    p.add_argument("--target", default=None, metavar="NAME",
+                   help="approach only the object of this name (default: every object in turn)")
+    p.add_argument("--coil", type=Path, default=None,
+                   help="dress the objects with COIL-100 photographs from this folder (default: built-in looks)")
+    p.add_argument("--no-report", action="store_true", help="skip report.html and mission.mcap")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("ranging", help="RSSI ranging model (eq. 1-2)")
@@ -280,44 +292,72 @@ def _with_progress(enabled: bool, total_label: str, fn: Callable[[Callable[[int,
 
 
 def _load_config(args: argparse.Namespace) -> Any:
-    from wsrn.mission import RunConfig, load_run_config
+    from dataclasses import replace
+
+    from wsrn.mission import load_run_config
 
     cfg = load_run_config(args.config)
     if getattr(args, "scenario", None):
-        cfg = RunConfig(scenario=args.scenario, protocol=cfg.protocol, loss=cfg.loss, radio=cfg.radio)
+        cfg = replace(cfg, scenario=args.scenario)
+    mission = {k: getattr(args, k) for k in ("explore", "stations", "until", "target")
+               if getattr(args, k, None) is not None}
+    if mission:
+        try:
+            cfg = replace(cfg, mission=replace(cfg.mission, **mission))
+        except ValueError as exc:
+            raise ConfigError(f"mission: {exc}") from None
+    if getattr(args, "coil", None) is not None:
+        if not args.coil.is_dir():
+            raise ConfigError(f"--coil {args.coil}: no such directory")
+        cfg = replace(cfg, camera=replace(cfg.camera, coil_dir=str(args.coil)))
     cfg.resolve_scenario()
     return cfg
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from wsrn.mission import run_radio_to_dir
+    from wsrn.mission import run_mission_to_dir
 
     cfg = _load_config(args)
     name = Path(cfg.scenario).stem if cfg.scenario.endswith(".toml") else cfg.scenario
     out = args.out or Path("runs") / f"{name}-{args.seed}"
     t0 = time.perf_counter()
-    show = not args.quiet and sys.stderr.isatty()
-    run, summary = _with_progress(
-        show, f"{name}: stations", lambda cb: run_radio_to_dir(cfg, args.seed, out, progress=cb)
-    )
+    show = not args.quiet and not args.json
+
+    def progress(msg: str) -> None:
+        if show:
+            print(f"  [{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    result, summary = run_mission_to_dir(cfg, args.seed, out, progress=progress, report=not args.no_report)
     wall = time.perf_counter() - t0
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
     d = summary["discovery"]
     losses = summary["losses"]
-    print(f"scenario {summary['scenario']} seed {args.seed}: {summary['sim_time_s']:.1f} s simulated in {wall:.1f} s")
+    m = summary["mission"]
+    print(f"scenario {summary['scenario']} seed {args.seed}: {summary['sim_time_s']:.1f} s simulated in {wall:.1f} s "
+          f"({m['explore']} policy, {len(summary['stations'])} stations, until {m['until']})")
     print(f"  objects synchronised: {d['objects_synchronised']}/{len(summary['objects'])}"
           + (f" (all by {d['all_synchronised_at_s']:.2f} s)" if d["all_synchronised_at_s"] is not None else ""))
     print(f"  harvest: {summary['rounds']} rounds at {len(summary['harvest'])} stations, "
           f"{summary['samples']} RSSI samples; reports {losses['reports_received']}/{losses['reports_expected']}")
     print(f"  frames on air {losses['frames_on_air']}, PHY losses {losses['phy_losses']} "
           f"(collisions {losses['collisions']}), loss-model drops {losses['model_losses']}")
-    e = summary["energy"]
-    if e["min_battery_life_days"] is not None:
-        print(f"  shortest mote battery life at this activity: {e['min_battery_life_days']:.0f} days")
+
+    def cm(v: float | None) -> str:
+        return "-" if v is None else f"{100 * v:.1f} cm"
+
+    def mm(v: float | None) -> str:
+        return "-" if v is None else f"{v:.2f} m"
+
+    for o in summary["objects"]:
+        why = f" ({o['reason']})" if o.get("reason") else ""
+        print(f"  {o['name']:<12} {o['outcome']:<15} map {mm(o.get('map_error_m')):>7}  "
+              f"fused {mm(o.get('fused_error_m')):>7}  approach {cm(o.get('approach_error_m')):>8}{why}")
     files = sorted(p.name for p in Path(out).iterdir())
     print(f"  outputs in {out}/: {' '.join(files)}")
+    if "report.html" in files:
+        print(f"  report: {Path(out) / 'report.html'}")
     return 0
 
 

@@ -20,6 +20,9 @@ tc_s = 0.5
 duty_cycle = 0.02
 [protocol.harvest]
 n_channels = 2
+[mission]
+explore = "path"
+until = "map"
 """
 
 

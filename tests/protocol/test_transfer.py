@@ -465,3 +465,23 @@ def test_docs_examples():
     for frame in frames:
         dump = encode_frame(frame).hex(" ")
         assert f"\n{dump}\n" in doc, dump
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_request_heard_during_the_hello_backoff_waits_for_the_hello(seed):
+    """A request that reaches a Quiet mote while its HELLO is still in CSMA-CA backoff (a robot's
+    retry timer is not synchronised with the mote's cycle) must not start a second channel access
+    beside the HELLO's: the burst follows the HELLO."""
+    env, rec, mote, robot, cloud, _ = world(active=False, offset_s=0.3, seed=seed, cloud_bytes=600)
+
+    def ask():
+        yield env.timeout(0.3 + 50e-6)  # the ON phase has begun, the HELLO is in its backoff
+        req = request_frame(9, MAC, DescriptorRequest(first=0, bitmap=b"", tail=True), AddrMode.EXTENDED)
+        yield from robot.radio.transmit(encode_frame(req))
+
+    env.process(ask())
+    env.run(until=1.0)  # an overlapping second transmission would raise RadioError here
+    (t_hello, b_hello, _), *_ = rec.of(Hello)
+    data = rec.of((DescriptorHeader, DescriptorData))
+    assert data and data[0][0] >= t_hello + airtime_s(len(b_hello))
+    assert len(data) == len(cloud_fragments(cloud, mote.params.transfer.fragment_bytes, mote.cloud_crc32)[1]) + 1

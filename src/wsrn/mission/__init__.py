@@ -1,7 +1,9 @@
-"""Mission: the controller that runs the phases (now: discovery and RSSI harvesting)."""
+"""Mission: the robot as a whole (controller, body, planner) and the run (configuration, result, outputs)."""
 
 from wsrn.mission._body import RobotBody, visit_stations
-from wsrn.mission._config import RunConfig, load_run_config
+from wsrn.mission._calibration import CALIBRATION_SEEDS, calibration_model
+from wsrn.mission._config import CameraParams, MissionParams, RunConfig, VisionParams, load_run_config
+from wsrn.mission._controller import Mission, MissionError, run_mission
 from wsrn.mission._log import MissionLog, MissionLogError
 from wsrn.mission._planner import OccupancyGrid, distance_map, path_length, plan_path
 from wsrn.mission._radio_run import (
@@ -12,6 +14,8 @@ from wsrn.mission._radio_run import (
     summary_json,
     write_radio_outputs,
 )
+from wsrn.mission._result import OUTCOMES, MissionResult, ObjectOutcome, PhaseSpan, StationVisit
+from wsrn.mission._run_dir import run_mission_to_dir
 
 __all__ = [
     "OccupancyGrid",
@@ -20,8 +24,22 @@ __all__ = [
     "path_length",
     "plan_path",
     "visit_stations",
+    "CALIBRATION_SEEDS",
+    "OUTCOMES",
+    "CameraParams",
+    "Mission",
+    "MissionError",
     "MissionLog",
     "MissionLogError",
+    "MissionParams",
+    "MissionResult",
+    "ObjectOutcome",
+    "PhaseSpan",
+    "StationVisit",
+    "VisionParams",
+    "calibration_model",
+    "run_mission",
+    "run_mission_to_dir",
     "RSSI_CSV_COLUMNS",
     "RadioRun",
     "RunConfig",

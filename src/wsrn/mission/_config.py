@@ -20,6 +20,17 @@ A config TOML file looks like::
     rate = 0.2
     mean_burst = 4.0
 
+    [mission]                      # the autonomous mission (controller, planner, phases)
+    explore = "information"        # or "path": the scenario's fixed path and stations
+    stations = 0                   # budget; 0: the scenario's number of stations
+    until = "approach"             # or "discover", "map"
+
+    [camera]                       # the simulated stereo rig and the light
+    light = 1.0
+
+    [vision]                       # recognition on the robot
+    min_inliers = 6
+
 Every key is checked; a typo is an error that names it.
 """
 
@@ -27,7 +38,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from wsrn.config import from_dict, load_toml, merge, to_dict
 from wsrn.errors import ConfigError
@@ -35,7 +46,142 @@ from wsrn.protocol._params import ProtocolParams
 from wsrn.radio._loss import LossParams
 from wsrn.world import RadioParams, Scenario, resolve_scenario
 
-__all__ = ["RunConfig", "load_run_config"]
+__all__ = ["RunConfig", "MissionParams", "CameraParams", "VisionParams", "load_run_config", "EXPLORE_POLICIES",
+           "PHASES"]
+
+#: Station policies: choose by expected information gain per metre, or follow the scenario's path.
+EXPLORE_POLICIES = ("information", "path")
+#: The mission's phases, in order; ``until`` stops after one of them.
+PHASES = ("discover", "map", "approach")
+
+
+def _check_positive(**values: float) -> None:
+    for name, v in values.items():
+        if not v > 0:
+            raise ValueError(f"{name}: must be > 0, got {v!r}")
+
+
+@dataclass(frozen=True)
+class MissionParams:
+    """The autonomous mission: where the robot goes and how long each phase may take.
+
+    Parameters
+    ----------
+    explore : {"information", "path"}
+        ``information``: after harvesting at its start, the robot chooses each next station as
+        the candidate with the largest expected drop in the map's log-det uncertainty per metre
+        driven (plus ``station_cost_m``); ``path``: the scenario's stations in order (the
+        paper's behaviour).
+    stations : int
+        Station budget; 0 means the scenario's number of stations (so both policies get the
+        same budget).
+    until : {"discover", "map", "approach"}
+        Stop after this phase.
+    target : str
+        Approach only the object of this name (as in its HELLO profile); empty: every object
+        the map has placed, nearest first.
+    interaction_distance_m : float
+        Where the approach ends: the robot's centre this far from the object's surface,
+        facing it.
+    candidate_spacing_m : float
+        Lattice of candidate stations on the free floor plan.
+    station_cost_m : float
+        Fixed cost of a station, in metres of driving (the harvest's time), added to the path
+        length when scoring a candidate.
+    min_station_separation_m : float
+        A candidate closer than this to a visited station is not considered.
+    discover_timeout_s, transfer_timeout_s, search_timeout_s, approach_timeout_s : float
+        Bounds of the phases (simulated seconds; search and approach per target).
+    view_distance_m : float
+        Distance from the mapped estimate at which the robot first looks for the target.
+    approach_speed_m_s : float
+        Speed of the final, camera-guided approach.
+    """
+
+    explore: Literal["information", "path"] = "information"
+    stations: int = 0
+    until: Literal["discover", "map", "approach"] = "approach"
+    target: str = ""
+    interaction_distance_m: float = 0.5
+    candidate_spacing_m: float = 0.5
+    station_cost_m: float = 1.0
+    min_station_separation_m: float = 0.25
+    discover_timeout_s: float = 120.0
+    transfer_timeout_s: float = 30.0
+    search_timeout_s: float = 120.0
+    approach_timeout_s: float = 120.0
+    view_distance_m: float = 1.6
+    approach_speed_m_s: float = 0.15
+
+    def __post_init__(self) -> None:
+        if self.stations < 0:
+            raise ValueError(f"stations: must be >= 0 (0: the scenario's number), got {self.stations}")
+        _check_positive(interaction_distance_m=self.interaction_distance_m,
+                        candidate_spacing_m=self.candidate_spacing_m, discover_timeout_s=self.discover_timeout_s,
+                        transfer_timeout_s=self.transfer_timeout_s, search_timeout_s=self.search_timeout_s,
+                        approach_timeout_s=self.approach_timeout_s, view_distance_m=self.view_distance_m,
+                        approach_speed_m_s=self.approach_speed_m_s)
+        if self.station_cost_m < 0 or self.min_station_separation_m < 0:
+            raise ValueError("station_cost_m and min_station_separation_m must be >= 0")
+
+
+@dataclass(frozen=True)
+class CameraParams:
+    """The robot's simulated stereo rig (see :class:`wsrn.camera.StereoRig`) and the scene's light.
+
+    Parameters
+    ----------
+    width, height : int
+        Image size in pixels (the paper's 1032 x 778).
+    f_px, baseline_m, height_m, forward_m : float
+        Focal length, stereo baseline, height of the optical axes, mounting offset ahead of
+        the axle.
+    light : float
+        Scene illumination relative to a lit room (1.0); dim light lengthens the exposure.
+    coil_dir : str
+        A folder of COIL-100 views to dress the objects with real photographs; empty: the
+        built-in procedural looks (no data set needed).
+    """
+
+    width: int = 1032
+    height: int = 778
+    f_px: float = 1000.0
+    baseline_m: float = 0.12
+    height_m: float = 0.6
+    forward_m: float = 0.1
+    light: float = 1.0
+    coil_dir: str = ""
+
+    def __post_init__(self) -> None:
+        if self.width < 64 or self.height < 64:
+            raise ValueError(f"width, height: at least 64 px, got {self.width}x{self.height}")
+        _check_positive(f_px=self.f_px, baseline_m=self.baseline_m, height_m=self.height_m, light=self.light)
+
+
+@dataclass(frozen=True)
+class VisionParams:
+    """Recognition on the robot (SPEC §4).
+
+    Parameters
+    ----------
+    method : {"sift", "mobif"}
+        Features of the frames (the cloud's own method is used for the cloud).
+    min_inliers : int
+        Geometric inliers for a detection in one frame.
+    confirm_frames : int
+        Consecutive frames that must agree (a detection at a consistent position) before the
+        robot accepts it: evidence accumulated over frames.
+    """
+
+    method: Literal["sift", "mobif"] = "sift"
+    min_inliers: int = 6
+    confirm_frames: int = 2
+
+    def __post_init__(self) -> None:
+        if self.min_inliers < 3:
+            raise ValueError(f"min_inliers: must be >= 3, got {self.min_inliers}")
+        if self.confirm_frames < 1:
+            raise ValueError(f"confirm_frames: must be >= 1, got {self.confirm_frames}")
 
 
 @dataclass(frozen=True)
@@ -46,6 +192,9 @@ class RunConfig:
     protocol: ProtocolParams = field(default_factory=ProtocolParams)
     loss: LossParams = field(default_factory=LossParams)
     radio: dict[str, Any] = field(default_factory=dict)
+    mission: MissionParams = field(default_factory=MissionParams)
+    camera: CameraParams = field(default_factory=CameraParams)
+    vision: VisionParams = field(default_factory=VisionParams)
 
     def resolve_scenario(self) -> Scenario:
         """The scenario with this config's radio overrides applied."""

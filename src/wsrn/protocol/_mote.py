@@ -147,6 +147,7 @@ class SmartObjectMote:
         self.cloud = cloud
         self.cloud_crc32 = cloud_crc32(cloud) if cloud is not None else None
         self.cloud_server: CloudServer | None = None
+        self.tx_lock = simpy.Resource(env, capacity=1)  # the HELLO's and a burst's CSMA-CA accesses
         self._linger_until = -math.inf
         self._in_on_phase = False
         self.process = env.process(self._run())
@@ -212,6 +213,9 @@ class SmartObjectMote:
             self._quiet_since = self.env.now
         t_on = self.env.now
         self._in_on_phase = True
+        while self._serving():  # a burst begun while Active outlived the Active state: let it end
+            self._kick = self.env.event()
+            yield self._kick
         self.radio.set_channel(d.channel)
         self.radio.turn_on()
         hello = Hello(
@@ -221,7 +225,9 @@ class SmartObjectMote:
             seq=self.hellos_sent & 0xFF,
         )
         mpdu = encode_frame(hello_frame(self._next_seq(), self.obj.mac, hello))
-        sent = yield from csma_ca_send(self.radio, mpdu, self.rng, d.csma)
+        with self.tx_lock.request() as req:  # one CSMA-CA access at a time (a burst may start meanwhile)
+            yield req
+            sent = yield from csma_ca_send(self.radio, mpdu, self.rng, d.csma)
         if sent:
             self.hellos_sent += 1
         self._last_activity = self.env.now
@@ -288,8 +294,9 @@ class SmartObjectMote:
                 self.synced_at.append(self.env.now)
                 self._leave_quiet()
                 self._log("synced", tmp_addr=msg.tmp_addr, rendezvous_s=msg.rendezvous_us * 1e-6)
-            elif isinstance(msg, DescriptorRequest) and self._addressed(frame, by_tmp_addr=False):
-                self._serve(msg)
+            elif (isinstance(msg, DescriptorRequest) and self._in_on_phase
+                  and self._addressed(frame, by_tmp_addr=False)):
+                self._serve(msg)  # a Quiet mote processes packets during its ON phase only (§2)
             self._wake()
             return
         if self.state is not MoteState.ACTIVE:

@@ -601,7 +601,9 @@ class CloudServer:
         def may_send() -> bool:
             return bool(self.queue) and m.radio.is_on and not (from_active and m.state is not MoteState.ACTIVE)
 
+        req = m.tx_lock.request()
         try:
+            yield req  # after a HELLO still contending for the channel, if any
             if may_send():
                 sent = yield from csma_ca_send(m.radio, self._next_mpdu, m.rng, m.params.discovery.csma)
                 while sent and self.queue:
@@ -610,6 +612,7 @@ class CloudServer:
                         break
                     yield from m.radio.transmit(self._next_mpdu)
         finally:
+            m.tx_lock.release(req)
             self.busy = False
             self.queue.clear()
             m._transfer_done()

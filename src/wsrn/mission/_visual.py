@@ -1,0 +1,404 @@
+"""Phase 3 of the mission (SPEC §4): fetch the descriptors, find the target, fix it, approach it.
+
+:class:`VisualPhase` is driven by :class:`~wsrn.mission.Mission`; it owns the simulated stereo
+camera (the renderer of :mod:`wsrn.camera`, frames from the robot's **true** pose) and the
+robot's vision (:func:`wsrn.vision.object_fix` against the cloud that arrived over the radio).
+
+For one target:
+
+1. **travel**: a viewpoint ``view_distance_m`` from the mapped estimate, free on the floor plan
+   and in line of sight of the estimate, the nearest by path; drive there.
+2. **transfer**: DESCRIPTOR_REQUEST / DATA with the object's mote (once per object).
+3. **search**: face the estimate and grab frames; where the target is not recognised, scan
+   (turn by about half the field of view each way), then try the next viewpoint. A detection
+   is accepted when ``confirm_frames`` consecutive frames agree on its position; its bearing
+   must fall inside the radio estimate's window (so that two identical objects close together
+   are told apart by the radio map).
+4. **fix**: the stereo distance (eq. 8) and bearing give the object's position in the map frame;
+   it is added to the online map as a range-bearing measurement from a new keyframe.
+5. **approach**: legs towards the interaction point at ``approach_speed_m_s``, a frame grabbed
+   on the move (motion blur) after each leg re-aims the goal; the last ``FINAL_BLIND_M`` are
+   driven on odometry (the object leaves the field of view when close), ending facing it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Generator
+from typing import Any
+
+import numpy as np
+import simpy
+
+__all__ = ["VisualPhase", "FRAME_PROCESSING_S", "FINAL_FIX_SURFACE_M"]
+
+#: Simulated time to extract and match one stereo frame on the robot (the paper: ~1 s on a P4).
+FRAME_PROCESSING_S = 0.5
+#: Distance from the surface at which the last visual fix is taken; the rest is driven blind.
+FINAL_FIX_SURFACE_M = 1.2
+#: Heading offsets of the scan where the target is not in view (radians, relative to the estimate).
+SCAN_OFFSETS_RAD = (0.0, 0.45, -0.45, 0.9, -0.9)
+#: Viewpoints tried per target.
+MAX_VIEWPOINTS = 3
+#: Two frames agree on a detection when their map positions are this close (m).
+CONFIRM_TOLERANCE_M = 0.3
+#: Longest approach leg between two re-aiming frames (m).
+APPROACH_LEG_M = 0.5
+
+
+def _rot(th: float) -> np.ndarray:
+    c, s = math.cos(th), math.sin(th)
+    return np.array([[c, -s], [s, c]])
+
+
+class VisualPhase:
+    """The visual phase of one mission (see the module docstring)."""
+
+    def __init__(self, mission: Any) -> None:
+        from wsrn.camera import Lighting, Scene, StereoRig
+
+        self.m = mission
+        cam = mission.config.camera
+        self.rig = StereoRig(width=cam.width, height=cam.height, f_px=cam.f_px, baseline_m=cam.baseline_m,
+                             height_m=cam.height_m, forward_m=cam.forward_m)
+        self.calib = self.rig.calibration()
+        self.lighting = Lighting(level=cam.light)
+        self.scene = Scene.from_scenario(mission.scenario, mission._appearances, seed=mission.seed)
+        self.clouds: dict[str, Any] = {}
+        self.frame_rng = np.random.default_rng(mission._camera_seq)
+        self.half_fov = math.atan2(0.5 * self.rig.width, self.rig.f_px)
+        self.frames_taken = 0
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def env(self) -> simpy.Environment:
+        return self.m.w.env
+
+    @property
+    def body(self) -> Any:
+        return self.m.w.body
+
+    def _entry(self, oid: str) -> Any:
+        for e in self.m.w.robot.table.values():
+            if e.id == oid:
+                return e
+        return None
+
+    def _size(self, oid: str) -> tuple[float, float, float]:
+        e = self._entry(oid)
+        if e is not None and any(e.size_mm):
+            return tuple(v / 1000.0 for v in e.size_mm)  # type: ignore[return-value]
+        for o in self.m.scenario.objects:
+            if o.id == oid:
+                return o.size_m
+        return (0.2, 0.2, 0.2)
+
+    def _estimate(self, oid: str) -> tuple[np.ndarray, np.ndarray]:
+        est = self.m._online.estimate()
+        i = list(est.ids).index(oid)
+        return np.asarray(est.means[i], float), np.asarray(est.covs[i], float)
+
+    def grab(self, motion_v: float = 0.0, motion_w: float = 0.0) -> Any:
+        """Render the stereo pair at the body's true pose (motion blur from the given velocity)."""
+        from wsrn.camera import Motion, render_stereo
+
+        self.frames_taken += 1
+        return render_stereo(self.scene, self.rig, np.array(self.body.pose, float), self.lighting,
+                             Motion(v_m_s=motion_v, omega_rad_s=motion_w), rng=self.frame_rng)
+
+    def _fix(self, oid: str, frame: Any, window: tuple[float, float] | None) -> Any:
+        """Recognise the target in a frame and turn the fix into the map frame (None: not seen)."""
+        from wsrn.vision import object_fix
+
+        cloud = self.clouds[oid]
+        left, right = frame.left, frame.right
+        if window is not None:
+            left, right = self._mask(left, right, window)
+        fix = object_fix(left, right, self.calib, self.recognizer(oid), cloud.name)
+        if self.m.log is not None:
+            self.m.log.frame(float(self.env.now), "left", frame.left)
+        if not fix.recognised or fix.distance_m is None or not math.isfinite(fix.distance_m):
+            if self.m.log is not None:
+                self.m.log.detection(float(self.env.now), oid, False, float(fix.score or 0.0), int(fix.inliers or 0),
+                                     None, None, None, None)
+            return None
+        from wsrn.mission._controller import _Fix
+
+        cam = self.m.config.camera
+        z, b = float(fix.distance_m), float(fix.bearing_rad)
+        surface = np.array([cam.forward_m + z, 0.5 * cam.baseline_m + z * math.tan(b)])
+        u = surface / np.linalg.norm(surface)
+        w, d, _h = self._size(oid)
+        centre = surface + 0.25 * (w + d) * u
+        pose = self.m.estimated_pose()
+        xy = pose[:2] + _rot(float(pose[2])) @ centre
+        r = float(np.linalg.norm(centre))
+        out = _Fix(float(self.env.now), xy, surface, r, float(math.atan2(centre[1], centre[0])),
+                   float(max(0.02, fix.sigma_range_m)), float(max(0.005, fix.sigma_bearing_rad)), fix,
+                   (frame.left, frame.right))
+        if self.m.log is not None:
+            self.m.log.detection(float(self.env.now), oid, True, float(fix.score), int(fix.inliers),
+                                 tuple(float(v) for v in fix.bbox_left) if fix.bbox_left is not None else None,
+                                 z, b, (float(xy[0]), float(xy[1])))
+        return out
+
+    def _mask(self, left: np.ndarray, right: np.ndarray, window: tuple[float, float]
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """Black out the columns outside a bearing window (the right image's shifted by disparity)."""
+        rig = self.rig
+        lo, hi = (max(-self.half_fov, min(self.half_fov, b)) for b in window)
+        u0 = int(max(0, math.floor(rig.cx - rig.f_px * math.tan(hi))))
+        u1 = int(min(rig.width, math.ceil(rig.cx - rig.f_px * math.tan(lo)) + 1))
+        dmax = int(math.ceil(rig.f_px * rig.baseline_m / 0.3))
+        left, right = left.copy(), right.copy()
+        left[:, :u0] = 0
+        left[:, u1:] = 0
+        right[:, : max(0, u0 - dmax)] = 0
+        right[:, u1:] = 0
+        return left, right
+
+    def _window(self, oid: str) -> tuple[float, float] | None:
+        """The radio estimate's bearing window, where an object of the same look stands nearby."""
+        name = self.m.outcomes[oid].name
+        if sum(o.name == name for o in self.m.scenario.objects) < 2:
+            return None
+        return self._bearing_window(oid)
+
+    def recognizer(self, oid: str) -> Any:
+        from wsrn.vision import Recognizer
+
+        if not hasattr(self, "_recognizers"):
+            self._recognizers: dict[str, Any] = {}
+        r = self._recognizers.get(oid)
+        if r is None:
+            v = self.m.config.vision
+            r = Recognizer([self.clouds[oid]], min_inliers=v.min_inliers, method=v.method)
+            self._recognizers[oid] = r
+        return r
+
+    def _bearing_window(self, oid: str) -> tuple[float, float]:
+        """Bearings (relative to the current heading) where the radio map says the target is."""
+        mean, cov = self._estimate(oid)
+        pose = self.m.estimated_pose()
+        rel = _rot(-float(pose[2])) @ (mean - pose[:2])
+        dist = max(0.3, float(np.linalg.norm(rel)))
+        sigma = math.sqrt(max(1e-6, float(np.max(np.linalg.eigvalsh(cov)))))
+        half = min(self.half_fov, math.atan2(2.0 * sigma + 0.3, dist))
+        c = math.atan2(rel[1], rel[0])
+        return (c - half, c + half)
+
+    def _face(self, xy: np.ndarray, offset: float = 0.0) -> Generator[simpy.Event, Any, None]:
+        pose = self.m.estimated_pose()
+        heading = math.atan2(xy[1] - pose[1], xy[0] - pose[0]) + offset
+        yield from self.body.turn_to(float(self.body.pose[2]) + _wrap(heading - float(pose[2])))
+
+    # ------------------------------------------------------------------ phases
+    def _viewpoints(self, target_xy: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        from wsrn.mission._planner import distance_map, plan_path
+
+        grid = self.m.grid
+        here = self.m.estimated_pose()[:2]
+        dist = distance_map(grid, here)
+        ring = [target_xy + self.m.params.view_distance_m * np.array([math.cos(a), math.sin(a)])
+                for a in np.linspace(0, 2 * math.pi, 24, endpoint=False)]
+        ok = [p for p in ring if grid.is_free(p) and grid.line_of_sight(p, target_xy, ignore_goal=True)]
+        if not ok:
+            return []
+        lengths = grid.sample(dist, np.array(ok))
+        order = [i for i in np.argsort(lengths) if np.isfinite(lengths[i])]
+        out = []
+        for i in order[:MAX_VIEWPOINTS]:
+            out.append((ok[i], plan_path(grid, here, ok[i])))
+        return out
+
+    def approach(self, oid: str) -> Generator[simpy.Event, Any, None]:
+        out = self.m.outcomes[oid]
+        frames0 = self.frames_taken
+        try:
+            yield from self._approach(oid)
+        finally:
+            out.frames = self.frames_taken - frames0
+
+    def _approach(self, oid: str) -> Generator[simpy.Event, Any, None]:
+        m, out, p = self.m, self.m.outcomes[oid], self.m.params
+        mean, _ = self._estimate(oid)
+        t0 = self.env.now
+        m.progress(f"{out.name}: to a viewpoint")
+        views = self._viewpoints(mean)
+        if not views:
+            out.outcome, out.reason = "unreachable", "no free viewpoint in line of sight of the estimate"
+            m._phase("travel", t0, oid, out.outcome)
+            return
+        goal, path = views[0]
+        yield from self.body.follow(path)
+        m._log_pose()
+        m._phase("travel", t0, oid)
+        # descriptors over the radio
+        if oid not in self.clouds:
+            t0 = self.env.now
+            m.progress(f"{out.name}: descriptor transfer")
+            e = self._entry(oid)
+            mac = e.mac if e is not None else int(oid, 16)
+            res = yield from m.w.robot.fetch_cloud(mac, deadline_s=self.env.now + p.transfer_timeout_s)
+            out.transfer = {"ok": res.ok, "reason": res.reason, "seconds": res.end_s - res.start_s,
+                            "bytes": res.bytes, "requests": res.requests_sent}
+            if m.log is not None:
+                m.log.radio(float(self.env.now), "TRANSFER", object=oid, ok=res.ok, reason=res.reason,
+                            bytes=res.bytes, seconds=res.end_s - res.start_s, requests=res.requests_sent)
+            if not res.ok:
+                out.outcome, out.reason = "transfer-failed", f"descriptor transfer: {res.reason}"
+                m._phase("transfer", t0, oid, out.outcome)
+                return
+            from wsrn.vision import DescriptorCloud
+
+            try:
+                self.clouds[oid] = DescriptorCloud.from_bytes(res.data)
+            except Exception as exc:  # a cloud whose CRC held but whose content is not a cloud
+                out.outcome, out.reason = "transfer-failed", f"not a descriptor cloud: {exc}"
+                m._phase("transfer", t0, oid, out.outcome)
+                return
+            m._phase("transfer", t0, oid)
+        # search
+        t0 = self.env.now
+        m.progress(f"{out.name}: search")
+        deadline = t0 + p.search_timeout_s
+        fix = None
+        for k, (goal, path) in enumerate(views):
+            if k > 0:
+                if self.env.now > deadline:
+                    break
+                from wsrn.mission._planner import plan_path
+
+                try:
+                    path = plan_path(m.grid, m.estimated_pose()[:2], goal)
+                except Exception:
+                    continue
+                yield from self.body.follow(path)
+            fix = yield from self._search_here(oid, deadline)
+            if fix is not None:
+                break
+        if fix is None:
+            out.outcome, out.reason = "not-found", "not recognised in the camera within the search bound"
+            m._phase("search", t0, oid, out.outcome)
+            return
+        m._phase("search", t0, oid)
+        self._add_fix(oid, fix)
+        # approach
+        t0 = self.env.now
+        m.progress(f"{out.name}: approach")
+        ok = yield from self._close_in(oid, fix, t0 + p.approach_timeout_s)
+        if not ok:
+            out.outcome, out.reason = "lost", "the approach could not re-acquire the target"
+            m._phase("approach", t0, oid, out.outcome)
+            return
+        self._score(oid)
+        out.outcome, out.reason = "approached", ""
+        m._phase("approach", t0, oid, out.outcome)
+
+    def _search_here(self, oid: str, deadline: float) -> Generator[simpy.Event, Any, Any]:
+        """Face the estimate, scan; the fix confirmed by consecutive frames, or None."""
+        need = self.m.config.vision.confirm_frames
+        mean, _ = self._estimate(oid)
+        for off in SCAN_OFFSETS_RAD:
+            if self.env.now > deadline:
+                return None
+            yield from self._face(mean, off)
+            got: list[Any] = []
+            for _ in range(need + 1):
+                frame = self.grab()
+                yield self.env.timeout(FRAME_PROCESSING_S)
+                f = self._fix(oid, frame, self._window(oid))
+                if f is None:
+                    break
+                if got and np.linalg.norm(f.xy_map - got[-1].xy_map) > CONFIRM_TOLERANCE_M:
+                    got = [f]
+                    continue
+                got.append(f)
+                if len(got) >= need:
+                    return self._merge(got)
+        return None
+
+    @staticmethod
+    def _merge(fixes: list[Any]) -> Any:
+        """Several agreeing fixes of one standing pose: their mean, sigmas shrunk by sqrt(n)."""
+        from dataclasses import replace
+
+        n = len(fixes)
+        last = fixes[-1]
+        return replace(last, xy_map=np.mean([f.xy_map for f in fixes], axis=0),
+                       surface_robot=np.mean([f.surface_robot for f in fixes], axis=0),
+                       range_m=float(np.mean([f.range_m for f in fixes])),
+                       bearing_rad=float(np.mean([f.bearing_rad for f in fixes])),
+                       sigma_range_m=last.sigma_range_m / math.sqrt(n),
+                       sigma_bearing_rad=last.sigma_bearing_rad / math.sqrt(n))
+
+    def _add_fix(self, oid: str, fix: Any) -> None:
+        """The camera fix into the online map, from a keyframe at the current pose."""
+        m = self.m
+        kf = m._keyframe()
+        m._online.add_camera_fix(kf, oid, fix.range_m, fix.bearing_rad, fix.sigma_range_m, fix.sigma_bearing_rad)
+        m._online.update()
+        m._log_estimates()
+        mean, _ = self._estimate(oid)
+        truth = next(np.array(o.position[:2], float) for o in m.scenario.objects if o.id == oid)
+        out = m.outcomes[oid]
+        out.fused_xy = (float(mean[0]), float(mean[1]))
+        out.fused_error_m = float(np.linalg.norm(mean - truth))
+        if m.log is not None and fix.fix is not None and fix.images is not None:
+            f = fix.fix
+            m.log.matches(float(self.env.now), oid, fix.images[0], fix.images[1], f.kp_left, f.class_left,
+                          f.kp_right, f.class_right)
+
+    def _close_in(self, oid: str, fix: Any, deadline: float) -> Generator[simpy.Event, Any, bool]:
+        """Legs towards the interaction point, re-aiming on frames grabbed on the move."""
+        d_int = self.m.params.interaction_distance_m
+        v = self.m.params.approach_speed_m_s
+        surface = fix.surface_robot  # in the robot frame at the time of the fix
+        while True:
+            if self.env.now > deadline:
+                return False
+            dist_surface = float(np.linalg.norm(surface))
+            u = surface / dist_surface
+            if dist_surface <= FINAL_FIX_SURFACE_M + 0.05:
+                break
+            # a leg towards the object, the frame grabbed at its end while still moving
+            step = min(APPROACH_LEG_M, dist_surface - FINAL_FIX_SURFACE_M)
+            heading = math.atan2(u[1], u[0])
+            yield from self.body.turn_to(float(self.body.pose[2]) + heading)
+            yield from self.body.drive_arc(v, 0.0, step / v)
+            frame = self.grab(motion_v=v)
+            yield self.env.timeout(FRAME_PROCESSING_S)
+            f = self._fix(oid, frame, self._window(oid))
+            if f is None:
+                # keep the last aim, expressed in the new robot frame
+                surface = _rot(-heading) @ surface - np.array([step, 0.0])
+                continue
+            surface = f.surface_robot
+        # the final leg: to d_int in front of the surface, facing it
+        goal = surface - d_int * u
+        heading = math.atan2(goal[1], goal[0])
+        yield from self.body.turn_to(float(self.body.pose[2]) + heading)
+        yield from self.body.drive_arc(v, 0.0, float(np.linalg.norm(goal)) / v)
+        face = _wrap(math.atan2(u[1], u[0]) - heading)
+        yield from self.body.turn_to(float(self.body.pose[2]) + face)
+        return True
+
+    def _score(self, oid: str) -> None:
+        """Approach error: the stop point against the true interaction point (see ObjectOutcome)."""
+        from wsrn.camera._render import _sprite_frame
+
+        m = self.m
+        obj = next(o for o in self.scene.objects if m.scenario.objects[o.label].id == oid)
+        x, y, th = (float(v) for v in self.body.pose)
+        _n2, view = _sprite_frame(obj, np.array([x, y]))
+        front = obj.front_offset(view)
+        c = np.array(obj.position[:2], float)
+        h = np.array([math.cos(th), math.sin(th)])
+        point = c - (front + m.params.interaction_distance_m) * h
+        out = m.outcomes[oid]
+        out.approach_error_m = float(np.linalg.norm(np.array([x, y]) - point))
+        out.stop_pose = (x, y, th)
+
+
+def _wrap(a: float) -> float:
+    return float(math.atan2(math.sin(a), math.cos(a)))
