@@ -410,7 +410,8 @@ def object_cloud(appearance: ObjectAppearance, name: str | None = None, f_px: fl
     ``f_px`` sees at ``distances[0]``), the farther ``distances`` simulated by downscaling,
     ``per_view`` descriptors per image, within ``budget_bytes`` (the paper's 70 kB), with
     :data:`CLOUD_OPTIONS` (overridden by ``build_options``, passed to
-    :func:`~wsrn.vision.build_cloud`). Cached per process on all arguments.
+    :func:`~wsrn.vision.build_cloud`). Cached per process on all arguments. Build time and the
+    recognition it gives: docs/BENCHMARKS.md, "The mission's visual fix".
 
     Parameters
     ----------
