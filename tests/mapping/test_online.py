@@ -184,6 +184,19 @@ def test_a_height_offset_takes_the_gain_out_of_the_near_field():
     assert gains[1][0] / gains[1][1] < gains[0][0] / gains[0][1]
 
 
+def test_correlated_shadowing_discounts_candidates_next_to_earlier_stations():
+    gains = []
+    for corr in (0.0, 2.0):
+        omap = _new_map(shadowing_corr_m=corr, shadowing_fraction=0.8)
+        robot = _Robot(omap, (1.0, 1.0, 0.0), {"a": OBJECT})
+        for xy in ((1.0, 1.0), (9.0, 1.0), (9.0, 9.0)):
+            robot.go(xy)
+            omap.update()
+        gains.append(omap.expected_gain(np.array([[9.0, 9.0], [1.0, 9.0]]), n_samples=4))
+    np.testing.assert_allclose(gains[1][1], gains[0][1], rtol=0.02)  # far from every station: unchanged
+    assert gains[1][0] < 0.5 * gains[0][0]  # on an earlier station: mostly a repeat
+
+
 def test_expected_gain_is_larger_across_the_wide_axis_of_the_posterior():
     omap = _new_map((5.0, 1.0, 0.0), init_min_stations=2, init_max_std_m=5.0)
     robot = _Robot(omap, (5.0, 1.0, 0.0), {"a": OBJECT})
@@ -216,7 +229,7 @@ def test_best_station_divides_by_the_cost_and_skips_unreachable():
     "field, value",
     [("cell_m", 0.0), ("init_min_stations", 0), ("max_range_m", -1.0), ("huber_k", float("nan")),
      ("optimizer", "newton"), ("gain_samples", 1.5), ("sigma_per_average", 1), ("gain_criterion", "aopt"),
-     ("height_offset_m", -0.1), ("cov_refresh_every", 0)],
+     ("height_offset_m", -0.1), ("cov_refresh_every", 0), ("shadowing_fraction", 1.0)],
 )
 def test_params_are_validated(field, value):
     with pytest.raises(MappingError, match=field):

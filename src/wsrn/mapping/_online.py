@@ -132,6 +132,14 @@ class OnlineMapParams:
         Typical height difference between the robot's antenna and the objects' motes: a range
         is ``sqrt(d^2 + h^2)``, so a station right above an object tells little about its
         horizontal position (the gain's near field; the range factors stay 2-D).
+    shadowing_corr_m, shadowing_fraction : float
+        Shadowing is spatially correlated (Gudmundson: ``rho = exp(-dx / corr)``): a reading
+        next to an earlier station repeats its shadowing draw. With ``shadowing_corr_m > 0``
+        the gain counts only the information a reading adds to one so correlated with it:
+        two readings of correlation ``r`` carry ``2 / (1 + r)`` readings' worth, so the new
+        one's variance is taken as ``sigma_ln^2 (1 + r) / (1 - r)``, ``r = f rho`` (``f`` the
+        correlated fraction of the variance, ``rho`` to the nearest station so far). 0 turns
+        it off (every reading independent).
     seed : int
         Seed of those samples (the gain is deterministic between updates).
     """
@@ -159,6 +167,8 @@ class OnlineMapParams:
     gain_samples: int = 200
     gain_criterion: str = "logdet"
     height_offset_m: float = 0.0
+    shadowing_corr_m: float = 0.0
+    shadowing_fraction: float = 0.5
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -185,9 +195,12 @@ class OnlineMapParams:
             if not (isinstance(v, (int, float, np.floating)) and np.isfinite(v)):
                 raise MappingError(f"online.{f.name}: expected a finite number, got {v!r}")
             if f.name in ("sigma_dist_frac", "sigma_heading_rad_per_m", "sigma_heading_rad_per_step",
-                          "reweight_tol", "height_offset_m"):
+                          "reweight_tol", "height_offset_m", "shadowing_corr_m"):
                 if v < 0:
                     raise MappingError(f"online.{f.name}: must be >= 0, got {v!r}")
+            elif f.name == "shadowing_fraction":
+                if not 0 <= v < 1:
+                    raise MappingError(f"online.{f.name}: must be in [0, 1), got {v!r}")
             elif v <= 0:
                 raise MappingError(f"online.{f.name}: must be > 0, got {v!r}")
 
@@ -854,7 +867,13 @@ class OnlineRangeMap:
             pose_sigma = float(np.sqrt(0.5 * np.trace(self._pose_cov[:2, :2])))
         ps = np.broadcast_to(np.asarray(pose_sigma, float), (len(c),))
         samples, info = self._posterior_samples()
-        s2 = self._sigma_ln(int(n_samples)) ** 2
+        s2 = np.full(len(c), self._sigma_ln(int(n_samples)) ** 2)
+        corr = self.params.shadowing_corr_m
+        if corr > 0 and self.n_stations:
+            st = self._poses[1:, :2]
+            gap = np.sqrt(np.min(((c[:, None, :] - st[None]) ** 2).sum(axis=2), axis=1))
+            rho = self.params.shadowing_fraction * np.exp(-gap / corr)
+            s2 *= (1.0 + rho) / (1.0 - rho)
         h2 = self.params.height_offset_m**2
         n_s = samples.shape[1]
         r2max = self.params.max_range_m**2
@@ -877,7 +896,7 @@ class OnlineRangeMap:
                 far = d2 > r2max
                 d2 += h2
                 np.maximum(d2, MIN_RANGE_M**2, out=d2)
-                wgt = s2 * d2
+                wgt = s2[sel, None] * d2
                 wgt += ps2[sel, None]
                 wgt *= d2
                 np.divide(1.0 / n_s, wgt, out=wgt)
