@@ -278,10 +278,10 @@ def draw_stereo_matches(ax_left, ax_right, rec) -> None:
             ax.scatter(
                 kp[sel, 0],
                 kp[sel, 1],
-                s=24,
+                s=8 if c == "background" else 30,
                 c=[KEYPOINT_COLOURS[c]],
                 edgecolors="k",
-                linewidths=0.5,
+                linewidths=0.2 if c == "background" else 0.6,
                 label=f"{_KEYPOINT_LABELS[c]} ({int(sel.sum())})",
             )
         ax.set_xlim(-0.5, img.shape[1] - 0.5)
@@ -419,7 +419,7 @@ def _radio_section(log) -> str:
     return "".join(parts)
 
 
-def _detections_section(log) -> str:
+def _detections_section(log, names: Mapping[str, str]) -> str:
     if not log.detections:
         return "<p class='empty'>No visual detections recorded.</p>"
     rows = []
@@ -429,7 +429,7 @@ def _detections_section(log) -> str:
         last = hits[-1] if hits else None
         rows.append(
             [
-                f"<code>{html.escape(tid)}</code>",
+                f"{_e(names.get(tid, ''))} <code>{html.escape(tid)}</code>",
                 str(len(ds)),
                 str(len(hits)),
                 _e(max(d.score for d in ds), 3),
@@ -556,7 +556,7 @@ def write_report_html(path: str | Path, summary: Mapping | None, log, scenario=N
         "<h2>Radio</h2>",
         _radio_section(log),
         "<h2>Visual recognition</h2>",
-        _detections_section(log),
+        _detections_section(log, names),
         "<h2>Recognised stereo frames</h2>",
         _matches_section(log, names),
         f"<p class='sub' style='margin-top:30px'>Written by wsrn {html.escape(__version__)}; "
