@@ -28,6 +28,9 @@ A config TOML file looks like::
     [camera]                       # the simulated stereo rig and the light
     light = 1.0
 
+    [online]                       # the online map (wsrn.mapping.OnlineMapParams)
+    init_max_std_m = 1.25
+
     [vision]                       # recognition on the robot
     min_inliers = 6
 
@@ -42,6 +45,7 @@ from typing import Any, Literal
 
 from wsrn.config import from_dict, load_toml, merge, to_dict
 from wsrn.errors import ConfigError
+from wsrn.mapping._online import OnlineMapParams
 from wsrn.protocol._params import ProtocolParams
 from wsrn.radio._loss import LossParams
 from wsrn.world import RadioParams, Scenario, resolve_scenario
@@ -104,13 +108,13 @@ class MissionParams:
     target: str = ""
     interaction_distance_m: float = 0.5
     candidate_spacing_m: float = 0.5
-    station_cost_m: float = 1.0
+    station_cost_m: float = 8.0
     min_station_separation_m: float = 0.25
     discover_timeout_s: float = 120.0
     transfer_timeout_s: float = 30.0
     search_timeout_s: float = 120.0
     approach_timeout_s: float = 120.0
-    view_distance_m: float = 1.6
+    view_distance_m: float = 2.2
     approach_speed_m_s: float = 0.15
 
     def __post_init__(self) -> None:
@@ -132,10 +136,13 @@ class CameraParams:
     Parameters
     ----------
     width, height : int
-        Image size in pixels (the paper's 1032 x 778).
+        Image size in pixels. Default half the paper's 1032 x 778 with the same field of view
+        (f = 500 px): recognition and stereo as good at 1-3 m, five times cheaper to render
+        and match (docs/BENCHMARKS.md, "The mission's visual fix").
     f_px, baseline_m, height_m, forward_m : float
-        Focal length, stereo baseline, height of the optical axes, mounting offset ahead of
-        the axle.
+        Focal length, stereo baseline, height of the optical axes (0.8 m: the middle of the
+        objects' heights, so that the +-21 degree vertical field holds them at 1.5 m), mounting
+        offset ahead of the axle.
     light : float
         Scene illumination relative to a lit room (1.0); dim light lengthens the exposure.
     coil_dir : str
@@ -143,11 +150,11 @@ class CameraParams:
         built-in procedural looks (no data set needed).
     """
 
-    width: int = 1032
-    height: int = 778
-    f_px: float = 1000.0
+    width: int = 516
+    height: int = 389
+    f_px: float = 500.0
     baseline_m: float = 0.12
-    height_m: float = 0.6
+    height_m: float = 0.8
     forward_m: float = 0.1
     light: float = 1.0
     coil_dir: str = ""
@@ -167,19 +174,26 @@ class VisionParams:
     method : {"sift", "mobif"}
         Features of the frames (the cloud's own method is used for the cloud).
     min_inliers : int
-        Geometric inliers for a detection in one frame.
+        Geometric inliers for a detection in one frame (4: chosen on held-out rendered frames,
+        ``bench.render_threshold``).
+    contrast_threshold : float
+        The frames' SIFT contrast threshold (0.02: small and blurred objects keep their
+        low-contrast extrema; OpenCV's default is 0.04).
     confirm_frames : int
         Consecutive frames that must agree (a detection at a consistent position) before the
         robot accepts it: evidence accumulated over frames.
     """
 
     method: Literal["sift", "mobif"] = "sift"
-    min_inliers: int = 6
+    min_inliers: int = 4
+    contrast_threshold: float = 0.02
     confirm_frames: int = 2
 
     def __post_init__(self) -> None:
         if self.min_inliers < 3:
             raise ValueError(f"min_inliers: must be >= 3, got {self.min_inliers}")
+        if not 0 < self.contrast_threshold < 1:
+            raise ValueError(f"contrast_threshold: must be in (0, 1), got {self.contrast_threshold}")
         if self.confirm_frames < 1:
             raise ValueError(f"confirm_frames: must be >= 1, got {self.confirm_frames}")
 
@@ -193,6 +207,7 @@ class RunConfig:
     loss: LossParams = field(default_factory=LossParams)
     radio: dict[str, Any] = field(default_factory=dict)
     mission: MissionParams = field(default_factory=MissionParams)
+    online: OnlineMapParams = field(default_factory=lambda: OnlineMapParams(shadowing_corr_m=1.5, height_offset_m=0.4))
     camera: CameraParams = field(default_factory=CameraParams)
     vision: VisionParams = field(default_factory=VisionParams)
 

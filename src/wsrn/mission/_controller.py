@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Generator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -44,6 +44,12 @@ from wsrn.mission._config import RunConfig
 from wsrn.mission._result import MissionResult, ObjectOutcome, PhaseSpan, StationVisit
 
 __all__ = ["Mission", "MissionError", "run_mission"]
+
+
+#: Period of the pose records in the mission log (simulated seconds).
+POSE_LOG_S = 0.5
+#: A candidate station keeps this much room (beyond the robot's radius) from a mapped object.
+OBJECT_CLEARANCE_M = 0.15
 
 
 class MissionError(WsrnError):
@@ -117,10 +123,16 @@ class Mission:
         scenario (:func:`calibration_model`).
     progress : callable(str), optional
         Told what the mission is doing (one short line per step).
+    clouds : dict, optional
+        What each mote stores, by object id (bytes; ``b""`` or a missing id: no cloud); default
+        each object's :func:`~wsrn.camera.object_cloud` from its look.
+    fault : callable(sender, receiver, mpdu, t_start) -> bool, optional
+        Fault injection passed to the :class:`~wsrn.radio.Medium` (True drops the frame).
     """
 
     def __init__(self, config: RunConfig, seed: int, *, pcap: Any = None, log: Any = None, ranging: Any = None,
-                 progress: Callable[[str], None] | None = None) -> None:
+                 progress: Callable[[str], None] | None = None, clouds: dict[str, bytes] | None = None,
+                 fault: Callable[[str, str, bytes, float], bool] | None = None) -> None:
         if seed < 0:
             raise ValueError(f"seed must be >= 0, got {seed}")
         self.config = config
@@ -129,6 +141,8 @@ class Mission:
         self.params = config.mission
         self.pcap = pcap
         self.log = log
+        self._cloud_override = clouds
+        self._fault = fault
         self.progress = progress or (lambda msg: None)
         sc = self.scenario
         budget = self.params.stations or len(sc.robot.stations)
@@ -148,6 +162,10 @@ class Mission:
         self._kf_odo_index = 0  # odometry entries consumed by the online map's keyframes
         self._kf_pose_index: list[int] = []
         self._camera: Any = None
+        self._map_version = 0
+        self._dr_version = -1
+        self._dr_pose = np.array(self.scenario.robot.start, float)
+        self._dr_index = 0
 
     # ------------------------------------------------------------------ world
     def _build(self) -> _World:
@@ -166,9 +184,11 @@ class Mission:
         env = simpy.Environment()
         channel = ChannelModel(sc, seed=int(s_channel.generate_state(1)[0]))
         medium = Medium(env, channel, np.random.default_rng(s_medium), temporal_sigma_db=sc.radio.temporal_sigma_db,
-                        loss=cfg.loss.build(), loss_rng=np.random.default_rng(s_loss), pcap=self.pcap)
+                        loss=cfg.loss.build(), loss_rng=np.random.default_rng(s_loss), pcap=self.pcap,
+                        fault=self._fault)
         clouds = self._clouds() if self.params.until == "approach" else {}
-        motes = [SmartObjectMote(env, medium, obj, cfg.protocol, np.random.default_rng(s), cloud=clouds.get(obj.id))
+        motes = [SmartObjectMote(env, medium, obj, cfg.protocol, np.random.default_rng(s),
+                                 cloud=clouds.get(obj.id) or None)
                  for obj, s in zip(sc.objects, s_motes.spawn(len(sc.objects)))]
         samples: list = []
         rb = sc.robot
@@ -184,6 +204,8 @@ class Mission:
 
         apps = appearances_for(self.scenario, self.config.camera.coil_dir or None)
         self._appearances = apps
+        if self._cloud_override is not None:
+            return dict(self._cloud_override)
         out = {}
         for obj, app in zip(self.scenario.objects, apps):
             self.progress(f"cloud of {obj.name}")
@@ -205,18 +227,33 @@ class Mission:
             self.log.pose(float(self.w.env.now), np.array(self.w.body.pose, float), self.estimated_pose())
 
     def estimated_pose(self) -> np.ndarray:
-        """What the robot knows of its pose: the last keyframe's estimate plus odometry since."""
+        """What the robot knows of its pose: the last keyframe's estimate plus odometry since.
+
+        Dead-reckoned incrementally; the base is re-read from the map after each update.
+        """
         odo = self.w.body.odometry
-        if self._online is None:
-            base, start = np.array(self.scenario.robot.start, float), 0
-        else:
-            est = self._online.estimate()
-            base, start = np.asarray(est.pose, float), self._kf_odo_index
-        rest = odo[start:]
-        if not rest:
-            return base
-        arr = np.asarray(rest, float)
-        return _compose(base, arr[:, 1], arr[:, 2])
+        if self._dr_version != self._map_version:
+            if self._online is None or self._online.n_stations == 0:
+                base, start = np.array(self.scenario.robot.start, float), 0
+            else:
+                base, start = np.asarray(self._online.estimate().pose, float), self._kf_odo_index
+            self._dr_pose, self._dr_index, self._dr_version = base, start, self._map_version
+        if len(odo) > self._dr_index:
+            arr = np.asarray(odo[self._dr_index:], float)
+            self._dr_pose = _compose(self._dr_pose, arr[:, 1], arr[:, 2])
+            self._dr_index = len(odo)
+        return self._dr_pose.copy()
+
+    def update_map(self) -> None:
+        """One online-map update (iSAM2) with everything added since the last."""
+        self._online.update()
+        self._map_version += 1
+
+    def _pose_logger(self) -> Generator[simpy.Event, Any, None]:
+        """The robot's true and estimated pose into the mission log, every POSE_LOG_S."""
+        while True:
+            self._log_pose()
+            yield self.w.env.timeout(POSE_LOG_S)
 
     # ------------------------------------------------------------------ map
     def _new_online_map(self) -> Any:
@@ -224,8 +261,12 @@ class Mission:
 
         sc = self.scenario
         size = sc.environment.size_m
+        rb = sc.robot
+        params = replace(self.config.online, sigma_dist_frac=rb.odometry_sigma_dist_frac,
+                         sigma_heading_rad_per_m=rb.odometry_sigma_heading_rad_per_m,
+                         sigma_heading_rad_per_step=rb.odometry_sigma_heading_rad_per_step)
         return OnlineRangeMap(self.model, (), bounds=((0.0, 0.0), (float(size[0]), float(size[1]))),
-                              start_pose=tuple(float(v) for v in sc.robot.start))
+                              start_pose=tuple(float(v) for v in sc.robot.start), params=params)
 
     def _odometry_since_keyframe(self) -> np.ndarray:
         odo = self.w.body.odometry[self._kf_odo_index:]
@@ -261,7 +302,7 @@ class Mission:
             self._ensure_object(b)
             arr = np.array(vals, float)
             self._online.add_object_ranges(a, b, arr[:, 0], arr[:, 1].astype(int))
-        self._online.update()
+        self.update_map()
         self._log_estimates()
 
     def _ensure_object(self, oid: str) -> None:
@@ -306,6 +347,11 @@ class Mission:
         if len(visited):
             dmin = np.min(np.linalg.norm(cands[:, None, :] - visited[None, :, :], axis=2), axis=1)
             keep &= dmin >= self.params.min_station_separation_m
+        est = self._online.estimate()
+        placed = np.asarray(est.means)[np.asarray(est.placed, bool)] if len(est.ids) else np.zeros((0, 2))
+        if len(placed):
+            clear = self.scenario.robot.radius_m + OBJECT_CLEARANCE_M
+            keep &= np.min(np.linalg.norm(cands[:, None, :] - placed[None], axis=2), axis=1) >= clear
         dist = distance_map(self.grid, here)
         lengths = self.grid.sample(dist, cands)
         keep &= np.isfinite(lengths)
@@ -316,7 +362,8 @@ class Mission:
         n = len(h.channel_sequence(self.config.protocol.discovery.channel))
         gain = np.zeros(len(idx))
         if self._known:
-            gain = np.asarray(self._online.expected_gain(cands[idx], n_samples=n), float)
+            sigma = self._online.predicted_pose_sigma(lengths[idx])
+            gain = np.asarray(self._online.expected_gain(cands[idx], n_samples=n, pose_sigma=sigma), float)
         if np.all(gain <= 1e-9):
             far = np.min(np.linalg.norm(cands[idx][:, None, :] - np.vstack([visited, here])[None], axis=2), axis=1)
             k = int(np.argmax(far))
@@ -412,7 +459,17 @@ class Mission:
             if target is not None and w.env.now < target:
                 yield w.env.timeout(target - w.env.now)
         self._phase("map", t0)
+        self._map_outcomes()
+
+    def _map_outcomes(self) -> None:
+        """The radio map's estimate and error of each object; unplaced ones get their outcome now."""
         est = self._online.estimate()
+        for o in self.scenario.objects:
+            out = self.outcomes[o.id]
+            if o.id not in self._known:
+                out.outcome, out.reason = "not-discovered", "never heard by radio"
+            elif o.id not in est.ids or not est.placed[list(est.ids).index(o.id)]:
+                out.outcome, out.reason = "not-mapped", "the radio map could not place it"
         truth = {o.id: np.array(o.position[:2], float) for o in self.scenario.objects}
         for oid, m, c, placed in zip(est.ids, est.means, est.covs, est.placed):
             out = self.outcomes.get(oid)
@@ -430,12 +487,8 @@ class Mission:
                if not self.params.target or o.name == self.params.target]
         for o in self.scenario.objects:
             out = self.outcomes[o.id]
-            if o.id not in ids:
-                out.outcome, out.reason = "not-attempted", f"not the --target {self.params.target!r}"
-            elif o.id not in self._known:
-                out.outcome, out.reason = "not-discovered", "never heard by radio"
-            elif o.id not in placed:
-                out.outcome, out.reason = "not-mapped", "the radio map could not place it"
+            if o.id not in ids and out.outcome == "not-attempted":
+                out.reason = f"not the --target {self.params.target!r}"
         return [i for i in ids if i in placed]
 
     def _approach_all(self) -> Generator[simpy.Event, Any, None]:
@@ -464,11 +517,17 @@ class Mission:
         self._known: set[str] = set()
         w = self.w
         proc = w.env.process(self._mission())
+        if self.log is not None:
+            w.env.process(self._pose_logger())
         chunk = max(1.0, self.config.protocol.discovery.tc_s)
         while not proc.triggered:
             w.env.run(until=w.env.now + chunk)
         if not proc.ok:  # pragma: no cover - re-raise the process's own exception
             raise proc.value
+        if self.log is not None:
+            self._log_pose()
+            for t, dd, dh in w.body.odometry:
+                self.log.odometry(float(t), float(dd), float(dh))
         for m in w.motes:
             m.radio.close_account()
         w.robot.radio.close_account()

@@ -35,13 +35,21 @@ __all__ = ["VisualPhase", "FRAME_PROCESSING_S", "FINAL_FIX_SURFACE_M"]
 #: Simulated time to extract and match one stereo frame on the robot (the paper: ~1 s on a P4).
 FRAME_PROCESSING_S = 0.5
 #: Distance from the surface at which the last visual fix is taken; the rest is driven blind.
-FINAL_FIX_SURFACE_M = 1.2
+FINAL_FIX_SURFACE_M = 1.5
 #: Heading offsets of the scan where the target is not in view (radians, relative to the estimate).
 SCAN_OFFSETS_RAD = (0.0, 0.45, -0.45, 0.9, -0.9)
+#: Where the scan found nothing at the first viewpoint: look all around (the rest of the circle).
+ALL_AROUND_OFFSETS_RAD = (1.35, 1.8, 2.25, 2.7, 3.14, -2.7, -2.25, -1.8, -1.35)
 #: Viewpoints tried per target.
 MAX_VIEWPOINTS = 3
 #: Two frames agree on a detection when their map positions are this close (m).
 CONFIRM_TOLERANCE_M = 0.3
+#: A fix this close to a wall (or beyond it) is a detection on the wall's texture, not the object.
+WALL_MARGIN_M = 0.08
+#: The radio gate: chi-square (2 dof, 99.9 %) of the fix against the radio posterior, whose
+#: covariance is floored by GATE_FLOOR_M (a radio map is about a metre off, SPEC §3).
+GATE_CHI2 = 13.8
+GATE_FLOOR_M = 0.5
 #: Longest approach leg between two re-aiming frames (m).
 APPROACH_LEG_M = 0.5
 
@@ -117,6 +125,7 @@ class VisualPhase:
         fix = object_fix(left, right, self.calib, self.recognizer(oid), cloud.name)
         if self.m.log is not None:
             self.m.log.frame(float(self.env.now), "left", frame.left)
+            self.m.log.frame(float(self.env.now), "right", frame.right)
         if not fix.recognised or fix.distance_m is None or not math.isfinite(fix.distance_m):
             if self.m.log is not None:
                 self.m.log.detection(float(self.env.now), oid, False, float(fix.score or 0.0), int(fix.inliers or 0),
@@ -133,6 +142,12 @@ class VisualPhase:
         pose = self.m.estimated_pose()
         xy = pose[:2] + _rot(float(pose[2])) @ centre
         r = float(np.linalg.norm(centre))
+        why = self._implausible(oid, xy)
+        if why:
+            if self.m.log is not None:
+                self.m.log.detection(float(self.env.now), oid, False, float(fix.score), int(fix.inliers), None, z, b,
+                                     (float(xy[0]), float(xy[1])))
+            return None
         out = _Fix(float(self.env.now), xy, surface, r, float(math.atan2(centre[1], centre[0])),
                    float(max(0.02, fix.sigma_range_m)), float(max(0.005, fix.sigma_bearing_rad)), fix,
                    (frame.left, frame.right))
@@ -164,6 +179,26 @@ class VisualPhase:
             return None
         return self._bearing_window(oid)
 
+    def _implausible(self, oid: str, xy: np.ndarray) -> str:
+        """Why a detection cannot be the target (empty: it can): off the floor plan or off the radio map.
+
+        The robot knows its floor plan, so an object cannot stand in a wall or outside the room;
+        and the radio map's posterior gates the fix (Mahalanobis distance, plus the robot's own
+        pose uncertainty), which also tells apart two objects of the same look.
+        """
+        env = self.m.scenario.environment
+        margin = WALL_MARGIN_M if env.kind == "room" else -1.0
+        if not (margin <= xy[0] <= env.size_m[0] - margin and margin <= xy[1] <= env.size_m[1] - margin):
+            return "outside the floor plan"
+        mean, cov = self._estimate(oid)
+        est = self.m._online.estimate()
+        pose_var = float(np.trace(np.asarray(est.pose_cov)[:2, :2]))
+        gate = cov + (pose_var + GATE_FLOOR_M**2) * np.eye(2)
+        dev = xy - mean
+        if float(dev @ np.linalg.solve(gate, dev)) > GATE_CHI2:
+            return "too far from the radio map's estimate"
+        return ""
+
     def recognizer(self, oid: str) -> Any:
         from wsrn.vision import Recognizer
 
@@ -172,7 +207,8 @@ class VisualPhase:
         r = self._recognizers.get(oid)
         if r is None:
             v = self.m.config.vision
-            r = Recognizer([self.clouds[oid]], min_inliers=v.min_inliers, method=v.method)
+            r = Recognizer([self.clouds[oid]], min_inliers=v.min_inliers, method=v.method,
+                           feature_params={"contrast_threshold": v.contrast_threshold})
             self._recognizers[oid] = r
         return r
 
@@ -275,6 +311,8 @@ class VisualPhase:
                     continue
                 yield from self.body.follow(path)
             fix = yield from self._search_here(oid, deadline)
+            if fix is None and k == 0:
+                fix = yield from self._search_here(oid, deadline, offsets=ALL_AROUND_OFFSETS_RAD)
             if fix is not None:
                 break
         if fix is None:
@@ -295,11 +333,12 @@ class VisualPhase:
         out.outcome, out.reason = "approached", ""
         m._phase("approach", t0, oid, out.outcome)
 
-    def _search_here(self, oid: str, deadline: float) -> Generator[simpy.Event, Any, Any]:
+    def _search_here(self, oid: str, deadline: float, offsets: tuple[float, ...] = SCAN_OFFSETS_RAD
+                     ) -> Generator[simpy.Event, Any, Any]:
         """Face the estimate, scan; the fix confirmed by consecutive frames, or None."""
         need = self.m.config.vision.confirm_frames
         mean, _ = self._estimate(oid)
-        for off in SCAN_OFFSETS_RAD:
+        for off in offsets:
             if self.env.now > deadline:
                 return None
             yield from self._face(mean, off)
@@ -337,7 +376,7 @@ class VisualPhase:
         m = self.m
         kf = m._keyframe()
         m._online.add_camera_fix(kf, oid, fix.range_m, fix.bearing_rad, fix.sigma_range_m, fix.sigma_bearing_rad)
-        m._online.update()
+        m.update_map()
         m._log_estimates()
         mean, _ = self._estimate(oid)
         truth = next(np.array(o.position[:2], float) for o in m.scenario.objects if o.id == oid)

@@ -1,0 +1,194 @@
+"""The whole mission on small worlds: outcomes against the truth, failure paths, reproducibility."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from wsrn.mission import OUTCOMES, Mission, MissionError, MissionParams, RunConfig, run_mission_to_dir
+from wsrn.protocol._params import DiscoveryParams, HarvestParams, ProtocolParams
+from wsrn.world import Environment, Obstacle, RadioParams, Robot, Scenario, SmartObject, save_scenario
+
+MAC = 0x00124B0000000200
+
+
+def small_room(objects=None, obstacles=(), size=(6.0, 4.0, 3.0), kind="room", tx_power=()) -> Scenario:
+    """A 6 m x 4 m lab with two objects and a fixed path of four stations."""
+    objects = objects or [("cup", (1.8, 0.6, 0.7)), ("book", (4.6, 3.3, 0.9))]
+    power = dict(tx_power)
+    objs = tuple(SmartObject(mac=MAC + i + 1, name=name, position=pos, size_m=(0.3, 0.2, 0.2),
+                             clock_offset_s=0.13 * (i + 1), tx_power_dbm=power.get(name, 0.0))
+                 for i, (name, pos) in enumerate(objects))
+    return Scenario(
+        name="small",
+        environment=Environment(kind, size),
+        objects=objs,
+        obstacles=tuple(obstacles),
+        robot=Robot(start=(0.6, 2.0, 0.0), stations=((1.5, 1.6), (3.0, 2.4), (4.5, 1.6), (5.2, 2.4))),
+        radio=RadioParams(shadowing_sigma_db=2.0, temporal_sigma_db=1.0, reflection_order=1, diffuse_paths=50),
+    )
+
+
+def config(tmp_path, scenario: Scenario, **mission) -> RunConfig:
+    path = tmp_path / f"{scenario.name}.toml"
+    save_scenario(scenario, path)
+    proto = ProtocolParams(discovery=DiscoveryParams(tc_s=0.5, duty_cycle=0.02), harvest=HarvestParams(n_channels=4))
+    return RunConfig(scenario=str(path), protocol=proto, mission=MissionParams(**mission))
+
+
+@pytest.fixture(scope="module")
+def mission_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("mission")
+    cfg = config(tmp, small_room())
+    runs = []
+    for name in ("a", "b"):
+        _, summary = run_mission_to_dir(cfg, 5, tmp / name)
+        runs.append((tmp / name, summary))
+    return runs
+
+
+def test_whole_mission_approaches_every_object_to_within_10_cm(mission_run):
+    out, summary = mission_run[0]
+    assert summary["complete"] is True
+    truth = {o["id"]: np.array(o["true_xy"]) for o in summary["objects"]}
+    for o in summary["objects"]:
+        assert o["outcome"] == "approached", (o["name"], o["reason"])
+        assert o["approach_error_m"] < 0.10
+        # the radio map places it roughly, the camera fix lands close to the truth
+        assert o["map_error_m"] < 2.0
+        assert np.linalg.norm(np.array(o["fused_xy"]) - truth[o["id"]]) == pytest.approx(o["fused_error_m"])
+        # it stopped about interaction_distance_m in front of the object's surface
+        stop = np.array(o["stop_pose"][:2])
+        assert 0.5 < np.linalg.norm(stop - truth[o["id"]]) < 0.5 + 0.3
+        assert set(o["phase_s"]) >= {"travel", "transfer", "search", "approach"}
+        assert o["transfer"]["ok"] and o["transfer"]["bytes"] > 10_000
+    names = [p["name"] for p in summary["phases"]]
+    assert names[:2] == ["discover", "map"]
+    times = [(p["start_s"], p["end_s"]) for p in summary["phases"]]
+    assert all(a <= b for a, b in times) and all(b0 <= a1 + 1e-9 for (_, b0), (a1, _) in zip(times, times[1:]))
+    h = summary["headline"]
+    assert h["approached"] == 2 and h["max_approach_error_m"] < 0.10
+    assert summary["mission"]["explore"] == "information" and len(summary["stations"]) == 4
+    for f in ("summary.json", "rssi.csv", "odometry.csv", "truth_path.csv", "radio.pcap", "mission.mcap",
+              "report.html", "config.toml", "scenario.toml"):
+        assert (out / f).is_file(), f
+
+
+def test_same_seed_gives_the_same_summary(mission_run):
+    (a, _), (b, _) = mission_run
+    for f in ("summary.json", "rssi.csv", "odometry.csv", "radio.pcap"):
+        assert (a / f).read_bytes() == (b / f).read_bytes(), f
+
+
+def test_the_descriptor_frames_are_in_the_pcap(mission_run):
+    from wsrn.protocol import decode_on_air
+    from wsrn.protocol._transfer import DescriptorData, DescriptorRequest
+    from wsrn.radio import read_pcap
+
+    out, summary = mission_run[0]
+    _, recs = read_pcap(out / "radio.pcap")
+    kinds = [type(decode_on_air(m)[1]) for _, m in recs]
+    assert DescriptorRequest in kinds
+    assert sum(k is DescriptorData for k in kinds) >= 2 * 100  # two clouds of ~40 kB in 105-byte fragments
+
+
+def _objects(summary):
+    return {o["name"]: o for o in summary["objects"]}
+
+
+def test_a_target_whose_transfer_fails_ends_cleanly_and_the_mission_goes_on(tmp_path):
+    from wsrn.protocol import decode_on_air
+    from wsrn.protocol._transfer import DescriptorData, DescriptorHeader
+
+    sc = small_room()
+    cup = sc.objects[0].id
+
+    def drop_cup_data(sender, receiver, mpdu, t):
+        return sender == cup and isinstance(decode_on_air(mpdu)[1], DescriptorData | DescriptorHeader)
+
+    cfg = config(tmp_path, sc, transfer_timeout_s=8.0)
+    result = Mission(cfg, 2, fault=drop_cup_data).run()
+    o = {v.name: v for v in result.objects.values()}
+    assert o["cup"].outcome == "transfer-failed" and "timeout" in o["cup"].reason
+    assert o["cup"].phase_s["transfer"] == pytest.approx(8.0, abs=0.6)  # bounded in time
+    assert o["book"].outcome == "approached"
+
+
+def test_an_object_whose_cloud_is_another_look_is_not_found(tmp_path):
+    from wsrn.camera import appearances_for, builtin_appearance, object_cloud
+
+    sc = small_room()
+    cfg = config(tmp_path, sc, search_timeout_s=40.0)
+    apps = appearances_for(sc)
+    wrong = object_cloud(builtin_appearance("stranger", 99), name="cup", f_px=cfg.camera.f_px)
+    clouds = {sc.objects[0].id: wrong.to_bytes(),
+              sc.objects[1].id: object_cloud(apps[1], name="book", f_px=cfg.camera.f_px).to_bytes()}
+    result = Mission(cfg, 3, clouds=clouds).run()
+    o = {v.name: v for v in result.objects.values()}
+    assert o["cup"].outcome == "not-found" and o["cup"].reason
+    assert o["cup"].phase_s["search"] <= 40.0 + 10.0
+    assert o["book"].outcome == "approached"
+
+
+def test_an_enclosed_object_is_unreachable(tmp_path):
+    # the cup stands inside a closed pen: no viewpoint on the free floor sees it
+    pen = Obstacle("pen", (0.2, 0.2, 0.0), (3.4, 1.4, 1.2), material="wood", loss_db=1.0)
+    sc = small_room(objects=[("cup", (1.8, 0.8, 0.7)), ("book", (4.6, 3.3, 0.9))], obstacles=[pen])
+    sc = replace(sc, robot=replace(sc.robot, start=(0.6, 2.6, 0.0),
+                                   stations=((1.5, 2.4), (3.0, 2.6), (4.5, 2.0), (5.2, 2.4))))
+    result = Mission(config(tmp_path, sc), 1).run()
+    o = {v.name: v for v in result.objects.values()}
+    assert o["cup"].outcome == "unreachable"
+    assert o["book"].outcome == "approached"
+
+
+def test_an_object_out_of_radio_range_is_not_discovered(tmp_path):
+    # a weak mote (-25 dBm) 110 m away on open ground: below the robot's sensitivity everywhere it goes
+    objects = [("cup", (1.8, 0.6, 0.3)), ("far", (118.0, 3.0, 0.3))]
+    sc = small_room(objects=objects, size=(120.0, 6.0, 10.0), kind="open", tx_power={"far": -25.0})
+    sc = sc.with_radio(diffuse_paths=0)  # open ground with no reverberant field: power falls with distance
+    cfg = config(tmp_path, sc, until="map", explore="path")
+    result = Mission(cfg, 1).run()
+    o = {v.name: v for v in result.objects.values()}
+    assert o["far"].outcome == "not-discovered" and o["far"].map_error_m is None
+    assert o["cup"].map_error_m is not None
+
+
+def test_a_single_station_leaves_the_objects_unplaced(tmp_path):
+    cfg = config(tmp_path, small_room(), stations=1, search_timeout_s=5.0)
+    result = Mission(cfg, 1, clouds={}).run()
+    assert {v.outcome for v in result.objects.values()} == {"not-mapped"}
+    assert all(o in OUTCOMES for o in (v.outcome for v in result.objects.values()))
+
+
+def test_target_selects_one_object_and_an_unknown_one_is_refused(tmp_path):
+    sc = small_room()
+    with pytest.raises(MissionError, match="no object of that name"):
+        Mission(config(tmp_path, sc, target="teapot"), 1)
+    result = Mission(config(tmp_path, sc, target="book"), 4).run()
+    o = {v.name: v for v in result.objects.values()}
+    assert o["cup"].outcome == "not-attempted" and "target" in o["cup"].reason
+    assert o["book"].outcome == "approached"
+
+
+def test_until_discover_stops_before_any_harvest(tmp_path):
+    result = Mission(config(tmp_path, small_room(), until="discover"), 1).run()
+    assert result.radio.harvests == [] and [p.name for p in result.phases] == ["discover"]
+    assert result.summary()["discovery"]["objects_synchronised"] == 2
+
+
+def test_information_policy_maps_better_than_the_path_with_the_same_budget():
+    from wsrn.experiments._stations import _one
+
+    info = [_one(("indoor", "multi", "information", s, None, False))["graph"][-1] for s in (1, 2, 3)]
+    path = [_one(("indoor", "multi", "path", s, None, False))["graph"][-1] for s in (1, 2, 3)]
+    assert np.mean(info) < 0.8 * np.mean(path)
+
+
+def test_summary_json_is_what_the_run_folder_holds(mission_run):
+    out, summary = mission_run[0]
+    assert json.loads((out / "summary.json").read_text()) == json.loads(json.dumps(summary))
+    assert not list(out.parent.glob(f".{out.name}.run-*"))  # no temporary folder left behind
