@@ -133,15 +133,15 @@ def test_an_object_whose_cloud_is_another_look_is_not_found(tmp_path):
     assert o["book"].outcome == "approached"
 
 
-def test_an_enclosed_object_is_unreachable(tmp_path):
-    # the cup stands inside a closed pen: no viewpoint on the free floor sees it
-    pen = Obstacle("pen", (0.2, 0.2, 0.0), (3.4, 1.4, 1.2), material="wood", loss_db=1.0)
-    sc = small_room(objects=[("cup", (1.8, 0.8, 0.7)), ("book", (4.6, 3.3, 0.9))], obstacles=[pen])
-    sc = replace(sc, robot=replace(sc.robot, start=(0.6, 2.6, 0.0),
-                                   stations=((1.5, 2.4), (3.0, 2.6), (4.5, 2.0), (5.2, 2.4))))
-    result = Mission(config(tmp_path, sc), 1).run()
+def test_an_object_behind_a_wall_is_unreachable(tmp_path):
+    # a partition (radio-transparent enough) cuts the room: the cup stands where the robot cannot go
+    wall = Obstacle("partition", (3.0, 0.0, 0.0), (3.2, 4.0, 2.5), material="wood", loss_db=1.0)
+    sc = small_room(objects=[("cup", (4.8, 2.0, 0.7)), ("book", (1.2, 3.3, 0.9))], obstacles=[wall],
+                    size=(8.0, 4.0, 3.0))
+    sc = replace(sc, robot=replace(sc.robot, stations=((2.6, 0.4), (2.6, 1.5), (2.6, 2.5), (2.6, 3.6), (1.0, 2.0))))
+    result = Mission(config(tmp_path, sc, explore="path"), 1).run()
     o = {v.name: v for v in result.objects.values()}
-    assert o["cup"].outcome == "unreachable"
+    assert o["cup"].outcome == "unreachable" and "viewpoint" in o["cup"].reason
     assert o["book"].outcome == "approached"
 
 
@@ -157,11 +157,19 @@ def test_an_object_out_of_radio_range_is_not_discovered(tmp_path):
     assert o["cup"].map_error_m is not None
 
 
-def test_a_single_station_leaves_the_objects_unplaced(tmp_path):
-    cfg = config(tmp_path, small_room(), stations=1, search_timeout_s=5.0)
-    result = Mission(cfg, 1, clouds={}).run()
-    assert {v.outcome for v in result.objects.values()} == {"not-mapped"}
-    assert all(o in OUTCOMES for o in (v.outcome for v in result.objects.values()))
+def test_a_single_station_leaves_rings_and_wide_ones_are_not_mapped(tmp_path):
+    from wsrn.mission._controller import MAX_SEARCH_STD_M
+
+    sc = small_room(size=(14.0, 10.0, 3.0), objects=[("cup", (1.8, 0.6, 0.7)), ("book", (9.6, 7.3, 0.9))])
+    m = Mission(config(tmp_path, sc, stations=1, until="map"), 1)
+    result = m.run()
+    est = m._online.estimate()
+    assert not est.placed.any()  # one station: a ring each, nothing in iSAM2
+    for oid, cov in zip(est.ids, est.covs):
+        wide = np.sqrt(np.linalg.eigvalsh(cov).max()) > MAX_SEARCH_STD_M
+        assert (result.objects[oid].outcome == "not-mapped") == wide
+    assert result.objects[sc.objects[1].id].outcome == "not-mapped"  # the far one: a wide ring
+    assert all(v.outcome in OUTCOMES for v in result.objects.values())
 
 
 def test_target_selects_one_object_and_an_unknown_one_is_refused(tmp_path):

@@ -46,6 +46,8 @@ from wsrn.mission._result import MissionResult, ObjectOutcome, PhaseSpan, Statio
 __all__ = ["Mission", "MissionError", "run_mission"]
 
 
+#: The visual phase searches for an object whose radio posterior's largest std is at most this.
+MAX_SEARCH_STD_M = 2.0
 #: Period of the pose records in the mission log (simulated seconds).
 POSE_LOG_S = 0.5
 #: A candidate station keeps this much room (beyond the robot's radius) from a mapped object.
@@ -461,19 +463,27 @@ class Mission:
         self._phase("map", t0)
         self._map_outcomes()
 
+    def _searchable(self, cov: np.ndarray) -> bool:
+        """A posterior the camera can search: its largest std below MAX_SEARCH_STD_M."""
+        return float(np.sqrt(np.max(np.linalg.eigvalsh(np.asarray(cov))))) <= MAX_SEARCH_STD_M
+
     def _map_outcomes(self) -> None:
-        """The radio map's estimate and error of each object; unplaced ones get their outcome now."""
+        """The radio map's estimate and error of each object; the ones it cannot give get their outcome.
+
+        An object not yet in iSAM2 (its grid posterior not compact enough) is still searched for
+        around the posterior's mean when that posterior is narrow enough to search.
+        """
         est = self._online.estimate()
         for o in self.scenario.objects:
             out = self.outcomes[o.id]
             if o.id not in self._known:
                 out.outcome, out.reason = "not-discovered", "never heard by radio"
-            elif o.id not in est.ids or not est.placed[list(est.ids).index(o.id)]:
+            elif o.id not in est.ids or not self._searchable(est.covs[list(est.ids).index(o.id)]):
                 out.outcome, out.reason = "not-mapped", "the radio map could not place it"
         truth = {o.id: np.array(o.position[:2], float) for o in self.scenario.objects}
-        for oid, m, c, placed in zip(est.ids, est.means, est.covs, est.placed):
+        for oid, m, c in zip(est.ids, est.means, est.covs):
             out = self.outcomes.get(oid)
-            if out is None or not placed:
+            if out is None or out.outcome == "not-mapped":
                 continue
             out.map_xy = (float(m[0]), float(m[1]))
             out.map_cov = tuple(tuple(float(v) for v in r) for r in np.asarray(c))  # type: ignore[assignment]
@@ -482,7 +492,7 @@ class Mission:
     # ------------------------------------------------------------------ approach
     def _targets(self) -> list[str]:
         est = self._online.estimate()
-        placed = {oid for oid, p in zip(est.ids, est.placed) if p}
+        placed = {oid for oid, c in zip(est.ids, est.covs) if self._searchable(c)}
         ids = [o.id for o in self.scenario.objects
                if not self.params.target or o.name == self.params.target]
         for o in self.scenario.objects:

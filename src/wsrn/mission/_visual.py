@@ -50,6 +50,8 @@ WALL_MARGIN_M = 0.08
 #: covariance is floored by GATE_FLOOR_M (a radio map is about a metre off, SPEC §3).
 GATE_CHI2 = 13.8
 GATE_FLOOR_M = 0.5
+#: How far the robot steps towards a target it recognised but could not measure (m).
+STEP_CLOSER_M = 0.8
 #: Longest approach leg between two re-aiming frames (m).
 APPROACH_LEG_M = 0.5
 
@@ -76,6 +78,7 @@ class VisualPhase:
         self.frame_rng = np.random.default_rng(mission._camera_seq)
         self.half_fov = math.atan2(0.5 * self.rig.width, self.rig.f_px)
         self.frames_taken = 0
+        self._partial: float | None = None  # bearing of the last detection without a distance
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -126,6 +129,10 @@ class VisualPhase:
         if self.m.log is not None:
             self.m.log.frame(float(self.env.now), "left", frame.left)
             self.m.log.frame(float(self.env.now), "right", frame.right)
+        unmeasured = fix.distance_m is None or not math.isfinite(fix.distance_m)
+        if fix.recognised and fix.bbox_left is not None and unmeasured:
+            u = 0.5 * (fix.bbox_left[0] + fix.bbox_left[2])
+            self._partial = math.atan2(self.rig.cx - u, self.rig.f_px)  # seen, not measured: its bearing
         if not fix.recognised or fix.distance_m is None or not math.isfinite(fix.distance_m):
             if self.m.log is not None:
                 self.m.log.detection(float(self.env.now), oid, False, float(fix.score or 0.0), int(fix.inliers or 0),
@@ -335,27 +342,57 @@ class VisualPhase:
 
     def _search_here(self, oid: str, deadline: float, offsets: tuple[float, ...] = SCAN_OFFSETS_RAD
                      ) -> Generator[simpy.Event, Any, Any]:
-        """Face the estimate, scan; the fix confirmed by consecutive frames, or None."""
-        need = self.m.config.vision.confirm_frames
+        """Face the estimate and scan; the confirmed fix, or None.
+
+        Where the target is recognised but not measured (too few stereo pairs: small and far),
+        the robot steps closer along the detection's bearing and looks again.
+        """
         mean, _ = self._estimate(oid)
         for off in offsets:
             if self.env.now > deadline:
                 return None
             yield from self._face(mean, off)
-            got: list[Any] = []
-            for _ in range(need + 1):
-                frame = self.grab()
-                yield self.env.timeout(FRAME_PROCESSING_S)
-                f = self._fix(oid, frame, self._window(oid))
-                if f is None:
-                    break
-                if got and np.linalg.norm(f.xy_map - got[-1].xy_map) > CONFIRM_TOLERANCE_M:
-                    got = [f]
-                    continue
-                got.append(f)
-                if len(got) >= need:
-                    return self._merge(got)
+            self._partial = None
+            fix = yield from self._look(oid)
+            if fix is not None:
+                return fix
+            if self._partial is not None and self.env.now <= deadline:
+                turned = self._partial
+                yield from self.body.turn_to(float(self.body.pose[2]) + turned)
+                yield from self._step_forward(STEP_CLOSER_M)
+                fix = yield from self._look(oid)
+                if fix is not None:
+                    return fix
         return None
+
+    def _look(self, oid: str) -> Generator[simpy.Event, Any, Any]:
+        """Frames from where the robot stands: a fix once ``confirm_frames`` of them agree, or None."""
+        need = self.m.config.vision.confirm_frames
+        got: list[Any] = []
+        misses = 0
+        while misses <= 1:
+            frame = self.grab()
+            yield self.env.timeout(FRAME_PROCESSING_S)
+            f = self._fix(oid, frame, self._window(oid))
+            if f is None:
+                misses += 1
+                if not got and self._partial is None:
+                    return None  # nothing of it in view: look elsewhere
+                continue
+            got = [g for g in got if np.linalg.norm(f.xy_map - g.xy_map) <= CONFIRM_TOLERANCE_M] + [f]
+            if len(got) >= need:
+                return self._merge(got)
+        return None
+
+    def _step_forward(self, distance: float) -> Generator[simpy.Event, Any, None]:
+        """Drive straight ahead up to ``distance`` where the floor plan is free."""
+        pose = self.m.estimated_pose()
+        ahead = np.array([math.cos(pose[2]), math.sin(pose[2])])
+        for step in (distance, 0.6 * distance, 0.3 * distance):
+            if self.m.grid.line_of_sight(pose[:2], pose[:2] + step * ahead):
+                v = self.m.params.approach_speed_m_s
+                yield from self.body.drive_arc(v, 0.0, step / v)
+                return
 
     @staticmethod
     def _merge(fixes: list[Any]) -> Any:
