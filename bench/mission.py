@@ -3,7 +3,7 @@
     python -m bench.mission [--quick]
 
 The built-in indoor and outdoor scenarios with the default configuration (information policy,
-the scenario's station budget, the built-in looks, the 516x389 rig), seeds 1-10 (1-3 with
+the scenario's station budget, the built-in looks, the 516x389 rig), seeds 1-5 (1-2 with
 --quick), each mission run to its run folder as `wsrn run` does (report and MCAP included), one
 at a time; wall time per mission on this machine.
 """
@@ -21,7 +21,7 @@ from wsrn.mission import RunConfig, run_mission_to_dir
 
 
 def main(quick: bool = False) -> dict:
-    seeds = range(1, 4 if quick else 11)
+    seeds = range(1, 3 if quick else 6)
     rows, per_seed = [], []
     for scenario in ("indoor", "outdoor"):
         walls, approach, maps, fused, outcomes = [], [], [], [], []

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Generator
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -78,17 +78,6 @@ class _Fix:
     sigma_bearing_rad: float
     fix: Any = None  # the VisualFix
     images: tuple[np.ndarray, np.ndarray] | None = None
-
-
-@dataclass
-class _World:
-    env: simpy.Environment
-    medium: Any
-    motes: list
-    robot: Any
-    body: Any
-    samples: list
-    events: list = field(default_factory=list)
 
 
 def _wrap(a: float) -> float:
@@ -170,35 +159,16 @@ class Mission:
         self._dr_index = 0
 
     # ------------------------------------------------------------------ world
-    def _build(self) -> _World:
-        from wsrn.mission._body import RobotBody
-        from wsrn.protocol._mote import SmartObjectMote
-        from wsrn.protocol._robot import RobotNode
-        from wsrn.radio._channel import ChannelModel
-        from wsrn.radio._medium import Medium
+    def _build(self) -> Any:
+        from wsrn.mission._radio_run import build_radio_world
 
-        sc, cfg = self.scenario, self.config
         ss = np.random.SeedSequence(self.seed)
-        s_channel, s_medium, s_robot, s_loss, s_motes, s_odometry = ss.spawn(6)
-        s_camera, s_mission = ss.spawn(2)
+        clouds = self._clouds() if self.params.until == "approach" else {}
+        world = build_radio_world(self.scenario, self.config, ss, pcap=self.pcap, fault=self._fault, clouds=clouds)
+        s_camera, s_mission = ss.spawn(2)  # after the radio world's six
         self._camera_seq = s_camera
         self._rng = np.random.default_rng(s_mission)
-        env = simpy.Environment()
-        channel = ChannelModel(sc, seed=int(s_channel.generate_state(1)[0]))
-        medium = Medium(env, channel, np.random.default_rng(s_medium), temporal_sigma_db=sc.radio.temporal_sigma_db,
-                        loss=cfg.loss.build(), loss_rng=np.random.default_rng(s_loss), pcap=self.pcap,
-                        fault=self._fault)
-        clouds = self._clouds() if self.params.until == "approach" else {}
-        motes = [SmartObjectMote(env, medium, obj, cfg.protocol, np.random.default_rng(s),
-                                 cloud=clouds.get(obj.id) or None)
-                 for obj, s in zip(sc.objects, s_motes.spawn(len(sc.objects)))]
-        samples: list = []
-        rb = sc.robot
-        robot = RobotNode(env, medium, np.array([rb.start[0], rb.start[1], rb.antenna_height_m]), cfg.protocol,
-                          np.random.default_rng(s_robot), rssi_offset_db=rb.rssi_offset_db,
-                          tx_power_dbm=rb.tx_power_dbm, on_sample=samples.append)
-        body = RobotBody(env, rb, np.random.default_rng(s_odometry), on_move=robot.radio.move_to)
-        return _World(env, medium, motes, robot, body, samples)
+        return world
 
     def _clouds(self) -> dict[str, bytes]:
         """Each object's descriptor cloud, as the bytes its mote stores."""

@@ -34,7 +34,7 @@ from wsrn.radio._medium import Medium, RadioEnergy
 from wsrn.radio._pcap import PcapWriter
 from wsrn.world import Scenario
 
-__all__ = ["RadioRun", "simulate_radio", "write_radio_outputs", "RSSI_CSV_COLUMNS"]
+__all__ = ["RadioRun", "RadioWorld", "build_radio_world", "simulate_radio", "write_radio_outputs", "RSSI_CSV_COLUMNS"]
 
 RSSI_CSV_COLUMNS = ("time_s", "station", "tx", "rx", "channel", "rssi_dbm")
 
@@ -177,6 +177,56 @@ def quiet_battery_life_days(duty_cycle: float) -> float:
     return RadioEnergy(rx_s=duty_cycle, off_s=1.0 - duty_cycle).battery_life_days()
 
 
+@dataclass
+class RadioWorld:
+    """The simulated world of a run: SimPy environment, medium, the motes, the robot's node and body."""
+
+    env: simpy.Environment
+    medium: Medium
+    motes: list[SmartObjectMote]
+    robot: RobotNode
+    body: RobotBody
+    samples: list[RssiSample]
+    events: list[MoteEvent]
+
+
+def build_radio_world(
+    scenario: Scenario,
+    config: RunConfig,
+    seeds: np.random.SeedSequence,
+    *,
+    pcap: PcapWriter | None = None,
+    fault: Callable[[str, str, bytes, float], bool] | None = None,
+    trace: bool = False,
+    clouds: dict[str, bytes] | None = None,
+) -> RadioWorld:
+    """The channel, the medium, one mote per object (with its cloud, if any), the robot's node and body.
+
+    The first six children of ``seeds`` seed, in order, the channel, the medium, the robot's
+    node, the loss model, the motes and the odometry (a run's bytes depend on that order).
+    """
+    s_channel, s_medium, s_robot, s_loss, s_motes, s_odometry = seeds.spawn(6)
+    env = simpy.Environment()
+    channel = ChannelModel(scenario, seed=int(s_channel.generate_state(1)[0]))
+    medium = Medium(env, channel, np.random.default_rng(s_medium), temporal_sigma_db=scenario.radio.temporal_sigma_db,
+                    loss=config.loss.build(), loss_rng=np.random.default_rng(s_loss), pcap=pcap, fault=fault)
+    events: list[MoteEvent] = []
+    clouds = clouds or {}
+    motes = [
+        SmartObjectMote(env, medium, obj, config.protocol, np.random.default_rng(s),
+                        trace=events.append if trace else None, cloud=clouds.get(obj.id) or None)
+        for obj, s in zip(scenario.objects, s_motes.spawn(len(scenario.objects)))
+    ]
+    samples: list[RssiSample] = []
+    rb = scenario.robot
+    robot = RobotNode(env, medium, np.array([rb.start[0], rb.start[1], rb.antenna_height_m]), config.protocol,
+                      np.random.default_rng(s_robot), rssi_offset_db=rb.rssi_offset_db, tx_power_dbm=rb.tx_power_dbm,
+                      on_sample=samples.append)
+    body = RobotBody(env, rb, np.random.default_rng(s_odometry), on_move=robot.radio.move_to)
+    robot.odometry, robot.true_path = body.odometry, body.true_path  # the run's outputs read them there
+    return RadioWorld(env, medium, motes, robot, body, samples, events)
+
+
 def simulate_radio(
     scenario: Scenario,
     config: RunConfig,
@@ -209,39 +259,9 @@ def simulate_radio(
     """
     if seed < 0:
         raise ValueError(f"seed must be >= 0, got {seed}")
-    ss = np.random.SeedSequence(seed)
-    s_channel, s_medium, s_robot, s_loss, s_motes, s_odometry = ss.spawn(6)
-    env = simpy.Environment()
-    channel = ChannelModel(scenario, seed=int(s_channel.generate_state(1)[0]))
-    loss = config.loss.build()
-    medium = Medium(
-        env,
-        channel,
-        np.random.default_rng(s_medium),
-        temporal_sigma_db=scenario.radio.temporal_sigma_db,
-        loss=loss,
-        loss_rng=np.random.default_rng(s_loss),
-        pcap=pcap,
-        fault=fault,
-    )
-    events: list[MoteEvent] = []
-    motes = [
-        SmartObjectMote(env, medium, obj, config.protocol, np.random.default_rng(s),
-                        trace=events.append if trace else None)
-        for obj, s in zip(scenario.objects, s_motes.spawn(len(scenario.objects)))
-    ]
-    samples: list[RssiSample] = []
+    w = build_radio_world(scenario, config, np.random.SeedSequence(seed), pcap=pcap, fault=fault, trace=trace)
+    env, medium, motes, robot, body, samples, events = w.env, w.medium, w.motes, w.robot, w.body, w.samples, w.events
     rb = scenario.robot
-    robot = RobotNode(
-        env,
-        medium,
-        np.array([rb.start[0], rb.start[1], rb.antenna_height_m]),
-        config.protocol,
-        np.random.default_rng(s_robot),
-        rssi_offset_db=rb.rssi_offset_db,
-        tx_power_dbm=rb.tx_power_dbm,
-        on_sample=samples.append,
-    )
     stations = np.array(rb.stations, dtype=float)
     done = [0]
 
@@ -250,8 +270,6 @@ def simulate_radio(
         if progress is not None:
             progress(k + 1, len(stations))
 
-    body = RobotBody(env, rb, np.random.default_rng(s_odometry), on_move=robot.radio.move_to)
-    robot.odometry, robot.true_path = body.odometry, body.true_path  # the run's outputs read them there
     proc = env.process(visit_stations(robot, body, stations, on_station))
     chunk = max(1.0, config.protocol.discovery.tc_s)
     while (not proc.triggered) if until_s is None else (env.now < until_s):

@@ -54,6 +54,7 @@ from wsrn.protocol._messages import (
     WSRN_PAN_ID,
     Hello,
     MsgType,
+    _check_int,
     encode_message,
     max_payload_bytes,
 )
@@ -130,17 +131,6 @@ MAX_FRAGMENTS = 0xFFFF
 _U8_MAX = 0xFF
 _U16_MAX = 0xFFFF
 _U32_MAX = 0xFFFF_FFFF
-
-
-def _is_int(value: object) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _check_int(msg: str, name: str, value: object, lo: int, hi: int) -> None:
-    if not _is_int(value):
-        raise RadioError(f"{msg}.{name}: must be an integer, got {value!r}")
-    if not lo <= value <= hi:  # type: ignore[operator]
-        raise RadioError(f"{msg}.{name}: must be in {lo}..{hi}, got {value}")
 
 
 def _check_bytes(obj: object, name: str, lo: int, hi: int) -> bytes:
