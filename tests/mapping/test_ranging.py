@@ -54,3 +54,25 @@ def test_fit_recovers_per_object_offsets():
     assert PathLossModel.from_dict(m.to_dict()) == m
     with pytest.raises(RangingError, match="invalid ranging model"):
         PathLossModel.from_dict({"eta": 2})
+
+
+def test_curved_path_loss_fits_and_inverts_its_own_curve():
+    from wsrn.mapping import fit_path_loss
+
+    rng = np.random.default_rng(4)
+    d = rng.uniform(0.3, 10.0, 400)
+    x = np.log10(d)
+    p = -43.0 - 20.0 * x + 7.0 * x**2 + rng.normal(0, 1.0, d.size)
+    m = fit_path_loss(d, p, curvature=True)
+    assert m.eta == pytest.approx(2.0, abs=0.1) and m.curvature_db == pytest.approx(7.0, abs=0.8)
+    assert m.sigma_db == pytest.approx(1.0, abs=0.1)
+    q = np.array([0.3, 0.7, 1.0, 3.0, 9.0])
+    assert np.allclose(m.distance(m.rssi(q)), q, rtol=1e-9)
+    # near ranges are the precise ones: the curve is steeper there
+    s = m.log_range_sigma(d_m=q)
+    assert np.all(np.diff(s) > 0)
+    straight = fit_path_loss(d, p)
+    assert straight.curvature_db == 0.0 and np.ndim(straight.log_range_sigma(d_m=q)) == 1
+    assert np.allclose(straight.log_range_sigma(d_m=q), straight.log_range_sigma())
+    back = type(m).from_dict(m.to_dict())
+    assert (back.p0_dbm, back.eta, back.curvature_db, back.sigma_db) == (m.p0_dbm, m.eta, m.curvature_db, m.sigma_db)

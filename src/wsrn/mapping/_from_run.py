@@ -176,11 +176,13 @@ def _robot_pairs(run: RunData, mask: np.ndarray) -> dict[tuple[int, str], list[i
     return groups
 
 
-def calibrate(runs: Iterable[RunData], channels: Iterable[int] | None = None) -> PathLossModel:
+def calibrate(runs: Iterable[RunData], channels: Iterable[int] | None = None,
+              curvature: bool = False) -> PathLossModel:
     """Fit eq. (1) with a per-object offset on runs whose ground truth is known.
 
     The fitted quantity is the same one the mappers use: ``P̄rx`` per (station, object),
-    averaged over the selected channels and both directions.
+    averaged over the selected channels and both directions. ``curvature``: see
+    :func:`~wsrn.mapping.fit_path_loss`.
     """
     d, p, keys = [], [], []
     for run in runs:
@@ -192,7 +194,7 @@ def calibrate(runs: Iterable[RunData], channels: Iterable[int] | None = None) ->
             d.append(float(np.linalg.norm(st_xyz[st] - obj_xyz[obj])))
             p.append(float(np.mean(run.rssi_dbm[idx])))
             keys.append(obj)
-    return fit_path_loss(np.array(d), np.array(p), groups=np.array(keys) if keys else None)
+    return fit_path_loss(np.array(d), np.array(p), groups=np.array(keys) if keys else None, curvature=curvature)
 
 
 def observations_from_run(
@@ -223,7 +225,7 @@ def observations_from_run(
         t.append(float(np.mean(run.time_s[idx])))
         oi.append(index[obj])
         rng.append(r)
-        sig.append(max(0.05, r * sigma_ln))
+        sig.append(max(0.05, r * (sigma_ln if not model.curvature_db else float(model.log_range_sigma(d_m=r)))))
         pw.append(pbar)
         st.append(station)
     order = np.argsort(t, kind="stable")

@@ -473,8 +473,9 @@ class OnlineRangeMap:
             raise MappingError(f"online.{where}: station must be in [0, {self.n_stations}), got {station!r}")
         return int(station) + 1
 
-    def _sigma_ln(self, n: int) -> float:
-        return self.model.log_range_sigma(1 if self.params.sigma_per_average else n)
+    def _sigma_ln(self, n: int, d_m: float | np.ndarray | None = None) -> float | np.ndarray:
+        """Std of a log range (eq. 2): the model's, at distance ``d_m`` for a curved model."""
+        return self.model.log_range_sigma(1 if self.params.sigma_per_average else n, d_m=d_m)
 
     @staticmethod
     def _samples_in(rssi_dbm: np.ndarray, channels: np.ndarray, where: str) -> tuple[np.ndarray, np.ndarray]:
@@ -500,7 +501,7 @@ class OnlineRangeMap:
         link.channels.update(int(x) for x in c)
         pbar = link.rssi_sum / link.n  # P̄rx over every sample of the link (the paper's channel mean)
         link.range_m = max(MIN_RANGE_M, float(self.model.distance(pbar - offset_db)))
-        link.sigma_ln = self._sigma_ln(link.n)
+        link.sigma_ln = float(self._sigma_ln(link.n, link.range_m if self.model.curvature_db else None))
         link.dirty = True
 
     def add_ranges(self, station: int, object_id: str, rssi_dbm: np.ndarray, channels: np.ndarray) -> None:
@@ -867,7 +868,9 @@ class OnlineRangeMap:
             pose_sigma = float(np.sqrt(0.5 * np.trace(self._pose_cov[:2, :2])))
         ps = np.broadcast_to(np.asarray(pose_sigma, float), (len(c),))
         samples, info = self._posterior_samples()
-        s2 = np.full(len(c), self._sigma_ln(int(n_samples)) ** 2)
+        sig0 = float(self._sigma_ln(int(n_samples)))
+        curved = bool(self.model.curvature_db)
+        s2 = np.full(len(c), sig0**2)
         corr = self.params.shadowing_corr_m
         if corr > 0 and self.n_stations:
             st = self._poses[1:, :2]
@@ -896,7 +899,11 @@ class OnlineRangeMap:
                 far = d2 > r2max
                 d2 += h2
                 np.maximum(d2, MIN_RANGE_M**2, out=d2)
-                wgt = s2[sel, None] * d2
+                if curved:  # the log range's std at each candidate-sample distance
+                    wgt = np.square(self._sigma_ln(int(n_samples), np.sqrt(d2))) * (s2[sel, None] / sig0**2)
+                    wgt *= d2
+                else:
+                    wgt = s2[sel, None] * d2
                 wgt += ps2[sel, None]
                 wgt *= d2
                 np.divide(1.0 / n_s, wgt, out=wgt)

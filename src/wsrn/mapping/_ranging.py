@@ -44,6 +44,7 @@ class PathLossModel:
     d0_m: float = 1.0
     n: int = 0
     offsets_db: dict[str, float] | None = None
+    curvature_db: float = 0.0
 
     def offset(self, key: str | None) -> float:
         """Per-object (or per-link) RSSI offset fitted from calibration, 0 if unknown."""
@@ -52,15 +53,19 @@ class PathLossModel:
         return float(self.offsets_db.get(key, 0.0))
 
     def to_dict(self) -> dict:
-        return {"p0_dbm": self.p0_dbm, "eta": self.eta, "sigma_db": self.sigma_db, "d0_m": self.d0_m,
-                "n": self.n, "offsets_db": dict(self.offsets_db or {})}
+        out = {"p0_dbm": self.p0_dbm, "eta": self.eta, "sigma_db": self.sigma_db, "d0_m": self.d0_m,
+               "n": self.n, "offsets_db": dict(self.offsets_db or {})}
+        if self.curvature_db:
+            out["curvature_db"] = self.curvature_db
+        return out
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "ranging model") -> PathLossModel:
         try:
             m = cls(float(data["p0_dbm"]), float(data["eta"]), float(data["sigma_db"]),
                     float(data.get("d0_m", 1.0)), int(data.get("n", 0)),
-                    {str(k): float(v) for k, v in dict(data.get("offsets_db", {})).items()})
+                    {str(k): float(v) for k, v in dict(data.get("offsets_db", {})).items()},
+                    float(data.get("curvature_db", 0.0)))
         except (KeyError, TypeError, ValueError) as exc:
             raise RangingError(f"{source}: invalid ranging model ({exc!r}); expected p0_dbm, eta, sigma_db") from None
         if not (m.eta > 0 and m.sigma_db >= 0 and m.d0_m > 0):
@@ -68,20 +73,47 @@ class PathLossModel:
         return m
 
     def rssi(self, d_m: np.ndarray) -> np.ndarray:
-        """Eq. (1) without the fading term."""
-        return self.p0_dbm - 10.0 * self.eta * np.log10(np.asarray(d_m, float) / self.d0_m)
+        """Eq. (1) without the fading term (plus ``curvature_db * x**2``, ``x = log10(d / d0)``)."""
+        x = np.log10(np.asarray(d_m, float) / self.d0_m)
+        return self.p0_dbm - 10.0 * self.eta * x + self.curvature_db * x**2
+
+    @property
+    def max_x(self) -> float:
+        """Largest ``log10(d / d0)`` where the curved model still decreases (inf when straight)."""
+        return np.inf if self.curvature_db <= 0 else 5.0 * self.eta / self.curvature_db
 
     def distance(self, rssi_dbm: np.ndarray, key: str | None = None) -> np.ndarray:
-        """Eq. (2), after removing the calibrated offset of ``key`` (an object id)."""
-        return rssi_to_distance(np.asarray(rssi_dbm, float) - self.offset(key), self.p0_dbm, self.eta, self.d0_m)
+        """Eq. (2), after removing the calibrated offset of ``key`` (an object id).
 
-    def log_range_sigma(self, n_samples: int = 1) -> float:
+        With a curvature the quadratic in ``x`` is solved on its decreasing branch (a power
+        weaker than the model's floor gives the distance of the floor).
+        """
+        p = np.asarray(rssi_dbm, float) - self.offset(key)
+        if not self.curvature_db:
+            return rssi_to_distance(p, self.p0_dbm, self.eta, self.d0_m)
+        c, b = self.curvature_db, 10.0 * self.eta
+        disc = np.maximum(b * b - 4.0 * c * (self.p0_dbm - p), 0.0)
+        x = np.minimum((b - np.sqrt(disc)) / (2.0 * c), self.max_x)
+        return self.d0_m * 10.0**x
+
+    def slope_db_per_decade(self, d_m: np.ndarray | float | None = None) -> np.ndarray | float:
+        """``-dP/dlog10(d)`` at ``d`` (``10 eta`` for the straight eq. 1); floored at 1 dB."""
+        if d_m is None or not self.curvature_db:
+            return 10.0 * self.eta if d_m is None else np.full(np.shape(d_m), 10.0 * self.eta)
+        x = np.minimum(np.log10(np.asarray(d_m, float) / self.d0_m), self.max_x)
+        return np.maximum(10.0 * self.eta - 2.0 * self.curvature_db * x, 1.0)
+
+    def log_range_sigma(self, n_samples: int = 1, d_m: np.ndarray | float | None = None) -> np.ndarray | float:
         """Std of ``ln d_hat`` for a mean over ``n_samples`` independent readings.
 
-        ``sigma_ln = sigma_dB * ln(10) / (10 eta) / sqrt(n)``: a range from eq. (2) is
-        log-normal around the true distance, its std about ``d * sigma_ln``.
+        ``sigma_ln = sigma_dB * ln(10) / S / sqrt(n)`` with ``S`` the model's slope in dB per
+        decade (``10 eta``; at ``d_m`` for a curved model: near ranges, where the power falls
+        fast, are the precise ones): a range from eq. (2) is log-normal around the true
+        distance, its std about ``d * sigma_ln``.
         """
-        return float(self.sigma_db * np.log(10.0) / (10.0 * self.eta) / np.sqrt(max(1, n_samples)))
+        slope = self.slope_db_per_decade(d_m)
+        out = self.sigma_db * np.log(10.0) / slope / np.sqrt(max(1, n_samples))
+        return float(out) if np.ndim(out) == 0 else out
 
 
 def rssi_to_distance(
@@ -106,9 +138,15 @@ def rssi_to_distance(
 
 
 def fit_path_loss(
-    d_m: np.ndarray, rssi_dbm: np.ndarray, d0_m: float = 1.0, groups: np.ndarray | None = None
+    d_m: np.ndarray, rssi_dbm: np.ndarray, d0_m: float = 1.0, groups: np.ndarray | None = None,
+    curvature: bool = False,
 ) -> PathLossModel:
     """Least-squares fit of eq. (1) to calibration data with known distances.
+
+    With ``curvature`` a term ``c * log10(d / d0)**2`` is fitted too: indoors the reverberant
+    (diffuse) field flattens the fall of the power with distance, so a straight eq. (1) fitted
+    over 1-8 m reads near links (< 1 m) about 3 dB too strong and their ranges 30-40 % short
+    (docs/BENCHMARKS.md, "Where to measure"); the curved model removes that bias.
 
     With ``groups`` (one label per sample, e.g. the object's id), a per-group RSSI offset is
     fitted too (the motes' CC2420 offsets and antenna differences), with the offsets summing to
@@ -140,7 +178,8 @@ def fit_path_loss(
     x = -10.0 * np.log10(d / d0_m)
     if np.ptp(x) == 0:
         raise RangingError("calibration distances must not all be equal")
-    a = np.column_stack([np.ones_like(x), x])
+    a = np.column_stack([np.ones_like(x), x] + ([(x / 10.0) ** 2] if curvature else []))
+    base = a.shape[1]
     offsets: dict[str, float] | None = None
     if groups is not None:
         g = np.asarray(groups).ravel()
@@ -154,12 +193,16 @@ def fit_path_loss(
             a = np.column_stack([a, onehot[:, 1:] - onehot[:, :1]])  # sum-to-zero contrasts
     coef, *_ = np.linalg.lstsq(a, p, rcond=None)
     p0, eta = float(coef[0]), float(coef[1])
-    if groups is not None and a.shape[1] > 2:
-        rest = coef[2:]
+    curv = float(coef[2]) if curvature else 0.0
+    if groups is not None and a.shape[1] > base:
+        rest = coef[base:]
         offsets = {str(labels[0]): float(-rest.sum()), **{str(lb): float(v) for lb, v in zip(labels[1:], rest)}}
     resid = p - a @ coef
     sigma = float(np.sqrt(np.sum(resid**2) / max(1, d.size - a.shape[1])))
-    return PathLossModel(p0, eta, sigma, d0_m, int(d.size), offsets)
+    if curvature and not (eta > 0 and curv >= 0):
+        raise RangingError(f"curved fit is not a decreasing path loss (eta {eta:.3g}, curvature {curv:.3g}): "
+                           "calibrate without curvature")
+    return PathLossModel(p0, eta, sigma, d0_m, int(d.size), offsets, curv)
 
 
 def channel_average(rssi_dbm: np.ndarray, axis: int = -1) -> np.ndarray:

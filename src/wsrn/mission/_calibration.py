@@ -1,10 +1,18 @@
-"""The robot's ranging model (eq. 1), calibrated before the mission as Table 1's runs are.
+"""The robot's ranging model (eq. 1), calibrated before the mission.
 
 A real deployment calibrates its motes once, at known distances; the simulation does the same
-on separate runs of the same scenario and configuration (the paper's fixed path, seeds
-:data:`CALIBRATION_SEEDS`, never the mission's own seed), with the true distances known:
-:func:`wsrn.mapping.calibrate` fits ``P0``, ``eta``, the residual ``sigma_dB`` and each mote's
-RSSI offset.
+on separate runs of the same scenario and configuration (seeds :data:`CALIBRATION_SEEDS`,
+never the mission's own seed), with the true distances known: :func:`wsrn.mapping.calibrate`
+fits ``P0``, ``eta``, the residual ``sigma_dB``, each mote's RSSI offset and (``curvature``) the
+bend of the power-distance curve. Two tours:
+
+* ``"path"`` (the default): the scenario's fixed path, a straight eq. (1): exactly Table 1's
+  calibration;
+* ``"lattice"``: up to :data:`LATTICE_STATIONS` stations on a :data:`LATTICE_SPACING_M` lattice
+  of the free floor, so that the calibration sees the near links (< 1 m) a robot that chooses
+  its stations takes, with the curved model, which reads them without the straight line's
+  30-40 % short bias. Measured, it maps worse (far ranges become the noisy ones):
+  docs/BENCHMARKS.md, "Where to measure".
 """
 
 from __future__ import annotations
@@ -19,10 +27,33 @@ __all__ = ["calibration_model", "CALIBRATION_SEEDS"]
 
 #: The same calibration seeds as the Table 1 experiment.
 CALIBRATION_SEEDS = (1000, 1001, 1002, 1003)
+#: The lattice tour: station spacing and the most stations per run (a seeded subset).
+LATTICE_SPACING_M = 1.0
+LATTICE_STATIONS = 40
+TOURS = ("path", "lattice")
+
+
+def _lattice(scenario):
+    import numpy as np
+
+    from wsrn.mission._planner import OccupancyGrid
+
+    pts = OccupancyGrid.from_scenario(scenario).free_points(LATTICE_SPACING_M)
+    if len(pts) > LATTICE_STATIONS:
+        keep = np.sort(np.random.default_rng(0).choice(len(pts), LATTICE_STATIONS, replace=False))
+        pts = pts[keep]
+    # visit them in a nearest-neighbour order from the start (a tour, not a zig-zag)
+    order, here, left = [], np.asarray(scenario.robot.start[:2], float), list(range(len(pts)))
+    while left:
+        k = min(left, key=lambda i: float(np.hypot(*(pts[i] - here))))
+        order.append(k)
+        left.remove(k)
+        here = pts[k]
+    return replace(scenario, robot=replace(scenario.robot, stations=tuple((float(x), float(y)) for x, y in pts[order])))
 
 
 @functools.lru_cache(maxsize=16)
-def _cached(key: str, scenario_toml: str) -> dict:
+def _cached(key: str, scenario_toml: str, tour: str) -> dict:
     import tomllib
 
     from wsrn.config import from_dict
@@ -32,18 +63,23 @@ def _cached(key: str, scenario_toml: str) -> dict:
 
     cfg = from_dict(RunConfig, tomllib.loads(key))
     sc = from_dict(Scenario, tomllib.loads(scenario_toml))
+    if tour == "lattice":
+        sc = _lattice(sc)
     runs = [run_data_from_radio_run(simulate_radio(sc, cfg, s)) for s in CALIBRATION_SEEDS]
-    return calibrate(runs).to_dict()
+    return calibrate(runs, curvature=tour == "lattice").to_dict()
 
 
-def calibration_model(config: RunConfig):
+def calibration_model(config: RunConfig, tour: str = "path"):
     """The :class:`~wsrn.mapping.PathLossModel` calibrated for this scenario and configuration.
 
-    Cached per process (the same configuration is calibrated once).
+    ``tour``: see the module docstring. Cached per process (the same configuration is
+    calibrated once).
     """
     from wsrn.mapping import PathLossModel
 
+    if tour not in TOURS:
+        raise ValueError(f"tour must be one of {TOURS}, got {tour!r}")
     base = replace(config, mission=type(config.mission)(), camera=type(config.camera)(),
                    vision=type(config.vision)())
     sc = config.resolve_scenario()
-    return PathLossModel.from_dict(_cached(dump_toml(base), dump_toml(sc)))
+    return PathLossModel.from_dict(_cached(dump_toml(base), dump_toml(sc), tour))
