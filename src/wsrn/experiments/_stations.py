@@ -75,8 +75,9 @@ def _one(args: tuple) -> dict[str, Any]:
             curve.append(float(np.nanmean(res.errors(truth))))
         except Exception:  # too few ranges to map at all: no point on the curve
             curve.append(math.nan)
+    online = [v.map_error_m if v.map_error_m is not None else math.nan for v in result.stations]
     out: dict[str, Any] = {"scenario": scenario, "mode": mode, "policy": policy, "seed": seed, "graph": curve,
-                           "online": result.headline().get("mean_map_error_m"),
+                           "online": online,
                            "path_m": float(sum(v.path_m or 0.0 for v in result.stations)),
                            "sim_time_s": result.radio.sim_time_s}
     if paper:
@@ -143,8 +144,10 @@ def summarise_curves(records: list[dict[str, Any]]) -> dict[str, Any]:
             n = min(len(r["graph"]) for r in recs)
             arr = np.array([r["graph"][:n] for r in recs], float)
             stats = [_ci(arr[:, k]) for k in range(n)]
+            onl = [_ci(np.array([r["online"][k] for r in recs], float)) for k in range(n)]
             case[policy] = {"stations": list(range(1, n + 1)), "mean_m": [s[0] for s in stats],
-                            "ci95_m": [s[1] for s in stats], "seeds": len(recs)}
+                            "ci95_m": [s[1] for s in stats], "online_mean_m": [s[0] for s in onl],
+                            "online_ci95_m": [s[1] for s in onl], "seeds": len(recs)}
         path_recs = [r for r in records if (r["scenario"], r["mode"], r["policy"]) == (sc, mode, "path")]
         if path_recs and all(m in path_recs[0] for m in PAPER_MAPPERS):
             four = {m: _ci(np.array([r[m] for r in path_recs], float)) for m in PAPER_MAPPERS}
@@ -173,8 +176,9 @@ def summarise_curves(records: list[dict[str, Any]]) -> dict[str, Any]:
 def format_station_goals(summary: dict[str, Any]) -> str:
     """Markdown: per case, the final errors, the stations ``information`` needs, the ratio."""
     lines = ["| case | path, final (m) | information, final (m) | information at half budget (m) | "
-             "stations to reach path's final | best of four (m) | information / best of four |",
-             "|---|---|---|---|---|---|---|"]
+             "stations to reach path's final | best of four (m) | information / best of four | "
+             "online iSAM2 final: path / information (m) |",
+             "|---|---|---|---|---|---|---|---|"]
     for case, c in summary.items():
         if "goals" not in c:
             continue
@@ -189,7 +193,8 @@ def format_station_goals(summary: dict[str, Any]) -> str:
             f"{info['mean_m'][half - 1]:.2f} ± {info['ci95_m'][half - 1]:.2f} ({half}) | "
             f"{reach if reach is not None else 'never'} of {len(info['mean_m'])} | "
             + (f"{best['mean_m']:.2f} ({best['mapper']}) | {g['information_over_best_of_four']:.2f} |"
-               if best else "- | - |"))
+               if best else "- | - |")
+            + f" {path['online_mean_m'][-1]:.2f} / {info['online_mean_m'][-1]:.2f} |")
     return "\n".join(lines)
 
 
@@ -213,8 +218,9 @@ def plot_station_curves(summary: dict[str, Any], out_dir) -> list:
             k = np.array(c[policy]["stations"])
             m = np.array(c[policy]["mean_m"], float)
             e = np.nan_to_num(np.array(c[policy]["ci95_m"], float))
-            ax.plot(k, m, "o-", color=colour, label=f"{policy} ({c[policy]['seeds']} seeds)")
+            ax.plot(k, m, "o-", color=colour, label=f"{policy}: batch graph ({c[policy]['seeds']} seeds)")
             ax.fill_between(k, m - e, m + e, color=colour, alpha=0.2)
+            ax.plot(k, c[policy]["online_mean_m"], "s--", color=colour, ms=3, lw=1, label=f"{policy}: online iSAM2")
         if "best_of_four" in c:
             b = c["best_of_four"]
             ax.axhline(b["mean_m"], color="tab:red", ls="--", lw=1, label=f"best of the paper's four ({b['mapper']})")
@@ -222,7 +228,8 @@ def plot_station_curves(summary: dict[str, Any], out_dir) -> list:
         ax.set_xlabel("stations")
         ax.set_ylabel("graph: mean object error (m)")
         ax.set_ylim(0, None)
-        ax.set_title(case.replace("/", ", ") + " channel" if case.endswith("single") else case.replace("/", ", "))
+        scen, mode = case.split("/")
+        ax.set_title(f"{scen}, {'single channel' if mode == 'single' else 'multichannel'}")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
         fig.tight_layout()

@@ -47,7 +47,7 @@ __all__ = ["Mission", "MissionError", "run_mission"]
 
 
 #: The visual phase searches for an object whose radio posterior's largest std is at most this.
-MAX_SEARCH_STD_M = 2.0
+MAX_SEARCH_STD_M = 3.0
 #: Period of the pose records in the mission log (simulated seconds).
 POSE_LOG_S = 0.5
 #: A candidate station keeps this much room (beyond the robot's radius) from a mapped object.
@@ -412,6 +412,7 @@ class Mission:
                 self.log.radio(float(w.env.now), "HARVEST", station=k, members=list(rec.members), rounds=rec.rounds,
                                reports=rec.reports_received, expected=rec.reports_expected)
             self._feed_map(k, rec)
+            self.visits[-1].map_error_m = self._online_error()
             self._log_pose()
             if k + 1 >= self.station_budget:
                 w.robot.rendezvous.target_s = None
@@ -432,6 +433,13 @@ class Mission:
                 yield w.env.timeout(target - w.env.now)
         self._phase("map", t0)
         self._map_outcomes()
+
+    def _online_error(self) -> float | None:
+        """Scoring only (the robot never sees it): the online map's mean error over the objects it knows."""
+        est = self._online.estimate()
+        truth = {o.id: np.array(o.position[:2], float) for o in self.scenario.objects}
+        errs = [float(np.linalg.norm(np.asarray(m) - truth[i])) for i, m in zip(est.ids, est.means) if i in truth]
+        return float(np.mean(errs)) if errs else None
 
     def _searchable(self, cov: np.ndarray) -> bool:
         """A posterior the camera can search: its largest std below MAX_SEARCH_STD_M."""

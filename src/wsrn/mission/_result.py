@@ -62,11 +62,12 @@ class StationVisit:
     policy: str
     gain: float | None = None
     path_m: float | None = None
+    map_error_m: float | None = None  # the online map's mean object error after this harvest (truth known)
 
     def as_dict(self) -> dict[str, Any]:
         return {"index": self.index, "true_xy": list(self.true_xy), "planned_xy": list(self.planned_xy),
                 "arrived_s": self.arrived_s, "policy": self.policy, "gain": _num(self.gain),
-                "path_m": _num(self.path_m)}
+                "path_m": _num(self.path_m), "map_error_m": _num(self.map_error_m)}
 
 
 @dataclass

@@ -50,6 +50,10 @@ WALL_MARGIN_M = 0.08
 #: covariance is floored by GATE_FLOOR_M (a radio map is about a metre off, SPEC §3).
 GATE_CHI2 = 13.8
 GATE_FLOOR_M = 0.5
+#: A detection with fewer inliers is only a lead: the robot steps closer and looks again. One
+#: printed glyph shared by two looks matches across clouds (4-6 inliers on the wrong object were
+#: seen); the true object at 1.4-2 m gives 9-16 (`bench.mission`).
+STRONG_INLIERS = 8
 #: How far the robot steps towards a target it recognised but could not measure (m).
 STEP_CLOSER_M = 0.8
 #: Longest approach leg between two re-aiming frames (m).
@@ -130,10 +134,11 @@ class VisualPhase:
             self.m.log.frame(float(self.env.now), "left", frame.left)
             self.m.log.frame(float(self.env.now), "right", frame.right)
         unmeasured = fix.distance_m is None or not math.isfinite(fix.distance_m)
-        if fix.recognised and fix.bbox_left is not None and unmeasured:
+        weak = fix.recognised and int(fix.inliers) < STRONG_INLIERS
+        if fix.recognised and fix.bbox_left is not None and (unmeasured or weak):
             u = 0.5 * (fix.bbox_left[0] + fix.bbox_left[2])
             self._partial = math.atan2(self.rig.cx - u, self.rig.f_px)  # seen, not measured: its bearing
-        if not fix.recognised or fix.distance_m is None or not math.isfinite(fix.distance_m):
+        if not fix.recognised or unmeasured or weak:
             if self.m.log is not None:
                 self.m.log.detection(float(self.env.now), oid, False, float(fix.score or 0.0), int(fix.inliers or 0),
                                      None, None, None, None)
@@ -194,17 +199,23 @@ class VisualPhase:
         pose uncertainty), which also tells apart two objects of the same look.
         """
         env = self.m.scenario.environment
-        margin = WALL_MARGIN_M if env.kind == "room" else -1.0
+        pose_sigma = self.pose_sigma()
+        # the fix is placed from the robot's estimated pose: allow its uncertainty (3 sigma)
+        margin = (WALL_MARGIN_M if env.kind == "room" else -1.0) - 3.0 * pose_sigma
         if not (margin <= xy[0] <= env.size_m[0] - margin and margin <= xy[1] <= env.size_m[1] - margin):
             return "outside the floor plan"
         mean, cov = self._estimate(oid)
-        est = self.m._online.estimate()
-        pose_var = float(np.trace(np.asarray(est.pose_cov)[:2, :2]))
-        gate = cov + (pose_var + GATE_FLOOR_M**2) * np.eye(2)
+        gate = cov + (2.0 * pose_sigma**2 + GATE_FLOOR_M**2) * np.eye(2)
         dev = xy - mean
         if float(dev @ np.linalg.solve(gate, dev)) > GATE_CHI2:
             return "too far from the radio map's estimate"
         return ""
+
+    def pose_sigma(self) -> float:
+        """Position std of the robot's estimated pose: the last keyframe's, grown by the odometry since."""
+        odo = self.m.w.body.odometry[self.m._kf_odo_index:]
+        driven = float(sum(abs(d) for _, d, _ in odo))
+        return float(self.m._online.predicted_pose_sigma(np.array([driven]))[0])
 
     def recognizer(self, oid: str) -> Any:
         from wsrn.vision import Recognizer
