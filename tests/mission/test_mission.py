@@ -200,3 +200,28 @@ def test_summary_json_is_what_the_run_folder_holds(mission_run):
     out, summary = mission_run[0]
     assert json.loads((out / "summary.json").read_text()) == json.loads(json.dumps(summary))
     assert not list(out.parent.glob(f".{out.name}.run-*"))  # no temporary folder left behind
+
+
+def test_an_interrupted_run_leaves_the_previous_folder_and_no_half_written_one(tmp_path, monkeypatch):
+    from wsrn.mission import _controller
+
+    cfg = config(tmp_path, small_room(), until="map", explore="path")
+    out = tmp_path / "run"
+    run_mission_to_dir(cfg, 1, out, report=False)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+
+    def killed(self):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(_controller.Mission, "run", killed)
+    with pytest.raises(KeyboardInterrupt):
+        run_mission_to_dir(cfg, 2, out, report=False)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # the earlier run, untouched
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".run")] == []
+    assert not list(tmp_path.glob(".run.run-*"))
+    # a run killed outright (SIGKILL) leaves its hidden temporary folder: the next run removes it
+    stale = tmp_path / ".run.run-stale"
+    (stale / "sub").mkdir(parents=True)
+    monkeypatch.undo()
+    run_mission_to_dir(cfg, 1, out, report=False)
+    assert not stale.exists() and {p.name: p.read_bytes() for p in out.iterdir()} == before
