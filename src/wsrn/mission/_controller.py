@@ -516,6 +516,9 @@ class Mission:
             self._log_pose()
             for t, dd, dh in w.body.odometry:
                 self.log.odometry(float(t), float(dd), float(dh))
+            for mote in w.motes:  # each SYNC the object received (its Temporary Address and rendezvous)
+                for t in mote.synced_at:
+                    self.log.radio(float(t), "SYNC", object=mote.obj.id, name=mote.obj.name)
         for m in w.motes:
             m.radio.close_account()
         w.robot.radio.close_account()
