@@ -109,9 +109,11 @@ class VisualPhase:
         return (0.2, 0.2, 0.2)
 
     def _estimate(self, oid: str) -> tuple[np.ndarray, np.ndarray]:
+        """The map's estimate of the target, brought inside the floor plan (objects stand in the area)."""
         est = self.m._online.estimate()
         i = list(est.ids).index(oid)
-        return np.asarray(est.means[i], float), np.asarray(est.covs[i], float)
+        size = np.asarray(self.m.scenario.environment.size_m[:2], float)
+        return np.clip(np.asarray(est.means[i], float), 0.0, size), np.asarray(est.covs[i], float)
 
     def grab(self, motion_v: float = 0.0, motion_w: float = 0.0) -> Any:
         """Render the stereo pair at the body's true pose (motion blur from the given velocity)."""
