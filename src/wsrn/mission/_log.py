@@ -112,6 +112,11 @@ class PhaseRecord:
     def duration_s(self) -> float:
         return self.t_end - self.t_start
 
+    def as_dict(self) -> dict[str, Any]:
+        """As summary.json's ``phases[]`` holds it."""
+        return {"name": self.name, "start_s": self.t_start, "end_s": self.t_end, "target": self.target,
+                "outcome": self.outcome}
+
 
 @dataclass(frozen=True, slots=True)
 class DetectionRecord:

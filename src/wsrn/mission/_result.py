@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from wsrn.mission._log import PhaseRecord as PhaseSpan  # one phase record, in the log and in the result
+
 __all__ = ["ObjectOutcome", "PhaseSpan", "StationVisit", "MissionResult", "OUTCOMES"]
 
 #: What can end a target: approached, or the short word for what stopped it.
@@ -34,21 +36,6 @@ def _num(v: float | None) -> float | None:
         return None
     v = float(v)
     return v if math.isfinite(v) else None
-
-
-@dataclass
-class PhaseSpan:
-    """One phase of the timeline (simulated seconds)."""
-
-    name: str
-    start_s: float
-    end_s: float
-    target: str | None = None
-    outcome: str | None = None
-
-    def as_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "start_s": self.start_s, "end_s": self.end_s, "target": self.target,
-                "outcome": self.outcome}
 
 
 @dataclass
@@ -156,7 +143,7 @@ class MissionResult:
     def phase_totals(self) -> dict[str, float]:
         out: dict[str, float] = {}
         for p in self.phases:
-            out[p.name] = out.get(p.name, 0.0) + (p.end_s - p.start_s)
+            out[p.name] = out.get(p.name, 0.0) + p.duration_s
         return out
 
     def summary(self) -> dict[str, Any]:
