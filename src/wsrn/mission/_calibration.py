@@ -53,7 +53,7 @@ def _lattice(scenario):
 
 
 @functools.lru_cache(maxsize=16)
-def _cached(key: str, scenario_toml: str, tour: str) -> dict:
+def _cached(key: str, scenario_toml: str, tour: str, seeds: tuple[int, ...]) -> dict:
     import tomllib
 
     from wsrn.config import from_dict
@@ -65,15 +65,16 @@ def _cached(key: str, scenario_toml: str, tour: str) -> dict:
     sc = from_dict(Scenario, tomllib.loads(scenario_toml))
     if tour == "lattice":
         sc = _lattice(sc)
-    runs = [run_data_from_radio_run(simulate_radio(sc, cfg, s)) for s in CALIBRATION_SEEDS]
+    runs = [run_data_from_radio_run(simulate_radio(sc, cfg, s)) for s in seeds]
     return calibrate(runs, curvature=tour == "lattice").to_dict()
 
 
-def calibration_model(config: RunConfig, tour: str = "path"):
+def calibration_model(config: RunConfig, tour: str = "path", exclude_seed: int | None = None):
     """The :class:`~wsrn.mapping.PathLossModel` calibrated for this scenario and configuration.
 
-    ``tour``: see the module docstring. Cached per process (the same configuration is
-    calibrated once).
+    ``tour``: see the module docstring. ``exclude_seed``: the mission's own seed, never used
+    for calibration (the next free seed takes its place). Cached per process (the same
+    configuration is calibrated once).
     """
     from wsrn.mapping import PathLossModel
 
@@ -82,4 +83,8 @@ def calibration_model(config: RunConfig, tour: str = "path"):
     base = replace(config, mission=type(config.mission)(), camera=type(config.camera)(),
                    vision=type(config.vision)())
     sc = config.resolve_scenario()
-    return PathLossModel.from_dict(_cached(dump_toml(base), dump_toml(sc), tour))
+    seeds = list(CALIBRATION_SEEDS)
+    if exclude_seed in seeds:
+        seeds.remove(exclude_seed)
+        seeds.append(max(CALIBRATION_SEEDS) + 1)
+    return PathLossModel.from_dict(_cached(dump_toml(base), dump_toml(sc), tour, tuple(seeds)))

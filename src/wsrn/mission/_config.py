@@ -180,8 +180,8 @@ class VisionParams:
         The frames' SIFT contrast threshold (0.02: small and blurred objects keep their
         low-contrast extrema; OpenCV's default is 0.04).
     confirm_frames : int
-        Consecutive frames that must agree (a detection at a consistent position) before the
-        robot accepts it: evidence accumulated over frames.
+        Frames of one look that must agree (detections at a consistent position) before the
+        robot accepts the target: evidence accumulated over frames.
     """
 
     method: Literal["sift", "mobif"] = "sift"

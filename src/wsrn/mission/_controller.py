@@ -26,7 +26,11 @@ paper's system as one SimPy process, one generator per phase:
 
 Motion model: the body executes its commands exactly in the world (the true path) while its
 wheel odometry measures them with noise (as in the radio-only runs); what the robot knows of
-its pose is the online map's estimate composed with the odometry since.
+its pose is the online map's estimate composed with the odometry since. Paths are followed in
+the floor plan's frame, as a robot that localises on its floor plan (walls, obstacles) would
+drive them: a station is reached where it was planned, and the radio map and the camera fixes
+are placed from the *estimated* pose. The approach is commanded relative to the visual fix,
+in the robot's own frame.
 """
 
 from __future__ import annotations
@@ -144,7 +148,7 @@ class Mission:
         if ranging is None:
             from wsrn.mission._calibration import calibration_model
 
-            ranging = calibration_model(config)
+            ranging = calibration_model(config, exclude_seed=self.seed)
         self.model = ranging
         self.phases: list[PhaseSpan] = []
         self.visits: list[StationVisit] = []
@@ -154,6 +158,7 @@ class Mission:
         self._kf_pose_index: list[int] = []
         self._camera: Any = None
         self._map_version = 0
+        self._explored: list[tuple[float, float]] = []  # where the robot listened while discovering
         self._dr_version = -1
         self._dr_pose = np.array(self.scenario.robot.start, float)
         self._dr_index = 0
@@ -314,7 +319,7 @@ class Mission:
 
         here = self.estimated_pose()[:2]
         cands = self._candidates()
-        visited = np.array([v.planned_xy for v in self.visits], float).reshape(-1, 2)
+        visited = np.array([v.planned_xy for v in self.visits] + self._explored, float).reshape(-1, 2)
         keep = np.ones(len(cands), bool)
         if len(visited):
             dmin = np.min(np.linalg.norm(cands[:, None, :] - visited[None, :, :], axis=2), axis=1)
@@ -384,6 +389,7 @@ class Mission:
             goal, _, path = self.choose_station()
             w.robot.rendezvous.plan(w.env.now + w.body.follow_time(path) + self._wait_s())
             yield from w.body.follow(path)
+            self._explored.append((float(goal[0]), float(goal[1])))
             self._first_station = (goal, None, path)
             target = w.robot.rendezvous.target_s
             if target is not None and w.env.now < target:
@@ -421,11 +427,17 @@ class Mission:
                 if k + 1 >= len(stations):
                     w.robot.rendezvous.target_s = None
                     break
-                goal, gain, path = stations[k + 1], None, None
+                goal, gain = stations[k + 1], None
+                path = np.array([w.body.pose[:2], goal], float)  # a straight leg
                 w.robot.rendezvous.plan(w.env.now + w.body.leg_time(goal) + self._wait_s())
                 yield from w.body.drive_straight(goal)
             else:
-                goal, gain, path = self.choose_station()
+                try:
+                    goal, gain, path = self.choose_station()
+                except MissionError as exc:  # no candidate left: the map phase ends early
+                    self.progress(f"map: {exc}")
+                    w.robot.rendezvous.target_s = None
+                    break
                 w.robot.rendezvous.plan(w.env.now + w.body.follow_time(path) + self._wait_s())
                 yield from w.body.follow(path)
             target = w.robot.rendezvous.target_s
@@ -485,7 +497,7 @@ class Mission:
         self.visual = VisualPhase(self)
         todo = self._targets()
         while todo:
-            # nearest (by planned path) first, from what the robot believes
+            # nearest (straight-line, from where the robot believes it is) first
             here = self.estimated_pose()[:2]
             est = self._online.estimate()
             pos = {i: np.asarray(m) for i, m in zip(est.ids, est.means)}
@@ -507,11 +519,7 @@ class Mission:
         proc = w.env.process(self._mission())
         if self.log is not None:
             w.env.process(self._pose_logger())
-        chunk = max(1.0, self.config.protocol.discovery.tc_s)
-        while not proc.triggered:
-            w.env.run(until=w.env.now + chunk)
-        if not proc.ok:  # pragma: no cover - re-raise the process's own exception
-            raise proc.value
+        w.env.run(until=proc)  # the mission's end (the motes' cycles would run forever)
         if self.log is not None:
             self._log_pose()
             for t, dd, dh in w.body.odometry:

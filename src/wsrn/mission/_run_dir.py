@@ -3,12 +3,13 @@
 Every output is written into a hidden temporary folder beside ``out`` (``.NAME.run-*``); only
 when all of them are complete is that folder swapped into place with directory renames (the
 previous ``out``, if any, is moved aside first and deleted after). An interrupted run leaves
-at most its hidden temporary folder, which the next run into the same place removes, and its
-``summary.json`` says ``"complete": true`` only for a finished mission.
+at most its hidden temporary folder, which the next run into the same place removes (or, if it
+was killed between the two renames, restores as ``out``); a failed mission writes nothing.
 """
 
 from __future__ import annotations
 
+import glob
 import os
 import shutil
 import tempfile
@@ -27,8 +28,13 @@ _TMP_PREFIX = ".run-"
 
 
 def _clean_stale(out: Path) -> None:
-    for p in out.parent.glob(f".{out.name}{_TMP_PREFIX}*"):
-        shutil.rmtree(p, ignore_errors=True)
+    """Remove what killed runs left; a previous run moved aside (``old-``) comes back if ``out`` is gone."""
+    stale = sorted(out.parent.glob(f".{glob.escape(out.name)}{_TMP_PREFIX}*"))
+    for p in stale:
+        if p.name.startswith(f".{out.name}{_TMP_PREFIX}old-") and not out.exists():
+            p.rename(out)  # killed between the two renames of _commit: the earlier run is restored
+        else:
+            shutil.rmtree(p, ignore_errors=True)
 
 
 def _commit(tmp: Path, out: Path) -> None:
@@ -37,7 +43,12 @@ def _commit(tmp: Path, out: Path) -> None:
         old = Path(tempfile.mkdtemp(prefix=f".{out.name}{_TMP_PREFIX}old-", dir=out.parent))
         os.rmdir(old)
         out.rename(old)
-    tmp.rename(out)
+    try:
+        tmp.rename(out)
+    except BaseException:
+        if old is not None and not out.exists():
+            old.rename(out)
+        raise
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
 
@@ -73,6 +84,7 @@ def run_mission_to_dir(config: RunConfig, seed: int, out_dir: str | Path,
             write_report_html(tmp / "report.html", summary, log, result.radio.scenario)
         for f in tmp.iterdir():
             f.chmod(0o644)
+        tmp.chmod(0o755)  # mkdtemp made it private
         _commit(tmp, out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

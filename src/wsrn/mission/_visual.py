@@ -11,14 +11,17 @@ For one target:
 2. **transfer**: DESCRIPTOR_REQUEST / DATA with the object's mote (once per object).
 3. **search**: face the estimate and grab frames; where the target is not recognised, scan
    (turn by about half the field of view each way), then try the next viewpoint. A detection
-   is accepted when ``confirm_frames`` consecutive frames agree on its position; its bearing
+   is accepted when ``confirm_frames`` frames of one look (at most two more) agree on its
+   position; its bearing
    must fall inside the radio estimate's window (so that two identical objects close together
    are told apart by the radio map).
 4. **fix**: the stereo distance (eq. 8) and bearing give the object's position in the map frame;
    it is added to the online map as a range-bearing measurement from a new keyframe.
 5. **approach**: legs towards the interaction point at ``approach_speed_m_s``, a frame grabbed
-   on the move (motion blur) after each leg re-aims the goal; the last ``FINAL_BLIND_M`` are
-   driven on odometry (the object leaves the field of view when close), ending facing it.
+   on the move (motion blur) after each leg re-aims the goal; the last
+   ``FINAL_FIX_SURFACE_M - interaction_distance_m`` are
+   driven on odometry (the object leaves the field of view when close), ending facing it;
+   every leg is clamped to the free floor plan.
 """
 
 from __future__ import annotations
@@ -29,6 +32,8 @@ from typing import Any
 
 import numpy as np
 import simpy
+
+from wsrn.errors import WsrnError
 
 __all__ = ["VisualPhase", "FRAME_PROCESSING_S", "FINAL_FIX_SURFACE_M"]
 
@@ -56,6 +61,10 @@ GATE_FLOOR_M = 0.5
 STRONG_INLIERS = 8
 #: How far the robot steps towards a target it recognised but could not measure (m).
 STEP_CLOSER_M = 0.8
+#: The free-floor check of an approach leg starts this far ahead of the estimated pose (m).
+FREE_CHECK_SKIP_M = 0.15
+#: The approach gives up when the floor plan leaves the robot this far short of the interaction point (m).
+BLOCKED_SHORTFALL_M = 0.3
 #: Longest approach leg between two re-aiming frames (m).
 APPROACH_LEG_M = 0.5
 
@@ -309,7 +318,9 @@ class VisualPhase:
 
             try:
                 self.clouds[oid] = DescriptorCloud.from_bytes(res.data)
-            except Exception as exc:  # a cloud whose CRC held but whose content is not a cloud
+                self.recognizer(oid)
+            except WsrnError as exc:  # a cloud whose CRC held but whose content is not a usable cloud
+                self.clouds.pop(oid, None)
                 out.outcome, out.reason = "transfer-failed", f"not a descriptor cloud: {exc}"
                 m._phase("transfer", t0, oid, out.outcome)
                 return
@@ -344,9 +355,9 @@ class VisualPhase:
         # approach
         t0 = self.env.now
         m.progress(f"{out.name}: approach")
-        ok = yield from self._close_in(oid, fix, t0 + p.approach_timeout_s)
-        if not ok:
-            out.outcome, out.reason = "lost", "the approach could not re-acquire the target"
+        why = yield from self._close_in(oid, fix, t0 + p.approach_timeout_s)
+        if why:
+            out.outcome, out.reason = "lost", why
             m._phase("approach", t0, oid, out.outcome)
             return
         self._score(oid)
@@ -366,24 +377,29 @@ class VisualPhase:
                 return None
             yield from self._face(mean, off)
             self._partial = None
-            fix = yield from self._look(oid)
+            fix = yield from self._look(oid, deadline)
             if fix is not None:
                 return fix
             if self._partial is not None and self.env.now <= deadline:
                 turned = self._partial
                 yield from self.body.turn_to(float(self.body.pose[2]) + turned)
                 yield from self._step_forward(STEP_CLOSER_M)
-                fix = yield from self._look(oid)
+                fix = yield from self._look(oid, deadline)
                 if fix is not None:
                     return fix
         return None
 
-    def _look(self, oid: str) -> Generator[simpy.Event, Any, Any]:
-        """Frames from where the robot stands: a fix once ``confirm_frames`` of them agree, or None."""
+    def _look(self, oid: str, deadline: float) -> Generator[simpy.Event, Any, Any]:
+        """Frames from where the robot stands: a fix once ``confirm_frames`` of them agree, or None.
+
+        At most ``confirm_frames + 2`` frames, and none after ``deadline``.
+        """
         need = self.m.config.vision.confirm_frames
         got: list[Any] = []
         misses = 0
-        while misses <= 1:
+        for _ in range(need + 2):
+            if misses > 1 or self.env.now > deadline:
+                break
             frame = self.grab()
             yield self.env.timeout(FRAME_PROCESSING_S)
             f = self._fix(oid, frame, self._window(oid))
@@ -397,13 +413,27 @@ class VisualPhase:
                 return self._merge(got)
         return None
 
+    def _approach_speed(self) -> float:
+        return min(self.m.params.approach_speed_m_s, self.m.scenario.robot.speed_m_s)
+
+    def _free_length(self, heading_rel: float, length: float) -> float:
+        """How far the robot may drive along ``heading_rel`` (robot frame), up to ``length``, on free floor."""
+        pose = self.m.estimated_pose()
+        d = np.array([math.cos(pose[2] + heading_rel), math.sin(pose[2] + heading_rel)])
+        # the estimated pose may sit in the inflated margin (drift): check from a little ahead of it
+        start = pose[:2] + min(FREE_CHECK_SKIP_M, 0.5 * length) * d
+        for f in (1.0, 0.75, 0.5, 0.25):
+            if self.m.grid.line_of_sight(start, pose[:2] + f * length * d):
+                return f * length
+        return 0.0
+
     def _step_forward(self, distance: float) -> Generator[simpy.Event, Any, None]:
         """Drive straight ahead up to ``distance`` where the floor plan is free."""
         pose = self.m.estimated_pose()
         ahead = np.array([math.cos(pose[2]), math.sin(pose[2])])
         for step in (distance, 0.6 * distance, 0.3 * distance):
             if self.m.grid.line_of_sight(pose[:2], pose[:2] + step * ahead):
-                v = self.m.params.approach_speed_m_s
+                v = self._approach_speed()
                 yield from self.body.drive_arc(v, 0.0, step / v)
                 return
 
@@ -438,21 +468,23 @@ class VisualPhase:
             m.log.matches(float(self.env.now), oid, fix.images[0], fix.images[1], f.kp_left, f.class_left,
                           f.kp_right, f.class_right)
 
-    def _close_in(self, oid: str, fix: Any, deadline: float) -> Generator[simpy.Event, Any, bool]:
-        """Legs towards the interaction point, re-aiming on frames grabbed on the move."""
+    def _close_in(self, oid: str, fix: Any, deadline: float) -> Generator[simpy.Event, Any, str]:
+        """Legs towards the interaction point, re-aiming on frames grabbed on the move ("" or why not)."""
         d_int = self.m.params.interaction_distance_m
-        v = self.m.params.approach_speed_m_s
+        v = self._approach_speed()
         surface = fix.surface_robot  # in the robot frame at the time of the fix
         while True:
             if self.env.now > deadline:
-                return False
+                return "the approach ran out of time"
             dist_surface = float(np.linalg.norm(surface))
             u = surface / dist_surface
             if dist_surface <= FINAL_FIX_SURFACE_M + 0.05:
                 break
             # a leg towards the object, the frame grabbed at its end while still moving
-            step = min(APPROACH_LEG_M, dist_surface - FINAL_FIX_SURFACE_M)
             heading = math.atan2(u[1], u[0])
+            step = self._free_length(heading, min(APPROACH_LEG_M, dist_surface - FINAL_FIX_SURFACE_M))
+            if step <= 0.0:
+                break  # the floor plan allows no further leg: the final one from here
             yield from self.body.turn_to(float(self.body.pose[2]) + heading)
             yield from self.body.drive_arc(v, 0.0, step / v)
             frame = self.grab(motion_v=v)
@@ -466,11 +498,15 @@ class VisualPhase:
         # the final leg: to d_int in front of the surface, facing it
         goal = surface - d_int * u
         heading = math.atan2(goal[1], goal[0])
+        need = float(np.linalg.norm(goal))
+        length = self._free_length(heading, need) if need > FREE_CHECK_SKIP_M else need
+        if need - length > BLOCKED_SHORTFALL_M:
+            return "the floor plan blocks the way to the interaction point"
         yield from self.body.turn_to(float(self.body.pose[2]) + heading)
-        yield from self.body.drive_arc(v, 0.0, float(np.linalg.norm(goal)) / v)
+        yield from self.body.drive_arc(v, 0.0, length / v)
         face = _wrap(math.atan2(u[1], u[0]) - heading)
         yield from self.body.turn_to(float(self.body.pose[2]) + face)
-        return True
+        return ""
 
     def _score(self, oid: str) -> None:
         """Approach error: the stop point against the true interaction point (see ObjectOutcome)."""
