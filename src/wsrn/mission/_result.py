@@ -26,7 +26,8 @@ OUTCOMES = (
     "unreachable",     # no collision-free path to a viewpoint
     "transfer-failed",  # its descriptor cloud did not arrive (or failed its CRC)
     "not-found",       # never recognised in the camera within the search bound
-    "lost",            # recognised, but the approach could not re-acquire it
+    "lost",            # recognised, but the approach could not re-acquire it (or ran out of time)
+    "blocked",         # the interaction point lies inside furniture: stopped where the floor plan ends
     "not-attempted",   # the mission stopped before this phase (--until) or not a --target
 )
 

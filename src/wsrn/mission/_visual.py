@@ -63,8 +63,8 @@ STRONG_INLIERS = 8
 STEP_CLOSER_M = 0.8
 #: The free-floor check of an approach leg starts this far ahead of the estimated pose (m).
 FREE_CHECK_SKIP_M = 0.15
-#: The approach gives up when the floor plan leaves the robot this far short of the interaction point (m).
-BLOCKED_SHORTFALL_M = 0.3
+#: The approach ends `blocked` when the floor plan leaves the robot this far short of the interaction point (m).
+BLOCKED_SHORTFALL_M = 0.05
 #: Longest approach leg between two re-aiming frames (m).
 APPROACH_LEG_M = 0.5
 
@@ -356,6 +356,11 @@ class VisualPhase:
         t0 = self.env.now
         m.progress(f"{out.name}: approach")
         why = yield from self._close_in(oid, fix, t0 + p.approach_timeout_s)
+        if why.startswith("blocked"):
+            self._score(oid)  # how far from the interaction point it could stop
+            out.outcome, out.reason = "blocked", why[len("blocked: "):]
+            m._phase("approach", t0, oid, out.outcome)
+            return
         if why:
             out.outcome, out.reason = "lost", why
             m._phase("approach", t0, oid, out.outcome)
@@ -422,10 +427,14 @@ class VisualPhase:
         d = np.array([math.cos(pose[2] + heading_rel), math.sin(pose[2] + heading_rel)])
         # the estimated pose may sit in the inflated margin (drift): check from a little ahead of it
         start = pose[:2] + min(FREE_CHECK_SKIP_M, 0.5 * length) * d
-        for f in (1.0, 0.75, 0.5, 0.25):
-            if self.m.grid.line_of_sight(start, pose[:2] + f * length * d):
-                return f * length
-        return 0.0
+        grid = self.m.grid
+        if grid.line_of_sight(start, pose[:2] + length * d):
+            return length
+        lo, hi = 0.0, length  # the free part of the segment, to a centimetre
+        while hi - lo > 0.01:
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if grid.line_of_sight(start, pose[:2] + mid * d) else (lo, mid)
+        return lo
 
     def _step_forward(self, distance: float) -> Generator[simpy.Event, Any, None]:
         """Drive straight ahead up to ``distance`` where the floor plan is free."""
@@ -500,12 +509,13 @@ class VisualPhase:
         heading = math.atan2(goal[1], goal[0])
         need = float(np.linalg.norm(goal))
         length = self._free_length(heading, need) if need > FREE_CHECK_SKIP_M else need
-        if need - length > BLOCKED_SHORTFALL_M:
-            return "the floor plan blocks the way to the interaction point"
         yield from self.body.turn_to(float(self.body.pose[2]) + heading)
         yield from self.body.drive_arc(v, 0.0, length / v)
         face = _wrap(math.atan2(u[1], u[0]) - heading)
         yield from self.body.turn_to(float(self.body.pose[2]) + face)
+        if need - length > BLOCKED_SHORTFALL_M:
+            return (f"blocked: the interaction point lies {need - length:.2f} m beyond the free floor "
+                    "(furniture the object stands on); stopped where the floor plan ends")
         return ""
 
     def _score(self, oid: str) -> None:
