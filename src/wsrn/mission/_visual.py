@@ -422,10 +422,15 @@ class VisualPhase:
         return min(self.m.params.approach_speed_m_s, self.m.scenario.robot.speed_m_s)
 
     def _free_length(self, heading_rel: float, length: float) -> float:
-        """How far the robot may drive along ``heading_rel`` (robot frame), up to ``length``, on free floor."""
-        pose = self.m.estimated_pose()
+        """How far the robot may drive along ``heading_rel`` (robot frame), up to ``length``, on free floor.
+
+        Checked from where the body stands on the floor plan (paths are followed in the floor
+        plan's frame, as a robot that localises on its walls would; see the controller's motion
+        model), not from the radio map's drifting pose estimate.
+        """
+        pose = np.asarray(self.body.pose, float)
         d = np.array([math.cos(pose[2] + heading_rel), math.sin(pose[2] + heading_rel)])
-        # the estimated pose may sit in the inflated margin (drift): check from a little ahead of it
+        # the robot may stand in the conservative inflation margin: check from a little ahead of it
         start = pose[:2] + min(FREE_CHECK_SKIP_M, 0.5 * length) * d
         grid = self.m.grid
         if grid.line_of_sight(start, pose[:2] + length * d):
@@ -437,8 +442,8 @@ class VisualPhase:
         return lo
 
     def _step_forward(self, distance: float) -> Generator[simpy.Event, Any, None]:
-        """Drive straight ahead up to ``distance`` where the floor plan is free."""
-        pose = self.m.estimated_pose()
+        """Drive straight ahead up to ``distance`` where the floor plan is free (from the body's pose)."""
+        pose = np.asarray(self.body.pose, float)
         ahead = np.array([math.cos(pose[2]), math.sin(pose[2])])
         for step in (distance, 0.6 * distance, 0.3 * distance):
             if self.m.grid.line_of_sight(pose[:2], pose[:2] + step * ahead):
@@ -532,7 +537,7 @@ class VisualPhase:
         point = c - (front + m.params.interaction_distance_m) * h
         out = m.outcomes[oid]
         out.approach_error_m = float(np.linalg.norm(np.array([x, y]) - point))
-        out.stop_pose = (x, y, th)
+        out.stop_pose = (x, y, _wrap(th))
 
 
 def _wrap(a: float) -> float:
