@@ -218,8 +218,23 @@ class VisualPhase:
         mean, cov = self._estimate(oid)
         gate = cov + (2.0 * pose_sigma**2 + GATE_FLOOR_M**2) * np.eye(2)
         dev = xy - mean
-        if float(dev @ np.linalg.solve(gate, dev)) > GATE_CHI2:
+        d2 = float(dev @ np.linalg.solve(gate, dev))
+        if d2 > GATE_CHI2:
             return "too far from the radio map's estimate"
+        # an object of the same look nearby: the fix belongs to whichever estimate explains it best
+        # (once one of them has its own camera fix, its estimate is sharp and keeps its detections)
+        name = self.m.outcomes[oid].name
+        est = self.m._online.estimate()
+        for other in self.m.scenario.objects:
+            if other.id == oid or other.name != name or other.id not in est.ids:
+                continue
+            j = list(est.ids).index(other.id)
+            g = np.asarray(est.covs[j]) + (2.0 * pose_sigma**2 + GATE_FLOOR_M**2) * np.eye(2)
+            size = np.asarray(self.m.scenario.environment.size_m[:2], float)
+            dv = xy - np.clip(np.asarray(est.means[j], float), 0.0, size)  # inside the floor plan, as its own
+            if float(dv @ np.linalg.solve(g, dv)) + float(np.log(np.linalg.det(g))) < d2 + float(
+                    np.log(np.linalg.det(gate))):
+                return "closer to another object of the same look"
         return ""
 
     def pose_sigma(self) -> float:
