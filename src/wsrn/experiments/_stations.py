@@ -122,14 +122,15 @@ def run_station_curves(
 
 
 def _ci(v: np.ndarray) -> tuple[float, float]:
-    from scipy.stats import t
+    """Mean and 95 % half-interval (Student t, as Table 1's) of the finite values."""
+    from wsrn.experiments._table1 import _t95
 
     v = v[np.isfinite(v)]
     if len(v) == 0:
         return math.nan, math.nan
     if len(v) == 1:
         return float(v[0]), math.nan
-    return float(v.mean()), float(t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / math.sqrt(len(v)))
+    return float(v.mean()), float(_t95(len(v)) * v.std(ddof=1) / math.sqrt(len(v)))
 
 
 def summarise_curves(records: list[dict[str, Any]]) -> dict[str, Any]:

@@ -45,6 +45,7 @@ import simpy
 
 from wsrn.errors import WsrnError
 from wsrn.mission._config import RunConfig
+from wsrn.mission._planner import path_length
 from wsrn.mission._result import MissionResult, ObjectOutcome, PhaseSpan, StationVisit
 
 __all__ = ["Mission", "MissionError", "run_mission"]
@@ -63,13 +64,6 @@ class MissionError(WsrnError):
 
 
 @dataclass
-class _Target:
-    entry_mac: int
-    id: str
-    name: str
-
-
-@dataclass
 class _Fix:
     """A visual fix of the target, in the robot's frame and in the map frame."""
 
@@ -82,10 +76,6 @@ class _Fix:
     sigma_bearing_rad: float
     fix: Any = None  # the VisualFix
     images: tuple[np.ndarray, np.ndarray] | None = None
-
-
-def _wrap(a: float) -> float:
-    return float(math.atan2(math.sin(a), math.cos(a)))
 
 
 def _compose(pose: np.ndarray, dd: np.ndarray, dh: np.ndarray) -> np.ndarray:
@@ -155,8 +145,6 @@ class Mission:
         self.outcomes: dict[str, ObjectOutcome] = {o.id: ObjectOutcome(o.id, o.name) for o in sc.objects}
         self._online: Any = None
         self._kf_odo_index = 0  # odometry entries consumed by the online map's keyframes
-        self._kf_pose_index: list[int] = []
-        self._camera: Any = None
         self._map_version = 0
         self._explored: list[tuple[float, float]] = []  # where the robot listened while discovering
         self._dr_version = -1
@@ -170,9 +158,7 @@ class Mission:
         ss = np.random.SeedSequence(self.seed)
         clouds = self._clouds() if self.params.until == "approach" else {}
         world = build_radio_world(self.scenario, self.config, ss, pcap=self.pcap, fault=self._fault, clouds=clouds)
-        s_camera, s_mission = ss.spawn(2)  # after the radio world's six
-        self._camera_seq = s_camera
-        self._rng = np.random.default_rng(s_mission)
+        (self._camera_seq,) = ss.spawn(1)  # after the radio world's six: the camera's noise
         return world
 
     def _clouds(self) -> dict[str, bytes]:
@@ -295,10 +281,8 @@ class Mission:
         self.log.estimates(float(self.w.env.now), list(est.ids), names, np.asarray(est.means), np.asarray(est.covs))
 
     def _name_of(self, oid: str) -> str:
-        for o in self.scenario.objects:
-            if o.id == oid:
-                return o.name
-        return oid
+        out = self.outcomes.get(oid)
+        return out.name if out is not None else oid
 
     # ------------------------------------------------------------------ stations
     def _candidates(self) -> np.ndarray:
@@ -409,7 +393,7 @@ class Mission:
             w.robot.station_times.append(float(w.env.now))
             self.visits.append(StationVisit(k, (float(w.body.pose[0]), float(w.body.pose[1])),
                                             (float(goal[0]), float(goal[1])), float(w.env.now), self.params.explore,
-                                            gain, None if path is None else _path_length(path)))
+                                            gain, None if path is None else path_length(path)))
             if self.log is not None:
                 self.log.station(float(w.env.now), k, np.array(w.body.pose[:2]), self.params.explore, gain)
             self.progress(f"station {k + 1}/{self.station_budget}")
@@ -537,11 +521,6 @@ class Mission:
                          w.motes, w.robot, w.medium, w.events)
         return MissionResult(radio, self.params.explore, self.params.until, self.station_budget, self.visits,
                              self.phases, self.outcomes, self.model.to_dict())
-
-
-def _path_length(path: np.ndarray) -> float:
-    p = np.asarray(path, float).reshape(-1, 2)
-    return float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))) if len(p) > 1 else 0.0
 
 
 def run_mission(config: RunConfig, seed: int, **kwargs: Any) -> MissionResult:

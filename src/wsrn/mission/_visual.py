@@ -34,6 +34,7 @@ import numpy as np
 import simpy
 
 from wsrn.errors import WsrnError
+from wsrn.mission._body import _wrap
 
 __all__ = ["VisualPhase", "FRAME_PROCESSING_S", "FINAL_FIX_SURFACE_M"]
 
@@ -554,6 +555,3 @@ class VisualPhase:
         out.approach_error_m = float(np.linalg.norm(np.array([x, y]) - point))
         out.stop_pose = (x, y, _wrap(th))
 
-
-def _wrap(a: float) -> float:
-    return float(math.atan2(math.sin(a), math.cos(a)))
