@@ -145,6 +145,21 @@ def test_an_object_behind_a_wall_is_unreachable(tmp_path):
     assert o["book"].outcome == "approached"
 
 
+def test_an_object_deep_on_a_desk_ends_blocked_at_the_desks_edge(tmp_path):
+    # the cup stands 0.8 m behind the desk's front edge: its interaction point (0.5 m in front of
+    # its surface) is inside the desk, so the robot stops where the free floor ends
+    desk = Obstacle("desk", (1.0, 2.6, 0.0), (2.6, 4.0, 0.75), material="wood", loss_db=3.0)
+    sc = small_room(objects=[("cup", (1.8, 3.4, 0.9)), ("book", (4.6, 0.7, 0.5))], obstacles=[desk])
+    result = Mission(config(tmp_path, sc, explore="path"), 2).run()
+    o = {v.name: v for v in result.objects.values()}
+    assert o["cup"].outcome == "blocked" and "free floor" in o["cup"].reason
+    stop = np.array(o["cup"].stop_pose[:2])
+    gap = np.linalg.norm(np.maximum(np.maximum(np.array([1.0, 2.6]) - stop, stop - np.array([2.6, 4.0])), 0.0))
+    assert gap > sc.robot.radius_m - 0.05  # its body never overlaps the desk
+    assert o["cup"].approach_error_m > 0.1  # short of the unreachable point, and said so
+    assert o["book"].outcome == "approached"
+
+
 def test_an_object_out_of_radio_range_is_not_discovered(tmp_path):
     # a weak mote (-25 dBm) 110 m away on open ground: below the robot's sensitivity everywhere it goes
     objects = [("cup", (1.8, 0.6, 0.3)), ("far", (118.0, 3.0, 0.3))]
@@ -188,11 +203,14 @@ def test_until_discover_stops_before_any_harvest(tmp_path):
     assert result.summary()["discovery"]["objects_synchronised"] == 2
 
 
-def test_information_policy_maps_better_than_the_path_with_the_same_budget():
+def test_information_policy_maps_better_than_the_path_with_a_small_budget():
     from wsrn.experiments._stations import _one
 
-    info = [_one(("indoor", "multi", "information", s, None, False))["graph"][-1] for s in (1, 2, 3)]
-    path = [_one(("indoor", "multi", "path", s, None, False))["graph"][-1] for s in (1, 2, 3)]
+    # a budget of 3 stations (the greedy policy does not look ahead, so the first 3 stations of
+    # a run are the run a budget of 3 makes): where choosing pays (docs/BENCHMARKS.md, "Where to
+    # measure"); with the full budget the fixed loop is as good or better on average
+    info = [_one(("indoor", "multi", "information", s, None, False))["graph"][2] for s in (1, 2, 3)]
+    path = [_one(("indoor", "multi", "path", s, None, False))["graph"][2] for s in (1, 2, 3)]
     assert np.mean(info) < 0.8 * np.mean(path)
 
 

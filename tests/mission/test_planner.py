@@ -180,7 +180,7 @@ def test_unreachable_goals_raise_the_typed_error():
 
 def test_start_off_the_free_floor_is_snapped():
     sc, grid = _world("indoor")
-    start = np.array([3.5, 2.85])  # in the desk's inflated margin (a pose estimate a little off)
+    start = np.array([3.5, 3.25])  # in the desk's inflated margin (a pose estimate a little off)
     assert not grid.is_free(start)
     snapped = grid.nearest_free(start)
     assert grid.is_free(snapped) and float(np.hypot(*(snapped - start))) < sc.robot.radius_m

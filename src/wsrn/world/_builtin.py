@@ -75,7 +75,7 @@ def indoor() -> Scenario:
         environment=Environment("room", (10.0, 4.0, 3.0), walls="concrete", floor="concrete",
                                 ceiling="ceiling_board"),
         obstacles=(
-            Obstacle("desk", (2.5, 2.9, 0.0), (4.5, 4.0, 0.75), material="wood", loss_db=3.0),
+            Obstacle("desk", (2.5, 3.3, 0.0), (4.5, 4.0, 0.75), material="wood", loss_db=3.0),
             Obstacle("cabinet", (6.2, 0.0, 0.0), (6.8, 0.6, 1.8), material="metal", loss_db=12.0),
             Obstacle("bench", (8.0, 0.0, 0.0), (9.0, 0.8, 0.9), material="chipboard", loss_db=4.0),
         ),
