@@ -24,6 +24,7 @@ import numpy as np
 
 from wsrn.config import atomic_write
 from wsrn.errors import WsrnError
+from wsrn.vision import _blur
 
 __all__ = [
     "VisionError",
@@ -44,18 +45,12 @@ METHODS = ("sift", "mobif")
 #: Stricter ratio test suggested for MoBIF's "highly distinctive" matches (NOTES.md step 5).
 MOBIF_RATIO = 0.7
 
-#: Side of the square analysis windows (pixels) and their stride.
-WINDOW = 128
-STRIDE = 64
-#: Angular resolution of the directional analysis (degrees).
-ANGLE_STEP_DEG = 2.0
-#: Radial band of the spectrum used for the direction (fraction of WINDOW).
-RADIAL_BAND = (0.08, 0.45)
-#: Shortest and longest blur length the cepstrum search looks for (pixels).
-MIN_BLUR_PX = 3.0
-MAX_BLUR_PX = 0.45 * WINDOW
-#: A cepstral negative peak must be this many robust standard deviations deep.
-CEPSTRUM_Z = 5.0
+#: Side of the analysis windows and their stride (pixels), the blur lengths searched: see
+#: :mod:`wsrn.vision._blur` (the calibrated "no blur" decision lives there).
+WINDOW = _blur.WINDOW
+STRIDE = _blur.STRIDE
+MIN_BLUR_PX = _blur.MIN_BLUR_PX
+MAX_BLUR_PX = _blur.MAX_BLUR_PX
 #: Clusters whose centres are closer than this in (L cos 2θ, L sin 2θ) are merged (pixels).
 MERGE_DIST_PX = 3.0
 #: Clusters holding less than this fraction of the windows are merged into the nearest.
@@ -64,6 +59,24 @@ MIN_CLUSTER_FRACTION = 0.05
 MAX_CLUSTERS = 3
 #: Nominal blur of a sharp camera image (sigma, pixels), as SIFT assumes.
 NOMINAL_SIGMA = 0.5
+
+#: MoBIF descriptors on blurred regions: ``"level"`` (OpenCV's window for the detected level)
+#: or ``"effective"`` (the window of the effective scale sqrt(sigma_s^2 + sigma_b^2)).
+DESCRIPTOR_SCALE = "level"
+_MOBIF_PARAMS = {"blur", "psf", "z_threshold", "descriptor_scale", "adapt"}
+#: What MoBIF does with a blurred region: ``"deconvolve"`` (Wiener with the region's PSF, then
+#: SIFT: the best measured against clouds of sharp photos, ``bench.blur``) or
+#: ``"isotropize"`` (the blur-adapted scale space of the reconstruction, docs/mobif.md).
+ADAPT = "deconvolve"
+ADAPTS = ("deconvolve", "isotropize")
+#: Wiener noise-to-signal ratio of :func:`_deconvolve` with a known (predicted) PSF: 0.003, 0.01,
+#: 0.03, 0.1 measured on COIL recognition (bench.blur's set-up): 0.03 never below SIFT, the
+#: smaller ones lose on a curved Levin kernel, 0.1 is a few points lower everywhere.
+WIENER_K = 0.03
+#: The same for a blind estimate, whose length is off by up to a pixel or two: a mismatched PSF
+#: rings under light regularisation (synthetic L = 18 px, estimated 18.75: matching score 0.40,
+#: 0.44, 0.49 with 0.01, 0.03, 0.1; SIFT 0.46).
+WIENER_K_BLIND = 0.1
 
 _DEFAULT_SIFT = {"n_features": 0, "contrast_threshold": 0.04, "edge_threshold": 10.0, "sigma": 1.6}
 
@@ -143,7 +156,7 @@ def _pack(kps: list, desc: np.ndarray | None) -> Features:
 
 def _sift_detector(params: dict) -> cv2.SIFT:
     p = dict(_DEFAULT_SIFT)
-    unknown = set(params) - set(p) - {"blur"}
+    unknown = set(params) - set(p) - _MOBIF_PARAMS
     if unknown:
         raise VisionError(f"unknown feature parameter(s): {sorted(unknown)}")
     p.update({k: v for k, v in params.items() if k in p})
@@ -207,158 +220,87 @@ def apply_motion_blur(image: np.ndarray, length_px: float, angle_rad: float) -> 
 # --------------------------------------------------------------------------- blur estimation
 
 
-def _window_log_spectra(gray: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Log-magnitude spectra of overlapping Hann-tapered windows.
+def estimate_motion_blur(image: np.ndarray, z_threshold: float | None = None) -> tuple[float, float]:
+    """Estimate one global linear motion blur, or say "no blur".
 
-    Returns the spectra ``(ny, nx, W, W)`` (fft-shifted), and the window centres (y, x).
-    """
-    img = gray.astype(np.float32) / 255.0
-    h, w = img.shape
-    win = min(WINDOW, h, w)
-    ys = np.arange(0, max(h - win, 0) + 1, STRIDE)
-    xs = np.arange(0, max(w - win, 0) + 1, STRIDE)
-    view = np.lib.stride_tricks.sliding_window_view(img, (win, win))[ys][:, xs]
-    taper = np.outer(np.hanning(win), np.hanning(win)).astype(np.float32)
-    patches = view - view.mean(axis=(2, 3), keepdims=True)
-    spec = np.fft.fft2(patches * taper, s=(WINDOW, WINDOW))
-    logmag = np.log(np.abs(spec) + 1e-4).astype(np.float32)
-    return np.fft.fftshift(logmag, axes=(2, 3)), ys + win // 2, xs + win // 2
-
-
-def _direction_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Sampling indices (fft-shifted grid) of radial lines, one per candidate angle."""
-    angles = np.deg2rad(np.arange(0.0, 180.0, ANGLE_STEP_DEG))
-    c = WINDOW // 2
-    radii = np.arange(RADIAL_BAND[0] * WINDOW, RADIAL_BAND[1] * WINDOW, 0.5)
-    # line sampling in the spectrum along direction phi (both signs, symmetric spectrum)
-    fx = np.rint(c + radii[None, :] * np.cos(angles[:, None])).astype(int)
-    fy = np.rint(c + radii[None, :] * np.sin(angles[:, None])).astype(int)
-    # cepstrum sampling along phi at integer-ish quefrencies
-    q = np.arange(MIN_BLUR_PX - 1.0, MAX_BLUR_PX + 1.0, 0.5)
-    qx = c + q[None, :] * np.cos(angles[:, None])
-    qy = c + q[None, :] * np.sin(angles[:, None])
-    return angles, (fy, fx), np.stack([qy, qx])  # type: ignore[return-value]
-
-
-_TABLES: tuple | None = None
-
-
-def _tables() -> tuple:
-    global _TABLES
-    if _TABLES is None:
-        _TABLES = _direction_tables()
-    return _TABLES
-
-
-def _estimate_from_spectra(logspec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """PSF (length, angle) for a stack of fft-shifted log spectra ``(..., W, W)``.
-
-    Length 0 means no blur detected.
-    """
-    shape = logspec.shape[:-2]
-    s = logspec.reshape(-1, WINDOW, WINDOW)
-    angles, _, qyx = _tables()
-    c = WINDOW // 2
-    yy, xx = np.mgrid[0:WINDOW, 0:WINDOW]
-    rad = np.hypot(yy - c, xx - c)
-    ceps = np.fft.fftshift(np.real(np.fft.ifft2(np.fft.ifftshift(s, axes=(1, 2)))), axes=(1, 2))
-    q = np.arange(MIN_BLUR_PX - 1.0, MAX_BLUR_PX + 1.0, 0.5)
-    # robust scale of the cepstrum in the searched annulus
-    ring = (rad >= MIN_BLUR_PX) & (rad <= MAX_BLUR_PX)
-    vals = ceps[:, ring]
-    med = np.median(vals, axis=1)
-    mad = np.median(np.abs(vals - med[:, None]), axis=1) * 1.4826 + 1e-9
-    # the line PSF puts a negative cepstral peak at quefrency L along u: search (angle, L)
-    lines = _bilinear(ceps, qyx[0], qyx[1])  # (n, n_angles, n_q)
-    lines = (np.roll(lines, 1, 1) + 2.0 * lines + np.roll(lines, -1, 1)) / 4.0
-    lines[:, :, q < MIN_BLUR_PX] = np.inf
-    flat_idx = lines.reshape(lines.shape[0], -1).argmin(axis=1)
-    ia, iq = np.unravel_index(flat_idx, lines.shape[1:])
-    theta = angles[ia]
-    lengths = np.zeros(s.shape[0])
-    for i in range(s.shape[0]):
-        line = lines[i, ia[i]]
-        z = (line[iq[i]] - med[i]) / mad[i]
-        # a minimum on the first searched sample is the low-quefrency trend, not a peak
-        if z < -CEPSTRUM_Z and np.isfinite(line[iq[i] - 1]):
-            lengths[i] = _refine_min(q, line, int(iq[i]))
-    return lengths.reshape(shape), theta.reshape(shape)
-
-
-def _bilinear(img: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
-    y0 = np.floor(y).astype(int)
-    x0 = np.floor(x).astype(int)
-    fy, fx = y - y0, x - x0
-    h, w = img.shape[-2:]
-    y0 = np.clip(y0, 0, h - 2)
-    x0 = np.clip(x0, 0, w - 2)
-    return (
-        img[..., y0, x0] * (1 - fy) * (1 - fx)
-        + img[..., y0, x0 + 1] * (1 - fy) * fx
-        + img[..., y0 + 1, x0] * fy * (1 - fx)
-        + img[..., y0 + 1, x0 + 1] * fy * fx
-    )
-
-
-def _refine_min(q: np.ndarray, line: np.ndarray, k: int) -> float:
-    """Parabolic sub-sample refinement of a minimum."""
-    if 0 < k < q.size - 1:
-        a, b, c = line[k - 1], line[k], line[k + 1]
-        den = a - 2 * b + c
-        if np.isfinite(den) and den > 1e-12:
-            return float(q[k] + 0.5 * (a - c) / den * (q[1] - q[0]))
-    return float(q[k])
-
-
-def estimate_motion_blur(image: np.ndarray) -> tuple[float, float]:
-    """Estimate one global linear motion blur from the averaged window spectra.
+    The window spectra (:mod:`wsrn.vision._blur`), each normalised to its band power, are
+    averaged over the windows with enough texture; the angular cepstral test decides.
 
     Parameters
     ----------
     image : numpy.ndarray
         Gray or colour image (uint8, or float in [0, 1]).
+    z_threshold : float, optional
+        Decision threshold (default :data:`wsrn.vision._blur.Z_THRESHOLD`, calibrated on
+        sharp real images).
 
     Returns
     -------
     tuple of float
-        ``(length_px, angle_rad)``; ``(0.0, 0.0)`` when no blur is detected. The angle is in
-        ``[0, pi)``, image coordinates (y down).
+        ``(length_px, angle_rad)``; ``(0.0, 0.0)`` when no blur is detected (or the image has
+        too little texture to tell). The angle is in ``[0, pi)``, image coordinates (y down).
     """
     gray = _to_gray_u8(image)
-    spectra, _, _ = _window_log_spectra(gray)
-    mean = spectra.mean(axis=(0, 1))
-    lengths, thetas = _estimate_from_spectra(mean[None])
-    length = float(lengths[0])
-    return (length, float(thetas[0])) if length > 0 else (0.0, 0.0)
+    zt = _blur.Z_THRESHOLD if z_threshold is None else float(z_threshold)
+    power, _, _, floor, _ = _blur.window_power(gray)
+    npow, floors = _blur.normalise_power(power, floor)
+    npow = npow.reshape(-1, _blur.WINDOW, _blur.WINDOW)
+    floors = floors.ravel()
+    _, _, _, tex = _blur.analyse_power(power.reshape(npow.shape), floor)
+    keep = tex >= _blur.MIN_TEXTURE
+    if not keep.any():
+        return (0.0, 0.0)
+    length, theta, z, _ = _blur.analyse_mean(npow[keep], floors[keep])
+    return (length, theta) if (z > zt and length >= MIN_BLUR_PX) else (0.0, 0.0)
 
 
-def _cluster_blur(spectra: np.ndarray) -> tuple[np.ndarray, list[tuple[float, float]]]:
-    """Per-window PSFs, clustered; returns the window label grid and one PSF per cluster."""
-    ny, nx = spectra.shape[:2]
-    # local evidence: average each window's log spectrum with its 3x3 neighbours
-    pad = np.pad(spectra, ((1, 1), (1, 1), (0, 0), (0, 0)), mode="edge")
+def _cluster_blur(
+    gray: np.ndarray, z_threshold: float | None = None
+) -> tuple[np.ndarray, list[tuple[float, float]], _blur.BlurWindows]:
+    """Blur regions of an image: the window label grid (-1: no blur or abstaining), one PSF
+    per label, and the window analysis (:class:`wsrn.vision._blur.BlurWindows`).
+
+    Only windows that declare blur (calibrated test, enough texture) are clustered, in
+    ``(L cos 2θ, L sin 2θ)``; each cluster's PSF is re-estimated from the mean normalised
+    spectrum of its windows and kept only if that passes the test too.
+    """
+    zt = _blur.Z_THRESHOLD if z_threshold is None else float(z_threshold)
+    power, cy, cx, floor, sigma = _blur.window_power(gray)
+    npow, floors = _blur.normalise_power(power, floor)
+    ny, nx = power.shape[:2]
+    pad = np.pad(npow, ((1, 1), (1, 1), (0, 0), (0, 0)), mode="edge")
     local = sum(pad[dy : dy + ny, dx : dx + nx] for dy in range(3) for dx in range(3)) / 9.0
-    lengths, thetas = _estimate_from_spectra(local)
-    pts = np.stack([lengths * np.cos(2 * thetas), lengths * np.sin(2 * thetas)], axis=-1).reshape(-1, 2)
+    padf = np.pad(floors, 1, mode="edge")
+    lfloors = sum(padf[dy : dy + ny, dx : dx + nx] for dy in range(3) for dx in range(3)) / 9.0
+    lengths, thetas, zs, tex = _blur.analyse_power(local, lfloors)
+    win = _blur.BlurWindows(lengths, thetas, zs, tex, cy, cx, sigma)
+    blurred = win.blurred(zt).ravel()
+    labels = np.full(ny * nx, -1, dtype=int)
+    psfs: list[tuple[float, float]] = []
+    if not blurred.any():
+        return labels.reshape(ny, nx), psfs, win
+    l_b, t_b = lengths.ravel()[blurred], thetas.ravel()[blurred]
+    pts = np.stack([l_b * np.cos(2 * t_b), l_b * np.sin(2 * t_b)], axis=-1)
     n = pts.shape[0]
     k = min(MAX_CLUSTERS, n)
     if k > 1 and np.ptp(pts, axis=0).max() > MERGE_DIST_PX:
         crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 0.01)
         cv2.setRNGSeed(12345)
-        _, labels, centres = cv2.kmeans(pts.astype(np.float32), k, None, crit, 3, cv2.KMEANS_PP_CENTERS)
-        labels = labels.ravel()
-        centres = centres.astype(np.float64)
-        labels, centres = _merge_clusters(pts, labels, centres)
+        _, lab, centres = cv2.kmeans(pts.astype(np.float32), k, None, crit, 3, cv2.KMEANS_PP_CENTERS)
+        lab, centres = _merge_clusters(pts, lab.ravel(), centres.astype(np.float64))
     else:
-        labels = np.zeros(n, dtype=int)
+        lab = np.zeros(n, dtype=int)
         centres = pts.mean(axis=0, keepdims=True)
-    flat = spectra.reshape(n, WINDOW, WINDOW)
-    psfs = []
+    flat = npow.reshape(ny * nx, _blur.WINDOW, _blur.WINDOW)
+    ffl = floors.ravel()
+    idx = np.flatnonzero(blurred)
     for c in range(centres.shape[0]):
-        member = flat[labels == c]
-        length, theta = _estimate_from_spectra(member.mean(axis=0)[None])
-        psfs.append((float(length[0]), float(theta[0])))
-    return labels.reshape(ny, nx), psfs
+        member = idx[lab == c]
+        length, theta, z, _ = _blur.analyse_mean(flat[member], ffl[member])
+        if z > zt and length >= MIN_BLUR_PX:
+            labels[member] = len(psfs)
+            psfs.append((length, theta))
+    return labels.reshape(ny, nx), psfs, win
 
 
 def _merge_clusters(pts: np.ndarray, labels: np.ndarray, centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -384,6 +326,47 @@ def _merge_clusters(pts: np.ndarray, labels: np.ndarray, centres: np.ndarray) ->
     return labels, centres
 
 
+def _psf_regions(psf: object, shape: tuple[int, int]) -> list[tuple[np.ndarray, tuple[float, float]]]:
+    """Blur regions ``[(mask uint8, (L, θ))]`` from a known PSF: one ``(L, θ)`` pair for the
+    whole image, or an ``(H, W, 2)`` per-pixel map (e.g. :func:`wsrn.vision.predicted_blur`
+    over a depth map), quantised into at most :data:`MAX_CLUSTERS` regions plus a sharp one."""
+    h, w = shape
+    arr = np.asarray(psf, dtype=np.float64)
+    if arr.shape == (2,):
+        if not np.all(np.isfinite(arr)) or arr[0] < 0:
+            raise VisionError(f"psf must be (length_px >= 0, angle_rad), got {psf!r}")
+        return [(np.full((h, w), 255, np.uint8), (float(arr[0]), float(arr[1]) % np.pi))]
+    if arr.shape != (h, w, 2) or not np.all(np.isfinite(arr)) or (arr[..., 0] < 0).any():
+        raise VisionError(f"psf must be a (length, angle) pair or an ({h}, {w}, 2) finite map, got shape {arr.shape}")
+    length, theta = arr[..., 0], arr[..., 1] % np.pi
+    moving = length >= MIN_BLUR_PX
+    regions = []
+    if (~moving).any():
+        regions.append(((~moving).astype(np.uint8) * 255, (0.0, 0.0)))
+    if moving.any():
+        pts = np.stack([length * np.cos(2 * theta), length * np.sin(2 * theta)], axis=-1)
+        sample = pts[::8, ::8][moving[::8, ::8]]
+        if sample.shape[0] == 0:
+            sample = pts[moving][:1]
+        k = min(MAX_CLUSTERS, sample.shape[0])
+        if k > 1 and np.ptp(sample, axis=0).max() > MERGE_DIST_PX:
+            crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 0.01)
+            cv2.setRNGSeed(12345)
+            _, lab, centres = cv2.kmeans(sample.astype(np.float32), k, None, crit, 3, cv2.KMEANS_PP_CENTERS)
+            _, centres = _merge_clusters(sample, lab.ravel(), centres.astype(np.float64))
+        else:
+            centres = sample.mean(axis=0, keepdims=True)
+        d = np.linalg.norm(pts[:, :, None, :] - centres[None, None], axis=-1)
+        lab = d.argmin(axis=-1)
+        for c in range(centres.shape[0]):
+            m = moving & (lab == c)
+            if m.any():
+                L = float(np.median(length[m]))
+                t = float(np.arctan2(centres[c, 1], centres[c, 0]) / 2.0 % np.pi)
+                regions.append((m.astype(np.uint8) * 255, (L, t)))
+    return regions
+
+
 def _isotropize(gray: np.ndarray, length_px: float, angle_rad: float) -> np.ndarray:
     """Smooth perpendicular to the blur with sigma_b = L / sqrt(12).
 
@@ -401,20 +384,45 @@ def _isotropize(gray: np.ndarray, length_px: float, angle_rad: float) -> np.ndar
     return np.clip(np.rint(out), 0, 255).astype(np.uint8)
 
 
+def _deconvolve(gray: np.ndarray, length_px: float, angle_rad: float, k: float | None = None) -> np.ndarray:
+    """Wiener deconvolution with the linear PSF ``(length_px, angle_rad)``.
+
+    ``F = G conj(H) / (|H|^2 + k)`` on the image padded by reflection (no wrap-around at the
+    borders); ``k`` (default :data:`WIENER_K`) is the noise-to-signal power ratio, large
+    enough that the PSF's spectral nulls are not amplified into ringing.
+    """
+    kk = WIENER_K if k is None else float(k)
+    kern = motion_blur_kernel(length_px, angle_rad).astype(np.float64)
+    pad = kern.shape[0] * 2
+    img = cv2.copyMakeBorder(gray.astype(np.float64), pad, pad, pad, pad, cv2.BORDER_REFLECT)
+    h, w = img.shape
+    otf = np.zeros((h, w))
+    otf[: kern.shape[0], : kern.shape[1]] = kern
+    otf = np.fft.rfft2(np.roll(otf, (-(kern.shape[0] // 2), -(kern.shape[1] // 2)), (0, 1)))
+    spec = np.fft.rfft2(img) * np.conj(otf) / (np.abs(otf) ** 2 + kk)
+    out = np.fft.irfft2(spec, s=(h, w))[pad:-pad, pad:-pad]
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+
 def _extract_mobif(gray: np.ndarray, params: dict) -> Features:
     sift = _sift_detector(params)
-    blur = params.get("blur")
+    psf = params.get("psf", params.get("blur"))
+    effective = params.get("descriptor_scale", DESCRIPTOR_SCALE) == "effective"
+    adapt = params.get("adapt", ADAPT)
+    if adapt not in ADAPTS:
+        raise VisionError(f"unknown adapt {adapt!r}; expected one of {ADAPTS}")
     h, w = gray.shape
-    if blur is not None:  # a known global PSF (length, angle): skip the estimation
-        regions = [(np.full((h, w), 255, np.uint8), (float(blur[0]), float(blur[1])))]
+    if psf is not None:  # a known PSF (global pair or per-pixel map): skip the estimation
+        regions = _psf_regions(psf, (h, w))
     else:
-        spectra, cy, cx = _window_log_spectra(gray)
-        labels, psfs = _cluster_blur(spectra)
+        labels, psfs, win = _cluster_blur(gray, params.get("z_threshold"))
+        cy, cx = win.centres_y, win.centres_x
         iy = np.clip(np.rint((np.arange(h) - cy[0]) / STRIDE).astype(int), 0, cy.size - 1)
         ix = np.clip(np.rint((np.arange(w) - cx[0]) / STRIDE).astype(int), 0, cx.size - 1)
         pix = labels[iy[:, None], ix[None, :]]
-        regions = [((pix == c).astype(np.uint8) * 255, psf) for c, psf in enumerate(psfs)]
-    if all(psf[0] < MIN_BLUR_PX for _, psf in regions):
+        regions = [((pix == -1).astype(np.uint8) * 255, (0.0, 0.0))]
+        regions += [((pix == c).astype(np.uint8) * 255, p) for c, p in enumerate(psfs)]
+    if all(p[0] < MIN_BLUR_PX for m, p in regions if m.any()):
         kps, desc = sift.detectAndCompute(gray, None)
         return _pack(list(kps), desc)
     all_kps: list = []
@@ -422,14 +430,28 @@ def _extract_mobif(gray: np.ndarray, params: dict) -> Features:
     for mask, (length, theta) in regions:
         if not mask.any():
             continue
-        img = _isotropize(gray, length, theta) if length >= MIN_BLUR_PX else gray
-        kps, desc = sift.detectAndCompute(img, mask)
+        blurred = length >= MIN_BLUR_PX
+        if blurred and adapt == "deconvolve":
+            k = WIENER_K if psf is not None else WIENER_K_BLIND
+            kps, desc = sift.detectAndCompute(_deconvolve(gray, length, theta, k), mask)
+            if desc is not None and len(kps):
+                all_kps.extend(kps)
+                all_desc.append(desc)
+            continue
+        img = _isotropize(gray, length, theta) if blurred else gray
+        sb2 = (length / np.sqrt(12.0)) ** 2 if blurred else 0.0
+        if blurred and effective:
+            kps = list(sift.detect(img, mask))
+            for kp in kps:
+                kp.size = float(2.0 * np.sqrt((kp.size / 2.0) ** 2 + sb2))
+            kps, desc = sift.compute(img, kps) if kps else ((), None)
+        else:
+            kps, desc = sift.detectAndCompute(img, mask)
+            for kp in kps:
+                # effective (isotropic) scale of the level: sqrt(sigma_s^2 + sigma_b^2)
+                kp.size = float(2.0 * np.sqrt((kp.size / 2.0) ** 2 + sb2))
         if desc is None or len(kps) == 0:
             continue
-        sb2 = (length / np.sqrt(12.0)) ** 2 if length >= MIN_BLUR_PX else 0.0
-        for kp in kps:
-            # effective (isotropic) scale of the level: sqrt(sigma_s^2 + sigma_b^2)
-            kp.size = float(2.0 * np.sqrt((kp.size / 2.0) ** 2 + sb2))
         all_kps.extend(kps)
         all_desc.append(desc)
     if not all_kps:
@@ -451,7 +473,14 @@ def extract(image: np.ndarray, method: str = "sift", **params: object) -> Featur
         ``"sift"``: OpenCV SIFT. ``"mobif"``: the blur-adapted scale space (docs/mobif.md).
     **params
         ``n_features``, ``contrast_threshold``, ``edge_threshold``, ``sigma`` (OpenCV SIFT's);
-        for ``"mobif"`` also ``blur=(length_px, angle_rad)`` to impose a known global PSF.
+        for ``"mobif"`` also ``psf``: a known PSF instead of the blind estimate, either
+        ``(length_px, angle_rad)`` for the whole image or an ``(H, W, 2)`` per-pixel map of
+        them (e.g. :func:`~wsrn.vision.predicted_blur` from the robot's own motion);
+        ``blur`` is the older name of the pair form. ``z_threshold``: the blind decision's
+        threshold (default the calibrated :data:`wsrn.vision._blur.Z_THRESHOLD`);
+        ``adapt``: ``"deconvolve"`` (default, :data:`ADAPT`) or ``"isotropize"``;
+        ``descriptor_scale`` (isotropize only): ``"level"`` or ``"effective"``
+        (:data:`DESCRIPTOR_SCALE`).
 
     Returns
     -------
@@ -465,8 +494,9 @@ def extract(image: np.ndarray, method: str = "sift", **params: object) -> Featur
     """
     gray = _to_gray_u8(image)
     if method == "sift":
-        if "blur" in params:
-            raise VisionError("parameter 'blur' is only for method 'mobif'")
+        extra = sorted(set(params) & _MOBIF_PARAMS)
+        if extra:
+            raise VisionError(f"parameter(s) {extra} are only for method 'mobif'")
         kps, desc = _sift_detector(params).detectAndCompute(gray, None)
         return _pack(list(kps), desc)
     if method == "mobif":
