@@ -1,5 +1,6 @@
 """Vision layer: local features (SIFT, MoBIF), descriptor clouds, recognition, stereo distance, the visual fix."""
 
+from wsrn.vision._blur import BlurWindows, analyse_blur, predicted_blur
 from wsrn.vision._cloud import CloudError, DescriptorCloud, build_cloud, cloud_info
 from wsrn.vision._features import (
     METHODS,
@@ -29,6 +30,7 @@ from wsrn.vision._stereo import (
 __all__ = [
     "METHODS",
     "MOBIF_RATIO",
+    "BlurWindows",
     "CloudError",
     "Detection",
     "DescriptorCloud",
@@ -41,6 +43,7 @@ __all__ = [
     "StereoResult",
     "VisionError",
     "VisualFix",
+    "analyse_blur",
     "apply_motion_blur",
     "build_cloud",
     "cloud_info",
@@ -52,6 +55,7 @@ __all__ = [
     "match_descriptors",
     "motion_blur_kernel",
     "object_fix",
+    "predicted_blur",
     "recognize_images",
     "save_features",
     "stereo_object_distance",
