@@ -119,12 +119,20 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--size", type=_size_triplet, default=None, help="object size in m, w,d,h")
     q.add_argument("--budget", type=_positive_int, default=70_000, help="byte budget (default 70000; 1 MB max)")
     q.add_argument("--per-view", type=_positive_int, default=10, help="descriptors kept per view (default 10)")
-    q.add_argument("--selection", choices=["response", "spread", "distinctive", "clutter"], default="spread",
-                   help="what \"informative\" means (default spread; clutter: the keypoints that survive a "
-                        "synthetic paste into clutter, best in clutter, needs --plain-background)")
-    q.add_argument("--plain-background", type=int, default=None, metavar="LEVEL",
-                   help="the photos show the object on a plain dark background (pixels <= LEVEL): drop "
-                        "keypoints on its outline")
+    q.add_argument("--selection", choices=["auto", "response", "spread", "distinctive", "clutter"], default="auto",
+                   help="what \"informative\" means (default auto: clutter, the keypoints that survive a synthetic "
+                        "paste into clutter, when the photos have a plain background, else spread)")
+    q.add_argument("--plain-background", type=_background_level, default="auto", metavar="LEVEL|auto|none",
+                   help="the photos show the object on a plain dark background (pixels <= LEVEL): drop keypoints "
+                        "on its outline (default auto: detected from the photos' borders)")
+    q.add_argument("--distances", type=_positive_floats, default=None, metavar="D1,D2,...",
+                   help="virtual distances in m, nearest first (the photos stand for D1; default "
+                        "1,1.5,2.2,3.3,5)")
+    q.add_argument("--virtual-blur", type=_nonneg_floats, default=(6.0,), metavar="PX[,PX...]",
+                   help="also keep descriptors of motion-blurred copies of the photos, blur lengths in photo "
+                        "pixels (default 6; 0: none)")
+    q.add_argument("--blur-directions", type=_positive_int, default=1,
+                   help="blur directions per length and view (default 1, turning by the golden angle)")
     q.set_defaults(func=cmd_cloud_build)
     q = csub.add_parser("info", help="describe a cloud file")
     _common(q, scenario=False)
@@ -521,13 +529,49 @@ def cmd_features(args: argparse.Namespace) -> int:
     return 0
 
 
+def _background_level(text: str) -> int | str | None:
+    """``--plain-background``: a level 0..254, ``auto`` or ``none``."""
+    t = text.strip().lower()
+    if t in ("auto", "none"):
+        return None if t == "none" else "auto"
+    try:
+        v = int(t)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a level 0..254, 'auto' or 'none', got {text!r}") from None
+    if not 0 <= v <= 254:
+        raise argparse.ArgumentTypeError(f"level must be in 0..254, got {v}")
+    return v
+
+
+def _floats(text: str, positive: bool) -> tuple[float, ...]:
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+    if not vals or any(not math.isfinite(v) or v < 0 or (positive and v == 0) for v in vals):
+        raise argparse.ArgumentTypeError(f"expected {'positive' if positive else 'non-negative'} numbers, got {text!r}")
+    return vals
+
+
+def _positive_floats(text: str) -> tuple[float, ...]:
+    return _floats(text, True)
+
+
+def _nonneg_floats(text: str) -> tuple[float, ...]:
+    return _floats(text, False)
+
+
 def cmd_cloud_build(args: argparse.Namespace) -> int:
     from wsrn.vision._cloud import DEFAULT_SIZE_M, build_cloud, cloud_info
 
     views = [_read_image(p) for p in args.views]
+    from wsrn.vision._cloud import BUILD_DISTANCES_M
+
+    extra = {"distances": BUILD_DISTANCES_M if args.distances is None else args.distances}
     cloud = build_cloud(views, args.name, size_m=args.size or DEFAULT_SIZE_M, per_view=args.per_view,
                         budget_bytes=args.budget, selection=args.selection,
-                        background_level=args.plain_background)
+                        background_level=args.plain_background, virtual_blur_px=args.virtual_blur,
+                        virtual_blur_directions=args.blur_directions, **extra)
     out = args.out or Path(f"{args.name}.cloud")
     if out.is_dir():
         out = out / f"{args.name}.cloud"

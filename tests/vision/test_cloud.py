@@ -145,8 +145,8 @@ def test_bad_magic() -> None:
 
 def test_future_version() -> None:
     b = bytearray(_cloud().to_bytes())
-    b[7] = 2
-    with pytest.raises(CloudError, match=r"^unsupported version 2: this reader knows version 1$"):
+    b[7] = 3
+    with pytest.raises(CloudError, match=r"^unsupported version 3: this reader knows versions 1 and 2$"):
         DescriptorCloud.from_bytes(bytes(b))
 
 
@@ -420,7 +420,7 @@ def test_clutter_selection() -> None:
     img = _textured_object()
     views = [img, np.ascontiguousarray(img[:, ::-1])]
     with pytest.raises(CloudError, match="needs background_level"):
-        build_cloud(views, "x", selection="clutter")
+        build_cloud(views, "x", selection="clutter", background_level=None)
     with pytest.raises(CloudError, match="clutter_trials"):
         build_cloud(views, "x", selection="clutter", background_level=55, clutter_trials=0)
     kw = dict(distances=(1.0,), per_view=6, selection="clutter", background_level=55, clutter_trials=1)
@@ -459,3 +459,28 @@ def test_virtual_blur_adds_blurred_copies() -> None:
     assert np.unique(c.view_index).tolist() == [0, 1] and c.n_views == 2
     with pytest.raises(CloudError, match="virtual_blur_px"):
         build_cloud(views, "b", virtual_blur_px=-1.0)
+
+
+def test_build_record_round_trip_and_version() -> None:
+    c = _cloud(3, name="rec")
+    assert c.build == {} and c.to_bytes()[7] == 1  # no record: version 1, as before
+    c.build = {"selection": "clutter", "frame_features": {"contrast_threshold": 0.02}, "min_inliers": 4}
+    b = c.to_bytes()
+    assert b[7] == 2 and len(b) == c.nbytes
+    back = DescriptorCloud.from_bytes(b)
+    assert back.build == c.build and np.array_equal(back.descriptors, c.descriptors)
+    with pytest.raises(CloudError, match="truncated"):
+        DescriptorCloud.from_bytes(b[:60])
+
+
+def test_plain_background_is_detected_and_recorded() -> None:
+    from wsrn.vision._synthetic import cluttered_background, detect_plain_background
+
+    img = _textured_object()
+    assert detect_plain_background([img]) is not None
+    assert detect_plain_background([cluttered_background((128, 128), s) for s in range(3)]) is None
+    c = build_cloud([img], "auto", distances=(1.0,), per_view=5, clutter_trials=1, clutter_scales=(1.0,))
+    assert c.build["selection"] == "clutter" and c.build["background_level"] == detect_plain_background([img])
+    assert c.nbytes <= 70_000 and DescriptorCloud.from_bytes(c.to_bytes()).build == c.build
+    plain = build_cloud([cluttered_background((128, 128), 4)], "p", distances=(1.0,), per_view=5)
+    assert plain.build["selection"] == "spread" and plain.build["background_level"] is None

@@ -132,7 +132,9 @@ def test_recognize_images_json(synth, tmp_path):
     f2 = tmp_path / "clutter.png"
     cv2.imwrite(str(f2), cluttered_background((240, 320), 22))
     paths = [f1, f2]
-    out = recognize_images(paths, [tmp_path / f"c{k}.cloud" for k in range(3)])
+    # min_inliers=6: these "objects" are cut from the clutter generator itself, so pure clutter
+    # gives 4-5 pose-consistent inliers for one of them (the default, 4, is for real objects)
+    out = recognize_images(paths, [tmp_path / f"c{k}.cloud" for k in range(3)], min_inliers=6)
     out = json.loads(json.dumps(out))
     assert set(out) == {"results"} and len(out["results"]) == 2
     r0, r1 = out["results"]
@@ -212,7 +214,7 @@ def test_recognize_features_matches_recognize(synth):
     rec = Recognizer(clouds)
     frame, _ = paste_object(cluttered_background((240, 320), 8), objs["syn2"], 0.9, (40, 30))
     a = rec.recognize(frame)
-    b = rec.recognize_features(extract(frame), frame.shape)
+    b = rec.recognize_features(extract(frame, **rec.feature_params), frame.shape)
     assert a == b and a.best == "syn2"
     with pytest.raises(VisionError):
         rec.recognize_features("not features", frame.shape)  # type: ignore[arg-type]
@@ -339,7 +341,8 @@ def coil_after():
 def test_coil_clutter_selection_and_pose_check_beat_the_baseline(coil_after):
     root, rec = coil_after
     base = Recognizer(
-        [build_cloud([_coil(root, o, a) for a in range(0, 360, 30)], f"obj{o}", selection="spread") for o in IN_CLOUD],
+        [build_cloud([_coil(root, o, a) for a in range(0, 360, 30)], f"obj{o}", selection="spread",
+                     background_level=None) for o in IN_CLOUD],
         min_inliers=MIN_INLIERS,
         verification="ransac",
     )
@@ -359,3 +362,34 @@ def test_coil_clutter_selection_and_pose_check_beat_the_baseline(coil_after):
     # measured (6 known objects x 6 views; 6 unknown x 3): top-1 0.81 vs 0.67, false 0.00 vs 0.33
     assert acc["after"] >= 0.65 and acc["after"] >= acc["base"] + 0.1, acc
     assert fp["after"] <= 0.2 and fp["after"] < fp["base"], fp
+
+
+def test_recognizer_adopts_the_clouds_build_record(synth):
+    objs, clouds = synth
+    rec = Recognizer(clouds)
+    assert rec.feature_params == clouds[0].build["frame_features"] and rec.min_inliers == clouds[0].build["min_inliers"]
+    assert rec.method == clouds[0].method
+    bare = [type(c)(name=c.name, size_m=c.size_m, descriptors=c.descriptors, view_index=c.view_index,
+                    distance_tag=c.distance_tag, distances=c.distances, n_views=c.n_views, keypoints=c.keypoints)
+            for c in clouds]
+    old = Recognizer(bare)  # clouds of unknown origin: the extractor's defaults
+    assert old.feature_params == {} and old.min_inliers == 4
+    assert Recognizer(clouds, min_inliers=6, feature_params={}).feature_params == {}
+
+
+def test_roi_and_upsample_map_back_to_the_frame(synth):
+    objs, clouds = synth
+    rec = Recognizer(clouds)
+    frame, bbox = paste_object(cluttered_background((240, 320), 31), objs["syn1"], 0.45, (150, 90))
+    whole = rec.recognize(frame)
+    roi = (bbox[0] - 20, bbox[1] - 20, bbox[2] + 20, bbox[3] + 20)
+    r = rec.recognize(frame, roi=roi, upsample=2.0)
+    assert r.best == "syn1" and r.detections[0].inliers >= (whole.detections[0].inliers if whole.detections else 0)
+    d = r.detections[0]
+    cx, cy = d.centroid
+    assert bbox[0] - 5 <= cx <= bbox[2] + 5 and bbox[1] - 5 <= cy <= bbox[3] + 5  # frame pixels, not the crop's
+    assert rec.recognize(frame, roi=roi, expected_size_px=40).best == "syn1"
+    for bad in ({"upsample": 0.5}, {"upsample": 9.0}, {"roi": (10, 10, 5, 20)}, {"roi": (400, 300, 500, 400)},
+                {"expected_size_px": -1}):
+        with pytest.raises(VisionError):
+            rec.recognize(frame, **bad)

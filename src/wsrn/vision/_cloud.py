@@ -34,15 +34,15 @@ What "informative" means (``selection``)
     ``"spread"``. The clutter is seeded (``seed``), so the cloud is reproducible; it costs
     ``len(clutter_scales) * clutter_trials`` extra extractions per (view, distance) image.
 
-Binary format (version 1, all integers little-endian)
------------------------------------------------------
+Binary format (versions 1 and 2, all integers little-endian)
+------------------------------------------------------------
 ``N`` descriptors, ``L`` name bytes, ``K`` virtual distances; ``D = 128``.
 
 ==============  ============  ===========  ====================================================
 offset          size (bytes)  type         field
 ==============  ============  ===========  ====================================================
 0               7             bytes        magic ``b"WSRNCLD"``
-7               1             u8           version (``1``)
+7               1             u8           version (``1``; ``2`` with a build record)
 8               1             u8           flags (bit 0: keypoint block present)
 9               1             u8           method (0 = ``"sift"``, 1 = ``"mobif"``)
 10              2             u16          name length ``L`` (UTF-8 bytes)
@@ -54,6 +54,8 @@ offset          size (bytes)  type         field
 22              12            3 × f32      object size (width, depth, height) in metres
 34              4·K           K × f32      virtual distances in metres (tag ``t`` → entry t)
 34+4K           L             bytes        object name, UTF-8
+…               2 + R         u16 + bytes  version 2 only: build record length ``R``, then
+                                           the record (UTF-8 JSON object)
 …               N·D           N×D u8       descriptors, row-major
 …               2·N           N × u16      view index of each descriptor
 …               N             N × u8       distance tag of each descriptor
@@ -61,25 +63,38 @@ offset          size (bytes)  type         field
 end − 4         4             u32          CRC-32 (zlib) of every byte before it
 ==============  ============  ===========  ====================================================
 
-Total: ``38 + 4K + L + N·(D + 3) (+ 8N with keypoints)`` bytes; with keypoints a descriptor
+Total: ``38 + 4K + L + N·(D + 3) (+ 8N with keypoints)`` bytes (version 2: ``2 + R`` more,
+about 250 for :func:`build_cloud`'s record); with keypoints a descriptor
 costs 139 bytes, so 70 kB holds about 500 of them (131 B and about 530 without keypoints).
 Keypoint x, y and scale are in the pixels of the (rescaled) image the descriptor came from;
 the angle is in degrees, as OpenCV reports it.
+
+The build record (``DescriptorCloud.build``) says how the cloud was built: selection,
+background level, virtual blur, per-view quota, the photos' SIFT contrast threshold, and what
+the robot should do with its frames to match it (``frame_features``, ``min_inliers``), which
+:class:`~wsrn.vision.Recognizer` adopts when it is not told otherwise. A cloud without a
+record is written as version 1, byte for byte as before.
 """
 
 from __future__ import annotations
 
+import json
 import struct
 import zlib
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from wsrn.config import atomic_write
 from wsrn.errors import WsrnError
-from wsrn.vision._synthetic import SILHOUETTE_CLOSE_FRACTION, cluttered_background, object_mask
+from wsrn.vision._synthetic import (
+    SILHOUETTE_CLOSE_FRACTION,
+    cluttered_background,
+    detect_plain_background,
+    object_mask,
+)
 
 __all__ = [
     "CLOUD_MAGIC",
@@ -88,6 +103,9 @@ __all__ = [
     "DEFAULT_BUDGET_BYTES",
     "FLASH_LIMIT_BYTES",
     "DEFAULT_DISTANCES_M",
+    "BUILD_DISTANCES_M",
+    "FRAME_FEATURES",
+    "RECOMMENDED_MIN_INLIERS",
     "DEFAULT_PER_VIEW",
     "DEFAULT_SIMILARITY_THRESHOLD",
     "DEFAULT_SIZE_M",
@@ -110,13 +128,19 @@ __all__ = [
 ]
 
 CLOUD_MAGIC = b"WSRNCLD"
-CLOUD_VERSION = 1
+CLOUD_VERSION = 2
+#: Versions this reader knows (1: no build record).
+CLOUD_VERSIONS = (1, 2)
 DESCRIPTOR_LENGTH = 128
 #: The paper's footprint: about 540 descriptors of 128 bytes.
 DEFAULT_BUDGET_BYTES = 70_000
 #: The TmoteSky's external flash (1 MB) is the hard limit on a cloud.
 FLASH_LIMIT_BYTES = 1_048_576
 DEFAULT_DISTANCES_M = (1.0, 3.0, 5.0)
+#: ``wsrn cloud build``'s default virtual distances: the paper's 1–5 m with the close range
+#: filled in (a ×1.5 ladder), where the robot's first sight of a 64–128 px object falls
+#: (``bench.vision_robot``: top-1 0.20 against 0.09 with 1, 3, 5 m at 4 inliers).
+BUILD_DISTANCES_M = (1.0, 1.5, 2.2, 3.3, 5.0)
 DEFAULT_PER_VIEW = 10
 #: L2 distance between uint8 SIFT descriptors (norm ≈ 512) below which two are "the same";
 #: matches of one physical point across 5° of rotation are typically 100–250 apart.
@@ -132,6 +156,15 @@ CLUTTER_SCALES = (1.0, 0.7, 0.5)
 #: ``"clutter"`` selection: random clutter frames per scale.
 CLUTTER_TRIALS = 2
 METHODS = ("sift", "mobif")
+#: The photos' SIFT parameters (:func:`sift_extract`: OpenCV's defaults), recorded in the cloud.
+PHOTO_FEATURES = {"contrast_threshold": 0.04}
+#: What the robot's frames should be extracted with to match a cloud built here (recorded in
+#: the cloud, adopted by :class:`~wsrn.vision.Recognizer`): a lower DoG contrast threshold
+#: than OpenCV's 0.04 keeps the low-contrast extrema of a small or blurred object
+#: (docs/BENCHMARKS.md "Vision").
+FRAME_FEATURES = {"contrast_threshold": 0.02}
+#: Inliers a recognizer should ask for with these clouds (recorded; docs/BENCHMARKS.md "Vision").
+RECOMMENDED_MIN_INLIERS = 4
 
 _FIXED_HEADER = struct.Struct("<7sBBBHIHHBB3f")  # 34 bytes
 _CRC = struct.Struct("<I")
@@ -151,7 +184,7 @@ class CloudError(WsrnError, ValueError):
     """
 
 
-def cloud_nbytes(count: int, name_len: int, n_distances: int, keypoints: bool = True) -> int:
+def cloud_nbytes(count: int, name_len: int, n_distances: int, keypoints: bool = True, record_len: int | None = None) -> int:
     """Serialized size in bytes of a cloud with the given counts.
 
     Parameters
@@ -164,14 +197,17 @@ def cloud_nbytes(count: int, name_len: int, n_distances: int, keypoints: bool = 
         Number of virtual distances ``K``.
     keypoints : bool
         Whether the keypoint block is present.
+    record_len : int, optional
+        Length of the build record in bytes (version 2); ``None``: no record (version 1).
 
     Returns
     -------
     int
-        ``34 + 4K + L + N·(131 + 8·keypoints) + 4``.
+        ``34 + 4K + L + N·(131 + 8·keypoints) + 4`` (``+ 2 + R`` with a record).
     """
     per = DESCRIPTOR_LENGTH + 3 + (8 if keypoints else 0)
-    return _FIXED_HEADER.size + 4 * n_distances + name_len + per * count + _CRC.size
+    extra = 0 if record_len is None else 2 + int(record_len)
+    return _FIXED_HEADER.size + 4 * n_distances + name_len + extra + per * count + _CRC.size
 
 
 @dataclass(eq=False)
@@ -198,6 +234,9 @@ class DescriptorCloud:
         ``(N, 4)`` float32 ``x, y, scale, angle`` in the source image (stored as float16).
     method : str
         ``"sift"`` or ``"mobif"``.
+    build : dict
+        How the cloud was built (JSON-serialisable; see the module docstring); empty for a
+        cloud of unknown origin (written as version 1).
     """
 
     name: str
@@ -209,8 +248,10 @@ class DescriptorCloud:
     n_views: int = 1
     keypoints: np.ndarray | None = None
     method: str = "sift"
+    build: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        self.build = dict(self.build or {})
         self.size_m = tuple(float(v) for v in self.size_m)  # type: ignore[assignment]
         self.distances = tuple(float(v) for v in self.distances)
         self.descriptors = np.ascontiguousarray(self.descriptors, dtype=np.uint8)
@@ -227,6 +268,8 @@ class DescriptorCloud:
             raise CloudError(f"unknown method {self.method!r}: expected one of {METHODS}")
         if len(self.name.encode("utf-8")) > _U16_MAX:
             raise CloudError("name is longer than 65535 UTF-8 bytes")
+        if len(self._record()) > _U16_MAX:
+            raise CloudError("build record is longer than 65535 bytes")
         d = self.descriptors
         if d.ndim != 2 or d.shape[1] != DESCRIPTOR_LENGTH:
             raise CloudError(f"inconsistent counts: descriptors must be (N, {DESCRIPTOR_LENGTH}), got {d.shape}")
@@ -254,10 +297,20 @@ class DescriptorCloud:
     def __len__(self) -> int:
         return int(self.descriptors.shape[0])
 
+    def _record(self) -> bytes:
+        if not self.build:
+            return b""
+        try:
+            return json.dumps(self.build, sort_keys=True, separators=(",", ":")).encode("utf-8")
+        except (TypeError, ValueError) as exc:
+            raise CloudError(f"build record is not JSON-serialisable: {exc}") from None
+
     @property
     def nbytes(self) -> int:
         """Serialized size in bytes."""
-        return cloud_nbytes(len(self), len(self.name.encode("utf-8")), len(self.distances), self.keypoints is not None)
+        rec = self._record()
+        return cloud_nbytes(len(self), len(self.name.encode("utf-8")), len(self.distances), self.keypoints is not None,
+                            len(rec) if rec else None)
 
     def to_bytes(self) -> bytes:
         """Serialize to the versioned binary format (see the module docstring).
@@ -270,9 +323,10 @@ class DescriptorCloud:
         self._check()
         name_b = self.name.encode("utf-8")
         flags = _FLAG_KEYPOINTS if self.keypoints is not None else 0
+        record = self._record()
         head = _FIXED_HEADER.pack(
             CLOUD_MAGIC,
-            CLOUD_VERSION,
+            2 if record else 1,
             flags,
             METHODS.index(self.method),
             len(name_b),
@@ -287,6 +341,7 @@ class DescriptorCloud:
             head,
             np.asarray(self.distances, dtype="<f4").tobytes(),
             name_b,
+            (struct.pack("<H", len(record)) + record) if record else b"",
             self.descriptors.tobytes(),
             self.view_index.astype("<u2").tobytes(),
             self.distance_tag.tobytes(),
@@ -337,8 +392,8 @@ class DescriptorCloud:
         for fname, size in fields:
             if len(b) < off + size:
                 raise CloudError(f"truncated: field {fname!r} needs {size} bytes at offset {off}, got {len(b) - off}")
-            if fname == "version" and b[off] != CLOUD_VERSION:
-                raise CloudError(f"unsupported version {b[off]}: this reader knows version {CLOUD_VERSION}")
+            if fname == "version" and b[off] not in CLOUD_VERSIONS:
+                raise CloudError(f"unsupported version {b[off]}: this reader knows versions 1 and 2")
             off += size
         (_, _, flags, method_code, name_len, count, dlen, n_views, n_dist, _reserved, *size_m) = (
             _FIXED_HEADER.unpack_from(b, 0)
@@ -348,9 +403,26 @@ class DescriptorCloud:
         if method_code >= len(METHODS):
             raise CloudError(f"inconsistent counts: unknown method code {method_code}")
         has_kp = bool(flags & _FLAG_KEYPOINTS)
+        version = b[len(CLOUD_MAGIC)]
         blocks = [
             ("distances", 4 * n_dist),
             ("name", name_len),
+        ]
+        spans: dict[str, tuple[int, int]] = {}
+        for fname, size in blocks:
+            if len(b) < off + size:
+                raise CloudError(f"truncated: field {fname!r} needs {size} bytes at offset {off}, got {len(b) - off}")
+            spans[fname] = (off, off + size)
+            off += size
+        if version >= 2:
+            if len(b) < off + 2:
+                raise CloudError(f"truncated: field 'record_length' needs 2 bytes at offset {off}, got {len(b) - off}")
+            (rec_len,) = struct.unpack_from("<H", b, off)
+            off += 2
+            blocks = [("record", rec_len)]
+        else:
+            blocks = []
+        blocks += [
             ("descriptors", count * DESCRIPTOR_LENGTH),
             ("view_index", 2 * count),
             ("distance_tag", count),
@@ -358,7 +430,6 @@ class DescriptorCloud:
         if has_kp:
             blocks.append(("keypoints", 8 * count))
         blocks.append(("crc32", _CRC.size))
-        spans: dict[str, tuple[int, int]] = {}
         for fname, size in blocks:
             if len(b) < off + size:
                 raise CloudError(f"truncated: field {fname!r} needs {size} bytes at offset {off}, got {len(b) - off}")
@@ -386,6 +457,14 @@ class DescriptorCloud:
         kps = None
         if has_kp:
             kps = np.frombuffer(block("keypoints"), dtype="<f2").reshape(count, 4).astype(np.float32)
+        build: dict = {}
+        if "record" in spans:
+            try:
+                build = json.loads(block("record").decode("utf-8"))
+            except (UnicodeDecodeError, ValueError) as exc:
+                raise CloudError(f"build record is not valid UTF-8 JSON: {exc}") from None
+            if not isinstance(build, dict):
+                raise CloudError("build record is not a JSON object")
         return cls(
             name=name,
             size_m=tuple(size_m),  # type: ignore[arg-type]
@@ -396,6 +475,7 @@ class DescriptorCloud:
             n_views=n_views,
             keypoints=kps,
             method=METHODS[method_code],
+            build=build,
         )
 
     def save(self, path: str | Path) -> None:
@@ -656,16 +736,17 @@ def build_cloud(
     per_view: int = DEFAULT_PER_VIEW,
     budget_bytes: int = DEFAULT_BUDGET_BYTES,
     similarity_threshold: float = DEFAULT_SIMILARITY_THRESHOLD,
-    selection: str = "response",
+    selection: str = "auto",
     extract_fn: ExtractFn | None = None,
     method: str = "sift",
     keep_keypoints: bool = True,
     min_side_px: int = MIN_VIEW_SIDE_PX,
-    background_level: int | None = None,
+    background_level: int | str | None = "auto",
     object_margin: float = 1.0,
     clutter_scales: Sequence[float] = CLUTTER_SCALES,
     clutter_trials: int = CLUTTER_TRIALS,
-    virtual_blur_px: float = 0.0,
+    virtual_blur_px: float | Sequence[float] = 0.0,
+    virtual_blur_directions: int = 1,
     seed: int = 0,
 ) -> DescriptorCloud:
     """Build an object's descriptor cloud from photos of it.
@@ -697,8 +778,10 @@ def build_cloud(
         Serialized-size budget; at most :data:`FLASH_LIMIT_BYTES`.
     similarity_threshold : float
         L2 distance below which a descriptor duplicates one already kept (0 disables).
-    selection : {"response", "distinctive", "spread", "clutter"}
-        What "informative" means. ``"clutter"``: the keypoints that best survive a paste
+    selection : {"auto", "response", "distinctive", "spread", "clutter"}
+        What "informative" means. ``"auto"`` (default): ``"clutter"`` when the photos have a
+        plain background (``background_level`` given or detected), else ``"spread"`` (the
+        best measured of each kind, docs/BENCHMARKS.md "Vision"). ``"clutter"``: the keypoints that best survive a paste
         of the view into synthetic clutter at ``clutter_scales`` (:func:`clutter_survival`),
         then by response, spatially spread as ``"spread"``; it needs ``background_level``
         (the photo's plain background tells what the object is).
@@ -709,9 +792,11 @@ def build_cloud(
         Recorded in the cloud (which extractor ``extract_fn`` stands for).
     keep_keypoints : bool
         Store the keypoint block (8 bytes a descriptor).
-    background_level : int, optional
+    background_level : int, "auto" or None
         The photos show the object on a plain dark background (COIL-style): pixels at or
-        below this level in every channel are background. Keypoints whose support (a disc of
+        below this level in every channel are background. ``"auto"`` (default): detected
+        from the photos' borders (:func:`~wsrn.vision._synthetic.detect_plain_background`; ``None`` when
+        they are not plain); ``None``: no plain background. Keypoints whose support (a disc of
         ``object_margin`` times their size) reaches the background are dropped: they describe
         the outline against that background, which a cluttered scene will not reproduce.
     object_margin : float
@@ -720,8 +805,9 @@ def build_cloud(
         ``"clutter"`` selection: paste scales relative to each (rescaled) view.
     clutter_trials : int
         ``"clutter"`` selection: clutter frames per scale.
-    virtual_blur_px : float
-        Motion blur the robot's frames are expected to have, in photo pixels. Like the
+    virtual_blur_px : float or sequence of float
+        Motion blur the robot's frames are expected to have, in photo pixels (one length or
+        several; default none here, 6 px in ``wsrn cloud build``). Like the
         virtual distances, each (view, distance) image is then also used motion-blurred (a
         linear blur of this length whose direction turns by the golden angle from view to
         view, so that the cloud covers all directions), as a further image of the same view
@@ -747,8 +833,14 @@ def build_cloud(
         raise CloudError("no views: a cloud needs at least one photo of the object")
     if len(views) > _U16_MAX:
         raise CloudError(f"too many views: {len(views)} > 65535")
+    if isinstance(background_level, str):
+        if background_level != "auto":
+            raise CloudError(f"background_level must be an int, 'auto' or None, got {background_level!r}")
+        background_level = detect_plain_background(views)
+    if selection == "auto":
+        selection = "clutter" if background_level is not None else "spread"
     if selection not in SELECTIONS:
-        raise CloudError(f"unknown selection {selection!r}: expected one of {SELECTIONS}")
+        raise CloudError(f"unknown selection {selection!r}: expected one of {SELECTIONS + ('auto',)}")
     if method not in METHODS:
         raise CloudError(f"unknown method {method!r}: expected one of {METHODS}")
     if selection == "clutter" and background_level is None:
@@ -756,8 +848,9 @@ def build_cloud(
             "selection 'clutter' needs background_level (CLI: --plain-background): the object is cut out of its "
             "plain background to be pasted into clutter"
         )
-    if not (np.isfinite(virtual_blur_px) and virtual_blur_px >= 0):
-        raise CloudError(f"virtual_blur_px must be a finite number >= 0, got {virtual_blur_px!r}")
+    blurs = _blur_lengths(virtual_blur_px)
+    if int(virtual_blur_directions) < 1:
+        raise CloudError(f"virtual_blur_directions must be >= 1, got {virtual_blur_directions!r}")
     if selection == "clutter" and (int(clutter_trials) < 1 or not len(clutter_scales)):
         raise CloudError(f"clutter_trials must be >= 1 and clutter_scales non-empty, got {clutter_trials}, "
                          f"{tuple(clutter_scales)!r}")
@@ -783,10 +876,14 @@ def build_cloud(
         if photo.ndim not in (2, 3) or photo.size == 0:
             raise CloudError(f"view {vi}: expected an (H, W) or (H, W, C) image, got shape {photo.shape}")
         copies = [photo]
-        if virtual_blur_px > 1.0:
+        if blurs:
             from wsrn.vision._features import apply_motion_blur
 
-            copies.append(apply_motion_blur(photo, float(virtual_blur_px), float(np.pi * ((vi * _GOLDEN) % 1.0))))
+            nd = int(virtual_blur_directions)
+            for li, length in enumerate(blurs):
+                for di in range(nd):
+                    turn = ((vi + li * 0.5) * _GOLDEN + di / nd) % 1.0
+                    copies.append(apply_motion_blur(photo, length, float(np.pi * turn)))
         for (bi, view), (ti, d) in ((c, t) for c in enumerate(copies) for t in enumerate(dist)):
             factor = dist[0] / d
             if min(view.shape[0], view.shape[1]) * factor < min_side_px:
@@ -844,7 +941,33 @@ def build_cloud(
             kept_tags.append(ti)
             kept_kp.append(kp[rank, :4])
             n += 1
+    record = {
+        "selection": selection,
+        "background_level": None if background_level is None else int(background_level),
+        "per_view": int(per_view),
+        "budget_bytes": int(budget_bytes),
+        "similarity_threshold": float(similarity_threshold),
+        "virtual_blur_px": list(blurs),
+        "virtual_blur_directions": int(virtual_blur_directions) if blurs else 0,
+        "photo_features": dict(PHOTO_FEATURES) if extract_fn is None else "custom",
+        "frame_features": dict(FRAME_FEATURES),
+        "min_inliers": int(RECOMMENDED_MIN_INLIERS),
+        # the object size (pixels) the virtual distances are centred on: the photos' shorter
+        # side at the geometric mean of the nearest and farthest distance
+        "view_px": round(float(np.median([min(np.asarray(v).shape[:2]) for v in views]))
+                         * dist[0] / float(np.sqrt(dist[0] * dist[-1])), 1),
+    }
+    if selection == "clutter":
+        record.update(clutter_scales=[float(v) for v in clutter_scales], clutter_trials=int(clutter_trials),
+                      seed=int(seed))
+    rec_len = len(json.dumps(record, sort_keys=True, separators=(",", ":")).encode("utf-8"))
+    while n and cloud_nbytes(n, name_len, len(dist), keep_keypoints, rec_len) > budget_bytes:
+        n -= 1  # the record's bytes come out of the budget
+        kept_views.pop()
+        kept_tags.pop()
+        kept_kp.pop()
     return DescriptorCloud(
+        build=record,
         name=name,
         size_m=size_m,
         descriptors=kept_desc[:n].astype(np.uint8),
@@ -857,6 +980,22 @@ def build_cloud(
     )
 
 
+def _blur_lengths(virtual_blur_px: float | Sequence[float]) -> tuple[float, ...]:
+    """The blur lengths of the blurred copies (those above 1 px), validated."""
+    vals = (virtual_blur_px,) if np.isscalar(virtual_blur_px) else tuple(virtual_blur_px)  # type: ignore[arg-type]
+    out = []
+    for v in vals:
+        try:
+            f = float(v)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            raise CloudError(f"virtual_blur_px must be finite numbers >= 0, got {virtual_blur_px!r}") from None
+        if not (np.isfinite(f) and f >= 0):
+            raise CloudError(f"virtual_blur_px must be finite numbers >= 0, got {virtual_blur_px!r}")
+        if f > 1.0:
+            out.append(f)
+    return tuple(out)
+
+
 def cloud_info(cloud: DescriptorCloud) -> dict:
     """Summary of a cloud (what ``wsrn cloud info`` prints).
 
@@ -865,7 +1004,8 @@ def cloud_info(cloud: DescriptorCloud) -> dict:
     dict
         ``name``, ``size_m``, ``method``, ``version``, ``count``, ``bytes``, ``views`` (views it
         was built from), ``views_used`` (views contributing a descriptor), ``per_distance``
-        (``{distance_m: count}``), ``keypoints`` (bool), ``checksum`` (``"0x%08x"`` CRC-32).
+        (``{distance_m: count}``), ``keypoints`` (bool), ``checksum`` (``"0x%08x"`` CRC-32),
+        ``build`` (the build record, ``{}`` if none).
     """
     b = cloud.to_bytes()
     (crc,) = _CRC.unpack_from(b, len(b) - _CRC.size)
@@ -874,7 +1014,7 @@ def cloud_info(cloud: DescriptorCloud) -> dict:
         "name": cloud.name,
         "size_m": tuple(cloud.size_m),
         "method": cloud.method,
-        "version": CLOUD_VERSION,
+        "version": 2 if cloud.build else 1,
         "count": len(cloud),
         "bytes": len(b),
         "views": cloud.n_views,
@@ -882,4 +1022,5 @@ def cloud_info(cloud: DescriptorCloud) -> dict:
         "per_distance": {float(d): int(c) for d, c in zip(cloud.distances, counts)},
         "keypoints": cloud.keypoints is not None,
         "checksum": f"0x{crc:08x}",
+        "build": dict(cloud.build),
     }

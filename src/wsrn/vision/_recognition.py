@@ -69,6 +69,9 @@ __all__ = [
     "RANSAC_THRESHOLD_PX",
     "SCALE_RANGE",
     "CLUSTER_RADIUS_FRACTION",
+    "DEFAULT_MIN_INLIERS",
+    "MAX_UPSAMPLE",
+    "TARGET_SIZE_PX",
     "Detection",
     "Recognition",
     "Recognizer",
@@ -96,6 +99,16 @@ RANSAC_THRESHOLD_PX = 6.0
 SCALE_RANGE = (0.15, 4.0)
 #: Radius of the spatial-consistency fallback, as a fraction of the frame's shorter side.
 CLUSTER_RADIUS_FRACTION = 0.2
+
+#: Decision threshold when neither the caller nor the clouds' build records give one: the
+#: best measured with the pose verification (``bench.render_threshold``, ``bench.vision_robot``).
+DEFAULT_MIN_INLIERS = 4
+#: ``recognize(..., upsample=...)``: the largest upsampling factor of a frame (region).
+MAX_UPSAMPLE = 4.0
+#: ``recognize(..., expected_size_px=...)``: the region is upsampled so that the object is
+#: at least this large (pixels; the photo size the clouds' middle distance stands for is used
+#: when the clouds record it), up to :data:`MAX_UPSAMPLE`.
+TARGET_SIZE_PX = 96.0
 
 _FLANN_INDEX_KDTREE = 1
 _FLANN_TREES = 4
@@ -289,10 +302,12 @@ class Recognizer:
         The objects to look for (distinct names).
     ratio : float
         Ratio-test threshold in ``(0, 1]``.
-    min_inliers : int
-        Inliers needed to detect an object (at least 2).
-    method : {"sift", "mobif"}
-        Frame feature extractor (should be the one the clouds were built with).
+    min_inliers : int, optional
+        Inliers needed to detect an object (at least 2). Default: the largest ``min_inliers``
+        the clouds' build records recommend, else :data:`DEFAULT_MIN_INLIERS`.
+    method : {"sift", "mobif"}, optional
+        Frame feature extractor. Default: the clouds' (they must agree), the one they were
+        built with.
     index : {"flann", "brute"}
         Approximate (FLANN KD-trees) or exact nearest-neighbour search.
     pool_views : bool
@@ -307,7 +322,9 @@ class Recognizer:
     feature_params : dict, optional
         Passed to :func:`~wsrn.vision.extract` for the frames (e.g. ``{"contrast_threshold":
         0.02}``: a small or motion-blurred object has low-contrast extrema that the default
-        0.04 drops). Checked here: an unknown parameter raises :class:`VisionError`.
+        0.04 drops). Checked here: an unknown parameter raises :class:`VisionError`. Default:
+        what the clouds' build records ask for (``frame_features``; the lowest contrast
+        threshold among them), else the extractor's defaults (clouds without a record).
 
     Raises
     ------
@@ -321,13 +338,25 @@ class Recognizer:
         self,
         clouds: Sequence[DescriptorCloud],
         ratio: float = 0.8,
-        min_inliers: int = 6,
-        method: str = "sift",
+        min_inliers: int | None = None,
+        method: str | None = None,
         index: str = "flann",
         pool_views: bool = True,
         verification: str = "pose",
         feature_params: dict | None = None,
     ) -> None:
+        clouds = list(clouds)
+        records = [c.build for c in clouds if isinstance(getattr(c, "build", None), dict) and c.build]
+        if method is None:
+            methods = sorted({c.method for c in clouds}) or ["sift"]
+            if len(methods) > 1:
+                raise VisionError(f"the clouds were built with different methods {methods}: pass method=")
+            method = methods[0]
+        if min_inliers is None:
+            recs = [int(r["min_inliers"]) for r in records if isinstance(r.get("min_inliers"), int)]
+            min_inliers = max(recs) if recs else DEFAULT_MIN_INLIERS
+        if feature_params is None:
+            feature_params = _frame_features(records)
         if not 0.0 < float(ratio) <= 1.0:
             raise VisionError(f"ratio must be in (0, 1], got {ratio!r}")
         if int(min_inliers) < 2:
@@ -340,7 +369,6 @@ class Recognizer:
             raise VisionError(f"unknown verification {verification!r}; expected one of {VERIFICATIONS}")
         params = dict(feature_params or {})
         extract(np.zeros((16, 16), np.uint8), method, **params)  # raises VisionError on a bad parameter
-        clouds = list(clouds)
         if not clouds:
             raise CloudError("no clouds: the recognizer needs at least one object")
         names = [c.name for c in clouds]
@@ -355,6 +383,9 @@ class Recognizer:
         self.pool_views = bool(pool_views)
         self.verification = verification
         self.feature_params = params
+        px = [float(r["view_px"]) for r in records if isinstance(r.get("view_px"), (int, float))]
+        #: The object size (frame pixels) the clouds' virtual distances are centred on.
+        self.target_size_px = float(np.median(px)) if px else TARGET_SIZE_PX
 
         n_total = sum(len(c) for c in clouds)
         if n_total == 0:
@@ -390,14 +421,14 @@ class Recognizer:
                 pts = xy[rows[self._view[rows] == v]]
                 self._extent[(o, int(v))] = np.array([pts.min(0), pts.max(0)])
         self._k = int(min(K_NEIGHBOURS, n_total))
+        self._flann = None
         if index == "flann":
-            self._matcher = cv2.FlannBasedMatcher(
-                {"algorithm": _FLANN_INDEX_KDTREE, "trees": _FLANN_TREES}, {"checks": _FLANN_CHECKS}
-            )
+            cv2.setRNGSeed(0)  # the randomised KD-trees: the same index every time
+            self._flann = cv2.flann_Index(self._desc, {"algorithm": _FLANN_INDEX_KDTREE, "trees": _FLANN_TREES})
         else:
             self._matcher = cv2.BFMatcher(cv2.NORM_L2)
-        self._matcher.add([self._desc])
-        self._matcher.train()
+            self._matcher.add([self._desc])
+            self._matcher.train()
 
     def __len__(self) -> int:
         return int(self._desc.shape[0])
@@ -411,42 +442,49 @@ class Recognizer:
         dist = np.full((n, k), np.inf, dtype=np.float64)
         if n == 0:
             return idx, dist
-        cv2.setRNGSeed(0)
-        for i, ms in enumerate(self._matcher.knnMatch(query, k=k)):
+        if self._flann is not None:
+            i, d2 = self._flann.knnSearch(np.ascontiguousarray(query, dtype=np.float32), k,
+                                          params={"checks": _FLANN_CHECKS})
+            i = np.asarray(i, dtype=np.int64).reshape(n, k)
+            d = np.sqrt(np.maximum(np.asarray(d2, dtype=np.float64).reshape(n, k), 0.0))
+            bad = (i < 0) | (i >= self._desc.shape[0])
+            idx[:] = np.where(bad, -1, i)
+            dist[:] = np.where(bad, np.inf, d)
+            return idx, dist
+        for r, ms in enumerate(self._matcher.knnMatch(query, k=k)):
             for j, m in enumerate(ms[:k]):
-                idx[i, j] = m.trainIdx
-                dist[i, j] = m.distance
+                idx[r, j] = m.trainIdx
+                dist[r, j] = m.distance
         return idx, dist
 
     def _correspondences(self, desc: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Ratio-tested matches: per object the voting frame rows, and all (frame, cloud) pairs."""
         idx, dist = self._knn(desc.astype(np.float32))
+        n, k = idx.shape
         votes = np.zeros(len(self.clouds), dtype=np.int64)
-        pairs_f: list[int] = []
-        pairs_c: list[int] = []
-        for i in range(idx.shape[0]):
-            row, d = idx[i], dist[i]
-            valid = row >= 0
-            if not valid[0]:
-                continue
-            objs = np.where(valid, self._obj[np.maximum(row, 0)], -1)
-            o = objs[0]
-            other = np.flatnonzero(valid & (objs != o))
-            d_ref = d[other[0]] if other.size else d[np.flatnonzero(valid)[-1]]
-            if not d[0] < self.ratio * d_ref or (not other.size and valid.sum() < 2):
-                continue
-            votes[o] += 1
-            seen_views: set[int] = set()
-            limit = d[0] / self.ratio + 1e-6
-            for j in np.flatnonzero(valid & (objs == o) & (d <= limit)):
-                r = int(row[j])
-                v = int(self._view[r])
-                if v in seen_views:
-                    continue
-                seen_views.add(v)
-                pairs_f.append(i)
-                pairs_c.append(r)
-        return votes, np.asarray(pairs_f, dtype=np.int64), np.asarray(pairs_c, dtype=np.int64)
+        empty = np.zeros(0, dtype=np.int64)
+        if n == 0:
+            return votes, empty, empty
+        valid = idx >= 0
+        safe = np.maximum(idx, 0)
+        objs = np.where(valid, self._obj[safe], -1)
+        o = objs[:, 0]
+        other = valid & (objs != o[:, None])
+        has_other = other.any(1)
+        first_other = np.argmax(other, axis=1)
+        last_valid = np.maximum(valid.sum(1) - 1, 0)
+        rows = np.arange(n)
+        d_ref = np.where(has_other, dist[rows, first_other], dist[rows, last_valid])
+        ok = valid[:, 0] & (dist[:, 0] < self.ratio * d_ref) & (has_other | (valid.sum(1) >= 2))
+        np.add.at(votes, o[ok], 1)
+        # candidates: the voting rows' neighbours of the same object within d1 / ratio, one per view
+        limit = dist[:, :1] / self.ratio + 1e-6
+        cand = ok[:, None] & valid & (objs == o[:, None]) & (dist <= limit)
+        views = np.where(cand, self._view[safe], -1)
+        earlier = np.tril(np.ones((k, k), dtype=bool), -1)  # [j, j']: j' < j
+        dup = ((views[:, :, None] == views[:, None, :]) & cand[:, None, :] & earlier[None]).any(2)
+        fi, fj = np.nonzero(cand & ~dup)
+        return votes, fi.astype(np.int64), idx[fi, fj].astype(np.int64)
 
     # ------------------------------------------------------------------ verification
 
@@ -522,13 +560,36 @@ class Recognizer:
 
     # ------------------------------------------------------------------ public
 
-    def recognize(self, image: np.ndarray) -> Recognition:
-        """Recognise the clouds' objects in one frame.
+    def recognize(
+        self,
+        image: np.ndarray,
+        roi: tuple[float, float, float, float] | None = None,
+        upsample: float | None = None,
+        expected_size_px: float | None = None,
+    ) -> Recognition:
+        """Recognise the clouds' objects in one frame (or a region of it).
+
+        The robot knows roughly where the object is and how far (the radio map): a small,
+        distant object is found better in that region of the frame, upsampled so that the
+        object has the pixels its cloud was built from (SIFT loses a small object's fine
+        scales). Detections are always in the whole frame's pixels.
 
         Parameters
         ----------
         image : numpy.ndarray
             Gray or BGR frame (uint8, or float in [0, 1]).
+        roi : tuple of float, optional
+            ``(x0, y0, x1, y1)`` region of the frame to search (clipped to it); default the
+            whole frame.
+        upsample : float, optional
+            Resize factor of the searched region, in ``[1, MAX_UPSAMPLE]`` (bilinear).
+            Default 1, or what ``expected_size_px`` asks for.
+        expected_size_px : float, optional
+            The object's expected size in the frame (pixels, e.g. its size over the radio
+            distance times the focal length): without ``upsample``, the region is upsampled
+            by ``target / expected_size_px`` (at least 1, at most :data:`MAX_UPSAMPLE`),
+            ``target`` the size the clouds' distances are centred on (recorded by
+            :func:`~wsrn.vision.build_cloud`, else :data:`TARGET_SIZE_PX`).
 
         Returns
         -------
@@ -538,10 +599,47 @@ class Recognizer:
         Raises
         ------
         VisionError
-            Invalid image.
+            Invalid image, region or factor.
         """
-        feats = extract(image, self.method, **self.feature_params)
-        return self.recognize_features(feats, np.asarray(image).shape[:2])
+        img = np.asarray(image)
+        shape = img.shape[:2]
+        if img.ndim < 2 or min(shape) < 1:
+            raise VisionError(f"image must be (H, W) or (H, W, C), got shape {img.shape}")
+        if upsample is None:
+            upsample = 1.0
+            if expected_size_px is not None:
+                e = float(expected_size_px)
+                if not (np.isfinite(e) and e > 0):
+                    raise VisionError(f"expected_size_px must be > 0, got {expected_size_px!r}")
+                upsample = float(np.clip(self.target_size_px / e, 1.0, MAX_UPSAMPLE))
+        u = float(upsample)
+        if not (np.isfinite(u) and 1.0 <= u <= MAX_UPSAMPLE):
+            raise VisionError(f"upsample must be in [1, {MAX_UPSAMPLE}], got {upsample!r}")
+        x0 = y0 = 0
+        if roi is not None:
+            try:
+                rx0, ry0, rx1, ry1 = (float(v) for v in roi)
+            except (TypeError, ValueError):
+                raise VisionError(f"roi must be (x0, y0, x1, y1), got {roi!r}") from None
+            if not all(np.isfinite(v) for v in (rx0, ry0, rx1, ry1)) or rx1 <= rx0 or ry1 <= ry0:
+                raise VisionError(f"roi must be finite (x0, y0, x1, y1) with x1 > x0 and y1 > y0, got {roi!r}")
+            x0, y0 = int(np.clip(np.floor(rx0), 0, shape[1])), int(np.clip(np.floor(ry0), 0, shape[0]))
+            x1, y1 = int(np.clip(np.ceil(rx1), 0, shape[1])), int(np.clip(np.ceil(ry1), 0, shape[0]))
+            if x1 - x0 < 1 or y1 - y0 < 1:
+                raise VisionError(f"roi {roi!r} lies outside the {shape[1]}x{shape[0]} frame")
+            img = img[y0:y1, x0:x1]
+        if u > 1.0:
+            img = cv2.resize(np.ascontiguousarray(img), None, fx=u, fy=u, interpolation=cv2.INTER_LINEAR)
+        if min(img.shape[:2]) < 16:
+            return Recognition(best=None, detections=[], n_keypoints=0)
+        feats = extract(img, self.method, **self.feature_params)
+        if u > 1.0 or x0 or y0:
+            k = feats.keypoints.copy()
+            k[:, 0] = (k[:, 0] + 0.5) / u - 0.5 + x0
+            k[:, 1] = (k[:, 1] + 0.5) / u - 0.5 + y0
+            k[:, 2] /= u
+            feats = Features(keypoints=k, descriptors=feats.descriptors)
+        return self.recognize_features(feats, shape)
 
     def recognize_features(self, feats: Features, shape: tuple[int, ...]) -> Recognition:
         """Recognise the clouds' objects from a frame's already extracted features.
@@ -619,6 +717,16 @@ class Recognizer:
             )
         dets.sort(key=lambda d: (-d.score, -d.matches, d.object))
         return Recognition(best=dets[0].object if dets else None, detections=dets, n_keypoints=n)
+
+
+def _frame_features(records: list[dict]) -> dict:
+    """The frame extraction the clouds' build records ask for (the lowest contrast threshold)."""
+    thr = []
+    for r in records:
+        ff = r.get("frame_features")
+        if isinstance(ff, dict) and isinstance(ff.get("contrast_threshold"), (int, float)):
+            thr.append(float(ff["contrast_threshold"]))
+    return {"contrast_threshold": min(thr)} if thr else {}
 
 
 # --------------------------------------------------------------------------- batch / CLI

@@ -20,6 +20,7 @@ __all__ = [
     "BACKGROUND_LEVEL",
     "SILHOUETTE_CLOSE_FRACTION",
     "cluttered_background",
+    "detect_plain_background",
     "object_mask",
     "paste_object",
 ]
@@ -66,6 +67,62 @@ def object_mask(image: np.ndarray, level: int, close_fraction: float = SILHOUETT
     free = np.pad(1 - fg, 1, constant_values=1).astype(np.uint8)
     cv2.floodFill(free, np.zeros((h + 4, w + 4), np.uint8), (0, 0), 2)
     return free[1:-1, 1:-1] != 2
+
+
+#: :func:`detect_plain_background`: the border ring examined (fraction of the shorter side, >= 2 px).
+BORDER_FRACTION = 0.04
+#: ... a background is plain when at least this share of the border is within the band ...
+PLAIN_SHARE = 0.6
+#: ... of this width (grey levels) above the border's darkest decile, ...
+PLAIN_BAND = 24
+#: ... which must be dark: at most this level (the silhouette test needs a dark background).
+PLAIN_MAX_LEVEL = 90
+#: The level returned is this far above the plain border's median.
+PLAIN_MARGIN = 30
+
+
+def detect_plain_background(views) -> int | None:
+    """The background level of photos taken on a plain dark background, or ``None``.
+
+    A photo is taken to have a plain dark background (COIL-style: the object on black
+    cloth) when most of its border ring is dark and uniform: at least :data:`PLAIN_SHARE` of
+    the ring's pixels (brightest channel) lie within :data:`PLAIN_BAND` grey levels of the
+    ring's darkest decile, and that decile is at most :data:`PLAIN_MAX_LEVEL` (an object
+    may touch the border; a cluttered or bright background fails). The photos agree when
+    at least half of them pass; the level is then the median over those of the ring's
+    median plus :data:`PLAIN_MARGIN` (COIL: 25 → 55, the level found best by hand).
+
+    Parameters
+    ----------
+    views : sequence of numpy.ndarray
+        Photos (grey or BGR uint8).
+
+    Returns
+    -------
+    int or None
+        The level for :func:`object_mask` / ``build_cloud(background_level=...)``, or
+        ``None`` when the background is not plain.
+    """
+    levels = []
+    n = 0
+    for v in views:
+        img = np.asarray(v)
+        if img.ndim not in (2, 3) or img.size == 0:
+            continue
+        n += 1
+        m = img.max(axis=2) if img.ndim == 3 else img
+        h, w = m.shape
+        k = max(2, int(round(BORDER_FRACTION * min(h, w))))
+        if 2 * k >= min(h, w):
+            continue
+        ring = np.concatenate([m[:k].ravel(), m[-k:].ravel(), m[k:-k, :k].ravel(), m[k:-k, -k:].ravel()]).astype(float)
+        low = float(np.percentile(ring, 10))
+        if low > PLAIN_MAX_LEVEL or float(np.mean(ring <= low + PLAIN_BAND)) < PLAIN_SHARE:
+            continue
+        levels.append(float(np.median(ring[ring <= low + PLAIN_BAND])))
+    if not n or len(levels) * 2 < n:
+        return None
+    return int(round(min(254.0, float(np.median(levels)) + PLAIN_MARGIN)))
 
 
 def _rng(rng: np.random.Generator | int | None) -> np.random.Generator:

@@ -1,0 +1,313 @@
+"""The robot's case on COIL with real clutter (issue 9 §4, §6): single frames, the defaults
+against a plain OpenCV SIFT baseline, and top-1 against the object's size in pixels.
+
+    python -m bench.vision_robot [--quick]
+
+Frames (``robot_frames``): a COIL view between the cloud's views (clouds from views 30° apart)
+resized to 64–128 px, pasted at a random place into a 320×240 crop of a *real* photograph
+(the Oxford affine and Middlebury images in ``shared/data``, randomly rescaled), a quarter of
+the object's box covered by another crop of real photograph, and every other frame
+motion-blurred (linear, 3–15 px, random direction). The clouds never see these photographs:
+their clutter-survival selection uses the synthetic clutter of :mod:`wsrn.vision._synthetic`.
+Known objects: COIL 5 … 43 (10); absent objects, for the false detections: 45 … 90 (10), the
+same kind of frames.
+
+Baseline: plain OpenCV SIFT (its defaults) keeping every descriptor of all 12 views of an
+object (no byte budget); each view matched on its own (Lowe's ratio test 0.8), a RANSAC
+similarity (``cv2.estimateAffinePartial2D``, 5 px); an object's score is its best view's
+inlier count; detected at 4 inliers or more.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from bench._common import OUT_DIR as OUT  # noqa: E402
+from bench._common import save, table  # noqa: E402
+from wsrn.vision import Recognizer, apply_motion_blur, build_cloud, extract  # noqa: E402
+from wsrn.vision._synthetic import paste_object  # noqa: E402
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+KNOWN = (5, 7, 9, 13, 14, 18, 24, 26, 39, 43)
+ABSENT = (45, 48, 49, 54, 55, 60, 62, 65, 71, 90)
+CLOUD_ANGLES = tuple(range(0, 360, 30))
+TEST_ANGLES = tuple(a for a in range(0, 360, 5) if a % 30)
+FRAME = (240, 320)
+#: The robot's case (issue 9 §6).
+ROBOT_SIZE_PX = (64, 128)
+ROBOT_OCCLUSION = 0.25
+ROBOT_BLUR_PX = (3.0, 15.0)
+#: The size curve (issue 9 §4): object sizes in pixels.
+SIZE_CURVE_PX = (40, 64, 96, 128)
+BASELINE_RATIO = 0.8
+BASELINE_RANSAC_PX = 5.0
+BASELINE_MIN_INLIERS = 4
+
+
+def coil_view(o: int, a: int) -> np.ndarray:
+    img = cv2.imread(str(DATA / "coil" / f"obj{o}__{a}.png"))
+    assert img is not None, (o, a)
+    return img
+
+
+_PHOTOS: list[np.ndarray] = []
+
+
+def real_photos() -> list[np.ndarray]:
+    """The real photographs the clutter is cropped from (Oxford affine, Middlebury)."""
+    if not _PHOTOS:
+        paths = sorted((DATA / "oxford_affine").glob("*/img*.png")) + sorted((DATA / "middlebury").glob("*/im[01].png"))
+        for p in paths:
+            img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+            if img is not None:
+                _PHOTOS.append(img)
+    return _PHOTOS
+
+
+def real_clutter(shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
+    """A ``shape`` crop of a random real photograph, rescaled by 0.4–1.0 first."""
+    photos = real_photos()
+    img = photos[int(rng.integers(len(photos)))]
+    h, w = shape
+    s = float(rng.uniform(0.4, 1.0))
+    s = max(s, h / img.shape[0], w / img.shape[1])
+    ch, cw = int(np.ceil(h / s)), int(np.ceil(w / s))
+    y, x = int(rng.integers(0, img.shape[0] - ch + 1)), int(rng.integers(0, img.shape[1] - cw + 1))
+    return cv2.resize(img[y : y + ch, x : x + cw], (w, h), interpolation=cv2.INTER_AREA)
+
+
+def robot_frame(img: np.ndarray, rng: np.random.Generator, size_px: float, blur_px: float | None,
+                occlusion: float = ROBOT_OCCLUSION, info: list | None = None) -> np.ndarray:
+    """One frame: ``img`` at ``size_px`` in real clutter, occluded, optionally motion-blurred."""
+    scale = size_px / img.shape[1]
+    size = round(img.shape[1] * scale)
+    xy = (int(rng.integers(0, FRAME[1] - size)), int(rng.integers(0, FRAME[0] - size)))
+    frame, bbox = paste_object(real_clutter(FRAME, rng), img, scale, xy)
+    if info is not None:
+        info.append((size / img.shape[1], xy, blur_px))
+    if occlusion > 0:
+        bw, bh = bbox[2] - bbox[0], bbox[3] - bbox[1]
+        area = occlusion * bw * bh
+        aspect = float(rng.uniform(0.5, 2.0))
+        ow = int(np.clip(round(np.sqrt(area * aspect)), 1, bw))
+        oh = int(np.clip(round(area / max(ow, 1)), 1, bh))
+        ox = bbox[0] + int(rng.integers(0, bw - ow + 1))
+        oy = bbox[1] + int(rng.integers(0, bh - oh + 1))
+        frame[oy : oy + oh, ox : ox + ow] = real_clutter((oh, ow), rng)
+    if blur_px is not None:
+        frame = apply_motion_blur(frame, float(blur_px), float(rng.uniform(0, np.pi)))
+    return frame
+
+
+def robot_frames(objects, angles, seed: int, size_px=ROBOT_SIZE_PX, blur=ROBOT_BLUR_PX,
+                 occlusion: float = ROBOT_OCCLUSION, info: list | None = None) -> list[tuple[int, bool, np.ndarray]]:
+    """``[(object, blurred, frame)]``: every other frame blurred (``blur`` a range, or None).
+    ``info`` (a list) receives ``(angle, size_px, (x, y), blur_px)`` of each frame."""
+    rng = np.random.default_rng(seed)
+    out = []
+    k = 0
+    for o in objects:
+        for a in angles:
+            s = float(rng.uniform(*size_px)) if isinstance(size_px, tuple) else float(size_px)
+            blurred = blur is not None and k % 2 == 1
+            b = float(rng.uniform(*blur)) if blurred else None
+            out.append((o, blurred, robot_frame(coil_view(o, a), rng, s, b, occlusion, info)))
+            k += 1
+    return out
+
+
+class Baseline:
+    """Plain OpenCV SIFT: every descriptor of every view, per-view ratio test + RANSAC similarity."""
+
+    def __init__(self, objects, angles=CLOUD_ANGLES) -> None:
+        self.sift = cv2.SIFT_create()
+        self.bf = cv2.BFMatcher(cv2.NORM_L2)
+        self.views = []
+        for o in objects:
+            for a in angles:
+                g = cv2.cvtColor(coil_view(o, a), cv2.COLOR_BGR2GRAY)
+                kps, desc = self.sift.detectAndCompute(g, None)
+                if desc is not None and len(kps) >= 2:
+                    self.views.append((f"obj{o}", np.float32([k.pt for k in kps]), desc))
+        self.n_desc = sum(v[2].shape[0] for v in self.views)
+
+    def scores(self, frame: np.ndarray) -> dict[str, int]:
+        g = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        kps, desc = self.sift.detectAndCompute(g, None)
+        out: dict[str, int] = {}
+        if desc is None or len(kps) < 2:
+            return out
+        fxy = np.float32([k.pt for k in kps])
+        for name, vxy, vdesc in self.views:
+            good = [m[0] for m in self.bf.knnMatch(vdesc, desc, k=2)
+                    if len(m) == 2 and m[0].distance < BASELINE_RATIO * m[1].distance]
+            n = 0
+            if len(good) >= 2:
+                src = vxy[[m.queryIdx for m in good]]
+                dst = fxy[[m.trainIdx for m in good]]
+                cv2.setRNGSeed(0)
+                mat, mask = cv2.estimateAffinePartial2D(src, dst, method=cv2.RANSAC,
+                                                        ransacReprojThreshold=BASELINE_RANSAC_PX)
+                if mat is not None and mask is not None:
+                    n = len(np.unique(np.round(dst[mask.ravel().astype(bool)], 1), axis=0))
+            out[name] = max(out.get(name, 0), n)
+        return out
+
+
+def _best(scores: dict[str, float], threshold: float) -> str | None:
+    if not scores:
+        return None
+    name, s = max(scores.items(), key=lambda kv: (kv[1], kv[0]))
+    return name if s >= threshold else None
+
+
+def evaluate(rec, known_frames, absent_frames, rec_kw: dict | None = None) -> dict:
+    """top-1 (all, sharp, blurred), false detections and per-frame timing of a recognizer."""
+    rec_kw = rec_kw or {}
+    hits, blurred_hits, sharp_hits = [], [], []
+    t = []
+    for o, bl, f in known_frames:
+        t0 = time.perf_counter()
+        best = rec.recognize(f, **rec_kw).best
+        t.append(time.perf_counter() - t0)
+        ok = best == f"obj{o}"
+        hits.append(ok)
+        (blurred_hits if bl else sharp_hits).append(ok)
+    false = [rec.recognize(f, **rec_kw).best is not None for _, _, f in absent_frames]
+    return {"top1": float(np.mean(hits)), "top1_sharp": float(np.mean(sharp_hits)) if sharp_hits else None,
+            "top1_blurred": float(np.mean(blurred_hits)) if blurred_hits else None,
+            "false": float(np.mean(false)), "s_per_frame": float(np.median(t))}
+
+
+def evaluate_baseline(base: Baseline, known_frames, absent_frames) -> dict:
+    hits, blurred_hits, sharp_hits = [], [], []
+    for o, bl, f in known_frames:
+        ok = _best(base.scores(f), BASELINE_MIN_INLIERS) == f"obj{o}"
+        hits.append(ok)
+        (blurred_hits if bl else sharp_hits).append(ok)
+    false = [_best(base.scores(f), BASELINE_MIN_INLIERS) is not None for _, _, f in absent_frames]
+    return {"top1": float(np.mean(hits)), "top1_sharp": float(np.mean(sharp_hits)) if sharp_hits else None,
+            "top1_blurred": float(np.mean(blurred_hits)) if blurred_hits else None,
+            "false": float(np.mean(false))}
+
+
+def sift_time(frames) -> float:
+    """Median time of one plain OpenCV SIFT extraction of a frame."""
+    sift = cv2.SIFT_create()
+    t = []
+    for _, _, f in frames:
+        t0 = time.perf_counter()
+        sift.detectAndCompute(cv2.cvtColor(f, cv2.COLOR_BGR2GRAY), None)
+        t.append(time.perf_counter() - t0)
+    return float(np.median(t))
+
+
+#: ``wsrn cloud build``'s defaults (the library's, plus its distances and 6 px of virtual blur).
+CLOUD_DEFAULTS = {"virtual_blur_px": 6.0, "distances": (1.0, 1.5, 2.2, 3.3, 5.0)}
+#: Test views per object: every ``TEST_STEP``-th of the 60 in-between views (quick: 2x sparser).
+TEST_STEP = 6
+
+
+def _clouds(**kw) -> list:
+    return [build_cloud([coil_view(o, a) for a in CLOUD_ANGLES], f"obj{o}", **{**CLOUD_DEFAULTS, **kw})
+            for o in KNOWN]
+
+
+def size_curve(rec: Recognizer, angles, seed: int = 300) -> list[dict]:
+    """Top-1 / false against the object's size (sharp, occluded, real clutter), on the whole
+    frame and on a region around the object (the radio map's guess: the object's box grown by
+    its size on each side) upsampled for the expected size."""
+    rows = []
+    for k, px in enumerate(SIZE_CURVE_PX):
+        info_k: list = []
+        info_a: list = []
+        kf = robot_frames(KNOWN, angles, seed + k, size_px=float(px), blur=None, info=info_k)
+        af = robot_frames(ABSENT, angles, seed + 50 + k, size_px=float(px), blur=None, info=info_a)
+        row = {"size_px": px}
+        row.update({f"{key}_frame": v for key, v in evaluate(rec, kf, af).items() if key in ("top1", "false")})
+
+        def roi_eval(frames, info):
+            out = []
+            for (o, _, f), (sc, xy, _) in zip(frames, info):
+                side = 128 * sc
+                roi = (xy[0] - side, xy[1] - side, xy[0] + 2 * side, xy[1] + 2 * side)
+                out.append((o, rec.recognize(f, roi=roi, expected_size_px=side).best))
+            return out
+
+        rk, ra = roi_eval(kf, info_k), roi_eval(af, info_a)
+        row["top1_roi"] = float(np.mean([b == f"obj{o}" for o, b in rk]))
+        row["false_roi"] = float(np.mean([b is not None for _, b in ra]))
+        rows.append(row)
+        print(row, flush=True)
+    return rows
+
+
+def _plot(curve: list[dict], quick: bool) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    px = [r["size_px"] for r in curve]
+    ax.plot(px, [r["top1_frame"] for r in curve], "o-", label="top-1, whole frame")
+    ax.plot(px, [r["top1_roi"] for r in curve], "s-", label="top-1, region + upsampling")
+    ax.plot(px, [r["false_frame"] for r in curve], "o--", color="grey", label="false, whole frame")
+    ax.plot(px, [r["false_roi"] for r in curve], "s--", color="k", label="false, region")
+    ax.set_xlabel("object size in the frame (px)")
+    ax.set_ylabel("rate")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("COIL in real clutter, 25 % occluded, sharp" + (" (quick)" if quick else ""))
+    fig.tight_layout()
+    OUT.mkdir(parents=True, exist_ok=True)
+    p = OUT / ("vision_robot_size_quick.png" if quick else "vision_robot_size.png")
+    fig.savefig(p, dpi=120)
+    plt.close(fig)
+    return p
+
+
+def main(quick: bool = False) -> dict:
+    """The robot case (defaults vs the OpenCV baseline), the size curve, the speed ratio."""
+    if not (DATA / "coil").is_dir():
+        return {}
+    t0 = time.perf_counter()
+    angles = TEST_ANGLES[:: TEST_STEP * (2 if quick else 1)]
+    kf = robot_frames(KNOWN, angles, 1)
+    af = robot_frames(ABSENT, angles, 101)
+    clouds = _clouds()
+    rec = Recognizer(clouds)
+    res = {"frames_known": len(kf), "frames_absent": len(af), "cloud_kB": max(c.nbytes for c in clouds) / 1e3,
+           "recognizer": {"min_inliers": rec.min_inliers, "feature_params": rec.feature_params},
+           "cloud_build": clouds[0].build}
+    rows = [{"method": "wsrn defaults", **evaluate(rec, kf, af)}]
+    print(rows[-1], flush=True)
+    base = Baseline(KNOWN)
+    rows.append({"method": f"OpenCV SIFT baseline ({base.n_desc} descriptors)", **evaluate_baseline(base, kf, af)})
+    print(rows[-1], flush=True)
+    t_sift = sift_time(kf)
+    res["speed"] = {"opencv_sift_s": t_sift, "recognize_s": rows[0]["s_per_frame"],
+                    "recognize_over_sift": rows[0]["s_per_frame"] / t_sift}
+    res["robot"] = rows
+    res["size_curve"] = size_curve(rec, angles)
+    res["plot"] = str(_plot(res["size_curve"], quick))
+    res["wall_s"] = time.perf_counter() - t0
+    print(table(rows, list(dict.fromkeys(k for r in rows for k in r))))
+    print(table(res["size_curve"], list(res["size_curve"][0])))
+    print(res["speed"])
+    save("vision_robot" + ("_quick" if quick else ""), res)
+    return res
+
+
+if __name__ == "__main__":
+    from bench._common import cli
+
+    cli(main)
