@@ -144,6 +144,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cloud", type=Path, action="append", required=True, help="an object's cloud (repeatable)")
     p.add_argument("images", nargs="+", type=Path, metavar="IMAGE")
     p.add_argument("--min-inliers", type=_positive_int, default=6, help="geometric inliers to decide (default 6)")
+    p.add_argument("--sequence", action="store_true",
+                   help="the IMAGEs are frames of one scene: accumulate their evidence and decide once "
+                        "(adds \"sequence\" to the JSON)")
+    p.add_argument("--false-alarm", type=float, default=None, metavar="ALPHA",
+                   help="with --sequence: stated false-alarm rate of the decision (default 0.02)")
+    p.add_argument("--evidence-model", type=Path, default=None, metavar="MODEL.json",
+                   help="with --sequence: evidence model (default: the built-in COIL robot-case model)")
     p.set_defaults(func=cmd_recognize)
 
     p = sub.add_parser("stereo-distance", help="distance of a recognised object from a rectified stereo pair (eq. 8)")
@@ -598,16 +605,32 @@ def cmd_cloud_info(args: argparse.Namespace) -> int:
 
 
 def cmd_recognize(args: argparse.Namespace) -> int:
-    from wsrn.vision._recognition import recognize_images
+    if not args.sequence:
+        if args.false_alarm is not None or args.evidence_model is not None:
+            raise ConfigError("--false-alarm and --evidence-model need --sequence")
+        from wsrn.vision._recognition import recognize_images
 
-    out = recognize_images([str(p) for p in args.images], [str(c) for c in args.cloud],
-                           min_inliers=args.min_inliers)
+        out = recognize_images([str(p) for p in args.images], [str(c) for c in args.cloud],
+                               min_inliers=args.min_inliers)
+    else:
+        from wsrn.vision._sequence import DEFAULT_FALSE_ALARM, recognize_sequence
+
+        if args.false_alarm is not None and not 0.0 < args.false_alarm < 1.0:
+            raise ConfigError(f"--false-alarm must be in (0, 1), got {args.false_alarm}")
+        out = recognize_sequence([str(p) for p in args.images], [str(c) for c in args.cloud],
+                                 min_inliers=args.min_inliers,
+                                 false_alarm=DEFAULT_FALSE_ALARM if args.false_alarm is None else args.false_alarm,
+                                 model=args.evidence_model)
     if args.json:
         print(json.dumps(out, indent=2))
     else:
         for r in out["results"]:
             dets = ", ".join(f"{d['object']} ({d['inliers']} inliers)" for d in r["detections"]) or "nothing"
             print(f"{r['image']}: best {r['best']}; {dets}")
+        if "sequence" in out:
+            q = out["sequence"]
+            print(f"sequence of {len(out['results'])} frames ({q['frames_used']} used): best {q['best']}; "
+                  f"evidence {q['score']:.2f} (threshold {q['threshold']:.2f}, false-alarm rate {q['false_alarm']})")
     return 0
 
 

@@ -17,6 +17,14 @@ from wsrn.vision._features import (
 )
 from wsrn.vision._fix import VisualFix, object_fix
 from wsrn.vision._recognition import Detection, Recognition, Recognizer, recognize_images
+from wsrn.vision._sequence import (
+    EvidenceModel,
+    SequenceDecision,
+    SequenceRecognizer,
+    accumulate_evidence,
+    frame_sharpness,
+    recognize_sequence,
+)
 from wsrn.vision._stereo import (
     Rectifier,
     StereoCalibration,
@@ -34,22 +42,27 @@ __all__ = [
     "CloudError",
     "Detection",
     "DescriptorCloud",
+    "EvidenceModel",
     "Features",
     "Recognition",
     "Recognizer",
     "Rectifier",
+    "SequenceDecision",
+    "SequenceRecognizer",
     "StereoCalibration",
     "StereoError",
     "StereoResult",
     "VisionError",
     "VisualFix",
     "analyse_blur",
+    "accumulate_evidence",
     "apply_motion_blur",
     "build_cloud",
     "cloud_info",
     "depth_from_disparity",
     "estimate_motion_blur",
     "extract",
+    "frame_sharpness",
     "load_calibration",
     "load_features",
     "match_descriptors",
@@ -57,6 +70,7 @@ __all__ = [
     "object_fix",
     "predicted_blur",
     "recognize_images",
+    "recognize_sequence",
     "save_features",
     "stereo_object_distance",
 ]

@@ -1,0 +1,714 @@
+"""Several frames, not one: accumulate recognition evidence over the frames of one scene.
+
+The robot sees its target in a sequence of frames; a single frame of a small, blurred,
+partly hidden object often gives the true object only two or three geometric inliers, no
+more than a wrong cloud collects by chance in clutter. One decision per *sequence* uses
+them all. The pipeline of :class:`SequenceRecognizer`:
+
+1. **Per frame**, :class:`~wsrn.vision.Recognizer` (with a low ``min_inliers``, the
+   model's floor, so that weak detections are seen) gives each object an inlier count
+   (0 when it was not detected) and, where detected, a centroid.
+2. **Per-frame evidence** of object ``o``: the log-likelihood ratio of its inlier count,
+   ``log P(n | o in the frame) / P(n | o absent)``, read from an :class:`EvidenceModel`
+   (a table over inlier buckets, fitted by :func:`fit_evidence_model` on labelled frames:
+   counts of the true object on frames that show it, and of every other cloud on every
+   frame). A frame where the object is not detected gives negative evidence.
+3. **Sharpness weights.** Each frame's sharpness (:func:`frame_sharpness`, Laplacian energy
+   over gradient energy after a 1 px smoothing, independent of contrast) relative to the
+   sharpest frame of the sequence is its weight ``w`` (:func:`sharpness_weights`; frames
+   below ``min_relative_sharpness`` are not used). ``w`` scales the probability that the
+   frame shows the object at all (on the COIL robot frames detection is about twice as
+   likely in the sharpest frames as in those at half their sharpness), so a blurred frame's
+   miss costs less and its detection counts a little less
+   (:meth:`EvidenceModel.frame_evidence`); scaling the log-ratios themselves by ``w``
+   was measured worse (a detection in a blurred frame is nearly as reliable).
+4. **Pose consistency.** The frames are of one scene and the object moves little between
+   them: detections of ``o`` whose centroids lie within ``pose_radius_fraction`` of the
+   frame's shorter side of each other earn ``pose_llr`` per extra member of the largest
+   such cluster (weighted). Detections at random places (chance matches, or frames that do
+   not share a viewpoint) earn nothing and lose nothing.
+5. **Look-alikes.** In one scene the clutter does not change: a patch that resembles a cloud
+   gives it two or three inliers in frame after frame, at the same place, and an evidence
+   sum that assumes independent frames would grow without bound. The null hypothesis is
+   therefore a mixture: chance matches (``1 - q``) or a look-alike that stays in the scene
+   (prior ``q``, per-frame table ``confuser_llr``, as consistent in pose as the object).
+   Against it the evidence is ``S - log((1 - q) + q * exp(S_c))``, ``S`` the sum of steps
+   2-4 and ``S_c`` the same sum under the look-alike table: repeated weak detections
+   saturate near ``log(1/q)``; only counts a look-alike rarely reaches carry it further.
+6. **Decision.** The best object is the one with the largest evidence ``E_o`` if it reaches
+   the threshold ``log(M / alpha)`` for ``M`` clouds and a stated false-alarm rate
+   ``alpha``. Why this threshold: if the model's likelihood ratios are right and the frames
+   independent given the hypothesis, ``exp(E_o)`` of an absent object is a non-negative
+   martingale of mean 1, so by Ville's inequality ``P(E_o ever reaches log(1/a)) <= a``
+   whatever the number of frames; a union bound over the ``M`` clouds gives ``alpha``. The
+   frames of one scene are not independent and the tables are estimates, so the rate is
+   checked on held-out sequences of unknown objects (``bench.sequence``,
+   docs/BENCHMARKS.md), not taken on trust.
+
+:data:`DEFAULT_MODEL` was fitted on the COIL robot case of ``bench.sequence`` (calibration
+split only). Everything here is plain functions over numpy arrays plus one small class.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from wsrn.vision._cloud import DescriptorCloud
+from wsrn.vision._features import VisionError
+from wsrn.vision._recognition import Recognition, Recognizer
+
+__all__ = [
+    "DEFAULT_FALSE_ALARM",
+    "DEFAULT_MODEL",
+    "EvidenceModel",
+    "SequenceDecision",
+    "SequenceRecognizer",
+    "accumulate_evidence",
+    "detection_arrays",
+    "fit_evidence_model",
+    "frame_sharpness",
+    "recognize_sequence",
+    "sharpness_weights",
+    "threshold_for",
+]
+
+#: Stated false-alarm rate of a sequence decision unless told otherwise.
+DEFAULT_FALSE_ALARM = 0.02
+#: Frames less sharp than this fraction of the sequence's sharpest are not used.
+MIN_RELATIVE_SHARPNESS = 0.25
+#: :func:`frame_sharpness`: Gaussian smoothing (s.d., pixels) before measuring.
+SHARPNESS_PRESMOOTH_PX = 1.0
+
+
+@dataclass(frozen=True)
+class EvidenceModel:
+    """Log-likelihood ratios of a cloud's inlier count in one frame, and the pose bonus.
+
+    Attributes
+    ----------
+    min_inliers : int
+        The recognizer's ``min_inliers`` the model was fitted with (an object with fewer
+        inliers is "not detected").
+    llr : tuple of float
+        ``llr[0]``: not detected; ``llr[i]`` for ``i >= 1``: ``min_inliers + i - 1``
+        inliers; the last entry also covers every larger count. Non-decreasing.
+    pose_llr : float
+        Evidence per extra consistent detection (see the module docstring), nats.
+    pose_radius_fraction : float
+        Consistency radius over the frame's shorter side.
+    confuser_llr : tuple of float, optional
+        ``log P(n | a look-alike of the object stays in the scene) / P(n | absent)`` on the
+        same buckets as ``llr`` (see the module docstring); ``None``: no look-alike component.
+    confuser_prior : float
+        Prior probability ``q`` of such a look-alike in a sequence that lacks the object.
+    absent_detect : float
+        ``P(detected | absent)`` per frame and cloud; with ``llr[0]`` it gives the detection
+        probabilities under the other hypotheses, which the frame weights scale
+        (:meth:`frame_evidence`).
+    feature_params : dict
+        Frame feature parameters the model was fitted with (the recognizer must use them).
+    note : str
+        Where the model comes from.
+    """
+
+    min_inliers: int
+    llr: tuple[float, ...]
+    pose_llr: float = 1.0
+    pose_radius_fraction: float = 0.15
+    confuser_llr: tuple[float, ...] | None = None
+    confuser_prior: float = 0.0
+    absent_detect: float = 0.0
+    feature_params: dict = field(default_factory=dict)
+    note: str = ""
+
+    def __post_init__(self) -> None:
+        if int(self.min_inliers) < 2:
+            raise VisionError(f"evidence model: min_inliers must be >= 2, got {self.min_inliers!r}")
+        llr = tuple(float(v) for v in self.llr)
+        if len(llr) < 2 or not all(math.isfinite(v) for v in llr):
+            raise VisionError(f"evidence model: llr needs at least 2 finite values, got {self.llr!r}")
+        if any(b < a - 1e-9 for a, b in zip(llr, llr[1:])):
+            raise VisionError("evidence model: llr must be non-decreasing in the inlier count")
+        if not (math.isfinite(self.pose_llr) and self.pose_llr >= 0):
+            raise VisionError(f"evidence model: pose_llr must be >= 0, got {self.pose_llr!r}")
+        if not 0 < float(self.pose_radius_fraction) <= 1:
+            raise VisionError(f"evidence model: pose_radius_fraction must be in (0, 1], got {self.pose_radius_fraction!r}")
+        if self.confuser_llr is not None:
+            cl = tuple(float(v) for v in self.confuser_llr)
+            if len(cl) != len(llr) or not all(math.isfinite(v) for v in cl):
+                raise VisionError(f"evidence model: confuser_llr needs {len(llr)} finite values, got "
+                                  f"{self.confuser_llr!r}")
+            object.__setattr__(self, "confuser_llr", cl)
+        if not 0.0 <= float(self.confuser_prior) < 1.0:
+            raise VisionError(f"evidence model: confuser_prior must be in [0, 1), got {self.confuser_prior!r}")
+        if not 0.0 <= float(self.absent_detect) < 1.0:
+            raise VisionError(f"evidence model: absent_detect must be in [0, 1), got {self.absent_detect!r}")
+        for name, table in (("llr", llr), ("confuser_llr", self.confuser_llr)):
+            if table is not None and (1.0 - self.absent_detect) * math.exp(table[0]) > 1.0 + 1e-9:
+                raise VisionError(f"evidence model: {name}[0] implies a detection probability below 0")
+        if self.confuser_prior > 0 and self.confuser_llr is None:
+            raise VisionError("evidence model: confuser_prior > 0 needs confuser_llr")
+        object.__setattr__(self, "llr", llr)
+        object.__setattr__(self, "feature_params", dict(self.feature_params))
+
+    def _bucket(self, inliers: np.ndarray) -> np.ndarray:
+        n = np.asarray(inliers, dtype=np.int64)
+        return np.where(n < self.min_inliers, 0, np.minimum(n - self.min_inliers + 1, len(self.llr) - 1))
+
+    def frame_llr(self, inliers: np.ndarray) -> np.ndarray:
+        """Per-frame evidence of inlier counts (any shape; counts below ``min_inliers``: not detected)."""
+        return np.asarray(self.llr, dtype=np.float64)[self._bucket(inliers)]
+
+    def frame_evidence(self, inliers: np.ndarray, weights: np.ndarray, lookalike: bool = False) -> np.ndarray:
+        """Per-frame log-likelihood ratios ``(K, M)`` of frames of detectability ``weights`` ``(K,)``.
+
+        A frame of weight ``w`` (relative sharpness) is taken to give the object (or the
+        look-alike, ``lookalike=True``) a detection ``w`` times as often as a frame of weight 1,
+        with the same inlier distribution once detected; chance detections do not depend on
+        ``w``. So a detection scores ``llr[n] + log(w)`` and a miss ``log(1 - p1 w) - log(1 -
+        p0)`` (``p1``, ``p0``: detection probabilities under the hypothesis and when absent):
+        a blurred frame's miss costs less and its detection counts a little less. Each
+        frame's ratio still has mean 1 under "absent" (what the threshold relies on).
+        Weights below :data:`MIN_RELATIVE_SHARPNESS` count as that; a weight 0 frame gives 0.
+        """
+        table = self.confuser_llr if lookalike else self.llr
+        n = np.asarray(inliers, dtype=np.int64)
+        w = np.asarray(weights, dtype=np.float64).reshape(-1, *([1] * (n.ndim - 1)))
+        if table is None:
+            return np.zeros(n.shape)
+        b = self._bucket(n)
+        t = np.asarray(table, dtype=np.float64)
+        wc = np.clip(w, MIN_RELATIVE_SHARPNESS, 1.0)
+        p0 = float(self.absent_detect)
+        p1 = min(1.0, max(0.0, 1.0 - (1.0 - p0) * math.exp(t[0])))
+        hit = t[b] + np.log(wc)
+        miss = np.log1p(-np.minimum(p1 * wc, 1 - 1e-12)) - math.log1p(-p0)
+        return np.where(w > 0, np.where(b > 0, hit, miss), 0.0)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["llr"] = list(self.llr)
+        d["confuser_llr"] = None if self.confuser_llr is None else list(self.confuser_llr)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> EvidenceModel:
+        try:
+            return cls(min_inliers=int(d["min_inliers"]), llr=tuple(d["llr"]), pose_llr=float(d.get("pose_llr", 1.0)),
+                       pose_radius_fraction=float(d.get("pose_radius_fraction", 0.15)),
+                       confuser_llr=None if d.get("confuser_llr") is None else tuple(d["confuser_llr"]),
+                       confuser_prior=float(d.get("confuser_prior", 0.0)),
+                       absent_detect=float(d.get("absent_detect", 0.0)),
+                       feature_params=dict(d.get("feature_params", {})), note=str(d.get("note", "")))
+        except (KeyError, TypeError, ValueError) as e:
+            raise VisionError(f"evidence model: bad field ({e})") from None
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path) -> EvidenceModel:
+        try:
+            d = json.loads(Path(path).read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise VisionError(f"{path}: cannot read the evidence model ({e})") from None
+        if not isinstance(d, dict):
+            raise VisionError(f"{path}: an evidence model is a JSON object")
+        return cls.from_dict(d)
+
+
+#: Fitted by ``python -m bench.sequence`` on its calibration split (COIL robot case: 10 clouds,
+#: 20 per view, clutter selection, ``virtual_blur_px=6``; frames 320x240, contrast threshold
+#: 0.02; "present": the known objects' frames; "absent": the other clouds on them and every
+#: cloud on sequences of objects 45-55; look-alikes: those sequences' pairs detected twice).
+DEFAULT_MODEL = EvidenceModel(
+    min_inliers=2,
+    llr=(-0.2797, 2.0033, 4.3486, 5.954, 6.4167, 6.4167),
+    pose_llr=1.0,
+    pose_radius_fraction=0.15,
+    confuser_llr=(-0.2515, 2.8187, 3.369, 3.0727, 4.1713, 4.1713),
+    confuser_prior=0.0179,
+    absent_detect=0.01286,
+    feature_params={"contrast_threshold": 0.02},
+    note="bench.sequence calibration split, COIL robot case",
+)
+
+
+def fit_evidence_model(
+    present: np.ndarray,
+    absent: np.ndarray,
+    confuser: np.ndarray | None = None,
+    confuser_prior: float = 0.0,
+    min_inliers: int = 2,
+    max_inliers: int = 6,
+    prior: float = 0.5,
+    pose_llr: float = 1.0,
+    pose_radius_fraction: float = 0.15,
+    feature_params: dict | None = None,
+    note: str = "",
+) -> EvidenceModel:
+    """Fit the per-frame log-likelihood ratios from labelled inlier counts.
+
+    Parameters
+    ----------
+    present : numpy.ndarray
+        Inlier counts of the true object's cloud on frames that show it (0 when not detected).
+    absent : numpy.ndarray
+        Inlier counts of clouds whose object is not in the frame (unknown objects' frames,
+        and the other clouds on known objects' frames).
+    confuser : numpy.ndarray, optional
+        Inlier counts, over all frames, of clouds that something in the scene resembles:
+        in sequences without the object, the (sequence, cloud) pairs detected in two frames
+        or more.
+    confuser_prior : float
+        The fraction of (sequence without the object, cloud) pairs that are such look-alikes.
+    min_inliers, max_inliers : int
+        Buckets: not detected, ``min_inliers``, …, ``max_inliers`` or more.
+    prior : float
+        Pseudo-count added to every bucket of both histograms (a count never seen absent
+        gets a finite, conservative ratio).
+    pose_llr, pose_radius_fraction, feature_params, note
+        Stored in the model.
+
+    Returns
+    -------
+    EvidenceModel
+        Buckets whose ratio would fall below the previous one's are pooled with it, so the
+        evidence never decreases with the inlier count.
+    """
+    present = np.asarray(present, dtype=np.int64).ravel()
+    absent = np.asarray(absent, dtype=np.int64).ravel()
+    if present.size == 0 or absent.size == 0:
+        raise VisionError("fit_evidence_model needs present and absent counts")
+    if not max_inliers >= min_inliers >= 2:
+        raise VisionError(f"need 2 <= min_inliers <= max_inliers, got {min_inliers}, {max_inliers}")
+    if prior <= 0:
+        raise VisionError(f"prior must be > 0, got {prior!r}")
+    nb = max_inliers - min_inliers + 2
+
+    def hist(n: np.ndarray) -> np.ndarray:
+        b = np.where(n < min_inliers, 0, np.minimum(n - min_inliers + 1, nb - 1))
+        return np.bincount(b, minlength=nb).astype(np.float64) + prior
+
+    h1, h0 = hist(present), hist(absent)
+    t1, t0 = h1.sum(), h0.sum()
+    # pool adjacent violators: merged buckets share one ratio
+    blocks = [[i] for i in range(nb)]
+    merged = True
+    while merged:
+        merged = False
+        r = [math.log(h1[b].sum() / t1) - math.log(h0[b].sum() / t0) for b in blocks]
+        for k in range(1, len(blocks)):
+            if r[k] < r[k - 1]:
+                blocks[k - 1] += blocks.pop(k)
+                merged = True
+                break
+    llr = np.zeros(nb)
+    for b in blocks:
+        llr[b] = math.log(h1[b].sum() / t1) - math.log(h0[b].sum() / t0)
+    c_llr = None
+    if confuser is not None and np.asarray(confuser).size:
+        hc = hist(np.asarray(confuser, dtype=np.int64).ravel())
+        c_llr = tuple(float(round(v, 4)) for v in np.log(hc / hc.sum()) - np.log(h0 / t0))
+    elif confuser_prior > 0:
+        raise VisionError("confuser_prior > 0 needs confuser counts")
+    return EvidenceModel(min_inliers=min_inliers, llr=tuple(float(round(v, 4)) for v in llr), pose_llr=pose_llr,
+                         pose_radius_fraction=pose_radius_fraction, confuser_llr=c_llr,
+                         confuser_prior=float(confuser_prior), absent_detect=float(round(1 - h0[0] / t0, 6)),
+                         feature_params=dict(feature_params or {}), note=note)
+
+
+def threshold_for(n_objects: int, false_alarm: float) -> float:
+    """Decision threshold ``log(n_objects / false_alarm)`` (nats; see the module docstring)."""
+    if int(n_objects) < 1:
+        raise VisionError(f"n_objects must be >= 1, got {n_objects!r}")
+    if not 0.0 < float(false_alarm) < 1.0:
+        raise VisionError(f"false_alarm must be in (0, 1), got {false_alarm!r}")
+    return math.log(int(n_objects) / float(false_alarm))
+
+
+# --------------------------------------------------------------------------- sharpness
+
+
+def frame_sharpness(image: np.ndarray, presmooth_px: float = SHARPNESS_PRESMOOTH_PX) -> float:
+    """Sharpness of a frame: Laplacian energy over gradient energy (1/px²), after a light smoothing.
+
+    Motion or defocus blur removes high spatial frequencies, which the Laplacian weighs
+    more than the gradient does, so the ratio falls; scaling the contrast leaves it
+    unchanged (the plain variance of the Laplacian would also grow with contrast and with
+    the amount of texture in view). The frame is first smoothed with a Gaussian of
+    ``presmooth_px``: without it pixel noise dominates the Laplacian and any blur of 2 px
+    or more gives the same value; with 1 px, 3 / 5 / 7 px of motion blur on the COIL robot
+    frames give about 0.65 / 0.47 / 0.37 of the sharp frame's value.
+
+    Raises
+    ------
+    VisionError
+        An empty or non-image array.
+    """
+    img = np.asarray(image)
+    if img.ndim == 3 and img.shape[2] in (3, 4):
+        img = cv2.cvtColor(img[..., :3] if img.dtype == np.uint8 else img[..., :3].astype(np.float32),
+                           cv2.COLOR_BGR2GRAY)
+    if img.ndim != 2 or img.size == 0 or min(img.shape) < 3:
+        raise VisionError(f"frame_sharpness needs a (H, W) or (H, W, 3) image of at least 3x3, got {img.shape}")
+    g = img.astype(np.float32)
+    if presmooth_px > 0:
+        g = cv2.GaussianBlur(g, (0, 0), float(presmooth_px))
+    b = 1 + int(math.ceil(2 * max(presmooth_px, 0.0)))
+    inner = (slice(b, -b), slice(b, -b)) if min(g.shape) > 2 * b + 2 else (slice(None), slice(None))
+    lap = cv2.Laplacian(g, cv2.CV_32F, ksize=1)[inner]
+    gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=1)[inner]
+    gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=1)[inner]
+    ge = float(np.mean(gx * gx + gy * gy))
+    return float(np.mean(lap * lap) / ge) if ge > 1e-9 else 0.0
+
+
+def sharpness_weights(sharpness: Sequence[float] | np.ndarray,
+                      min_relative: float = MIN_RELATIVE_SHARPNESS) -> np.ndarray:
+    """Frame weights: sharpness over the sequence's sharpest, 0 below ``min_relative``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(K,)`` weights in ``[0, 1]``, the sharpest frame 1; all 1 when no frame has any
+        sharpness (a flat sequence: nothing to prefer).
+    """
+    s = np.asarray(sharpness, dtype=np.float64).ravel()
+    if s.size and not np.all(np.isfinite(s) & (s >= 0)):
+        raise VisionError("sharpness values must be finite and >= 0")
+    if s.size == 0:
+        return s
+    top = float(s.max())
+    if top <= 0:
+        return np.ones_like(s)
+    w = s / top
+    return np.where(w < float(min_relative), 0.0, w)
+
+
+# --------------------------------------------------------------------------- evidence
+
+
+def detection_arrays(recognitions: Sequence[Recognition], names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame and object: inlier counts ``(K, M)`` (0: not detected) and centroids ``(K, M, 2)`` (NaN)."""
+    col = {n: j for j, n in enumerate(names)}
+    k, m = len(recognitions), len(names)
+    inl = np.zeros((k, m), dtype=np.int64)
+    cen = np.full((k, m, 2), np.nan)
+    for i, r in enumerate(recognitions):
+        for d in r.detections:
+            j = col.get(d.object)
+            if j is not None and d.inliers > inl[i, j]:
+                inl[i, j] = d.inliers
+                cen[i, j] = d.centroid
+    return inl, cen
+
+
+def _pose_bonus(detected: np.ndarray, centroids: np.ndarray, weights: np.ndarray, radius: float) -> float:
+    """Weight of the largest cluster of one object's detections, less its heaviest member."""
+    rows = np.flatnonzero(detected & (weights > 0))
+    if rows.size < 2:
+        return 0.0
+    c, w = centroids[rows], weights[rows]
+    near = np.hypot(*(c[:, None, :] - c[None, :, :]).transpose(2, 0, 1)) <= radius
+    best = 0.0
+    for i in range(rows.size):
+        members = near[i]
+        best = max(best, float(w[members].sum() - w[members].max()))
+    return best
+
+
+def accumulate_evidence(
+    inliers: np.ndarray,
+    weights: np.ndarray,
+    model: EvidenceModel = DEFAULT_MODEL,
+    centroids: np.ndarray | None = None,
+    frame_size: float | None = None,
+) -> np.ndarray:
+    """Evidence per object over a sequence (nats): weighted per-frame LLRs plus the pose bonus.
+
+    Parameters
+    ----------
+    inliers : numpy.ndarray
+        ``(K, M)`` inlier counts, frame by object (0: not detected).
+    weights : numpy.ndarray
+        ``(K,)`` frame weights in ``[0, 1]`` (:func:`sharpness_weights`).
+    model : EvidenceModel
+    centroids : numpy.ndarray, optional
+        ``(K, M, 2)`` detection centroids (NaN where not detected); no pose bonus without them.
+    frame_size : float, optional
+        The frames' shorter side in pixels (the pose radius is a fraction of it); needed
+        with ``centroids``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(M,)`` evidence; ``zeros(M)`` for an empty sequence.
+    """
+    n = np.asarray(inliers, dtype=np.int64)
+    if n.ndim != 2:
+        raise VisionError(f"inliers must be (K, M), got shape {n.shape}")
+    w = np.asarray(weights, dtype=np.float64).ravel()
+    if w.shape != (n.shape[0],):
+        raise VisionError(f"weights must be ({n.shape[0]},), got {w.shape}")
+    if not np.all(np.isfinite(w) & (w >= 0) & (w <= 1)):
+        raise VisionError("weights must lie in [0, 1]")
+    ev = model.frame_evidence(n, w).sum(0)
+    pose = np.zeros(n.shape[1])
+    if centroids is not None and model.pose_llr > 0 and n.shape[0] > 1:
+        c = np.asarray(centroids, dtype=np.float64)
+        if c.shape != (*n.shape, 2):
+            raise VisionError(f"centroids must be {(*n.shape, 2)}, got {c.shape}")
+        if frame_size is None or not frame_size > 0:
+            raise VisionError("frame_size (the frames' shorter side, px) is needed with centroids")
+        radius = model.pose_radius_fraction * float(frame_size)
+        detected = (n >= model.min_inliers) & np.isfinite(c).all(-1)
+        for j in range(n.shape[1]):
+            pose[j] = model.pose_llr * _pose_bonus(detected[:, j], c[:, j], w, radius)
+    ev = ev + pose
+    q = float(model.confuser_prior)
+    if q > 0:
+        # the null is a mixture: chance matches (1 - q) or a look-alike that stays put (q), which
+        # is as consistent in pose as the object itself
+        conf = model.frame_evidence(n, w, lookalike=True).sum(0) + pose
+        ev = ev - np.logaddexp(math.log1p(-q), math.log(q) + conf)
+    return ev
+
+
+# --------------------------------------------------------------------------- decision
+
+
+@dataclass(frozen=True)
+class SequenceDecision:
+    """One decision over a sequence of frames.
+
+    Attributes
+    ----------
+    best : str or None
+        The object with the most evidence if it reaches ``threshold``, else ``None``.
+    score : float
+        The largest evidence (nats), the best object's when there is one.
+    threshold : float
+        ``log(M / false_alarm)``, or the threshold the recognizer was given.
+    false_alarm : float
+        The stated false-alarm rate.
+    frames_used : int
+        Frames with a non-zero weight.
+    evidence : dict
+        Evidence per object name.
+    weights : tuple of float
+        Per-frame weights.
+    recognitions : list of Recognition
+        The per-frame results (detections down to the model's ``min_inliers``).
+    """
+
+    best: str | None
+    score: float
+    threshold: float
+    false_alarm: float
+    frames_used: int
+    evidence: dict[str, float]
+    weights: tuple[float, ...]
+    recognitions: list[Recognition] = field(default_factory=list, repr=False)
+
+
+class SequenceRecognizer:
+    """Recognise one object from the frames of one scene, with a stated false-alarm rate.
+
+    Parameters
+    ----------
+    recognizer : Recognizer
+        Per-frame recognizer; its ``min_inliers`` and ``feature_params`` must be the
+        model's (:meth:`from_clouds` builds one that is).
+    model : EvidenceModel
+        Per-frame likelihood ratios (default: :data:`DEFAULT_MODEL`).
+    false_alarm : float
+        Stated probability of naming an object in a sequence that shows none of them.
+    threshold : float, optional
+        Overrides ``log(M / false_alarm)`` (e.g. one calibrated empirically).
+    min_relative_sharpness : float
+        See :func:`sharpness_weights`.
+    use_pose : bool
+        Add the pose-consistency bonus.
+
+    Raises
+    ------
+    VisionError
+        Bad parameters, or a recognizer that does not match the model.
+    """
+
+    def __init__(
+        self,
+        recognizer: Recognizer,
+        model: EvidenceModel = DEFAULT_MODEL,
+        false_alarm: float = DEFAULT_FALSE_ALARM,
+        threshold: float | None = None,
+        min_relative_sharpness: float = MIN_RELATIVE_SHARPNESS,
+        use_pose: bool = True,
+    ) -> None:
+        if not isinstance(recognizer, Recognizer):
+            raise VisionError(f"recognizer must be a Recognizer, got {type(recognizer).__name__}")
+        if not isinstance(model, EvidenceModel):
+            raise VisionError(f"model must be an EvidenceModel, got {type(model).__name__}")
+        if recognizer.min_inliers != model.min_inliers:
+            raise VisionError(f"the recognizer's min_inliers ({recognizer.min_inliers}) must be the evidence "
+                              f"model's ({model.min_inliers})")
+        if dict(recognizer.feature_params) != model.feature_params:
+            raise VisionError(f"the recognizer's feature_params {recognizer.feature_params} must be the evidence "
+                              f"model's {model.feature_params}")
+        if not 0.0 <= float(min_relative_sharpness) < 1.0:
+            raise VisionError(f"min_relative_sharpness must be in [0, 1), got {min_relative_sharpness!r}")
+        self.recognizer = recognizer
+        self.model = model
+        self.names = list(recognizer.names)
+        self.false_alarm = float(false_alarm)
+        self.threshold = threshold_for(len(self.names), false_alarm) if threshold is None else float(threshold)
+        if not math.isfinite(self.threshold):
+            raise VisionError(f"threshold must be finite, got {threshold!r}")
+        self.min_relative_sharpness = float(min_relative_sharpness)
+        self.use_pose = bool(use_pose)
+
+    @classmethod
+    def from_clouds(cls, clouds: Sequence[DescriptorCloud], model: EvidenceModel = DEFAULT_MODEL,
+                    recognizer_params: dict | None = None, **kwargs: object) -> SequenceRecognizer:
+        """Build the per-frame :class:`Recognizer` the model needs, then the sequence recognizer.
+
+        ``recognizer_params`` go to :class:`Recognizer` (not ``min_inliers`` or
+        ``feature_params``, which are the model's); ``kwargs`` to this class.
+        """
+        params = dict(recognizer_params or {})
+        for key in ("min_inliers", "feature_params"):
+            if key in params:
+                raise VisionError(f"{key} comes from the evidence model; do not pass it")
+        rec = Recognizer(clouds, min_inliers=model.min_inliers, feature_params=model.feature_params, **params)
+        return cls(rec, model, **kwargs)  # type: ignore[arg-type]
+
+    def decide(self, recognitions: Sequence[Recognition], sharpness: Sequence[float],
+               frame_size: float) -> SequenceDecision:
+        """Decide from per-frame results already computed (same order as ``sharpness``).
+
+        ``frame_size`` is the frames' shorter side in pixels (for the pose radius).
+        """
+        recognitions = list(recognitions)
+        if not recognitions:
+            raise VisionError("a sequence needs at least one frame")
+        if len(sharpness) != len(recognitions):
+            raise VisionError(f"{len(recognitions)} recognitions but {len(sharpness)} sharpness values")
+        w = sharpness_weights(sharpness, self.min_relative_sharpness)
+        inl, cen = detection_arrays(recognitions, self.names)
+        ev = accumulate_evidence(inl, w, self.model, cen if self.use_pose else None, frame_size)
+        j = int(np.lexsort((np.arange(len(ev)), -ev))[0])
+        score = float(ev[j])
+        best = self.names[j] if score >= self.threshold else None
+        return SequenceDecision(
+            best=best,
+            score=score,
+            threshold=self.threshold,
+            false_alarm=self.false_alarm,
+            frames_used=int(np.count_nonzero(w)),
+            evidence={n: float(e) for n, e in zip(self.names, ev)},
+            weights=tuple(float(x) for x in w),
+            recognitions=recognitions,
+        )
+
+    def recognize(self, frames: Sequence[np.ndarray]) -> SequenceDecision:
+        """Recognise over the frames of one scene (gray or BGR images, one size or not).
+
+        Raises
+        ------
+        VisionError
+            No frames, or an invalid image.
+        """
+        frames = list(frames)
+        if not frames:
+            raise VisionError("a sequence needs at least one frame")
+        recs = [self.recognizer.recognize(f) for f in frames]
+        sharp = [frame_sharpness(f) for f in frames]
+        size = float(min(min(np.asarray(f).shape[:2]) for f in frames))
+        return self.decide(recs, sharp, size)
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def _read_frame(path: str | Path) -> np.ndarray:
+    p = Path(path)
+    img = cv2.imread(str(p), cv2.IMREAD_COLOR) if p.is_file() else None
+    if img is None or img.size == 0:
+        raise VisionError(f"{path}: cannot read the image (missing, unreadable or not an image)")
+    return img
+
+
+def recognize_sequence(
+    paths: Sequence[str | Path],
+    clouds: Sequence[DescriptorCloud | str | Path],
+    min_inliers: int = 6,
+    false_alarm: float = DEFAULT_FALSE_ALARM,
+    model: EvidenceModel | str | Path | None = None,
+) -> dict:
+    """``wsrn recognize --sequence --json``: per-image results plus one sequence decision.
+
+    Parameters
+    ----------
+    paths : sequence of path-like
+        The frames of one scene.
+    clouds : sequence of DescriptorCloud or path-like
+    min_inliers : int
+        Per-image decision threshold of the ``results`` (as without ``--sequence``): an
+        image's detections are those of the sequence's recognizer with at least this many
+        inliers (it sees down to the model's ``min_inliers``).
+    false_alarm : float
+        Stated false-alarm rate of the sequence decision.
+    model : EvidenceModel or path-like, optional
+        Evidence model (a JSON file from :meth:`EvidenceModel.save`); default
+        :data:`DEFAULT_MODEL`.
+
+    Returns
+    -------
+    dict
+        ``{"results": [...as recognize_images...], "sequence": {"best", "frames_used",
+        "score", "threshold", "false_alarm", "evidence": {NAME: nats}, "weights": [...]}}``.
+    """
+    if int(min_inliers) < 2:
+        raise VisionError(f"min_inliers must be >= 2, got {min_inliers!r}")
+    if model is None:
+        model = DEFAULT_MODEL
+    elif not isinstance(model, EvidenceModel):
+        model = EvidenceModel.load(model)
+    if int(min_inliers) < model.min_inliers:
+        raise VisionError(f"min_inliers ({min_inliers}) must be >= the evidence model's ({model.min_inliers})")
+    paths = list(paths)
+    if not paths:
+        raise VisionError("a sequence needs at least one image")
+    frames = [_read_frame(p) for p in paths]
+    loaded = [c if isinstance(c, DescriptorCloud) else DescriptorCloud.load(c) for c in clouds]
+    seq = SequenceRecognizer.from_clouds(loaded, model, false_alarm=false_alarm)
+    dec = seq.recognize(frames)
+    results = []
+    for p, r in zip(paths, dec.recognitions):
+        dets = [d for d in r.detections if d.inliers >= int(min_inliers)]
+        results.append({
+            "image": str(p),
+            "best": dets[0].object if dets else None,
+            "detections": [{"object": d.object, "score": d.score, "inliers": d.inliers,
+                            "bbox": [round(v, 2) for v in d.bbox]} for d in dets],
+        })
+    return {
+        "results": results,
+        "sequence": {
+            "best": dec.best,
+            "frames_used": dec.frames_used,
+            "score": round(dec.score, 4),
+            "threshold": round(dec.threshold, 4),
+            "false_alarm": dec.false_alarm,
+            "evidence": {k: round(v, 4) for k, v in dec.evidence.items()},
+            "weights": [round(v, 4) for v in dec.weights],
+        },
+    }
