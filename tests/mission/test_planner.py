@@ -130,7 +130,7 @@ def test_grid_inflates_walls_and_obstacles_conservatively():
     assert grid.shape == (80, 200) and grid.robot_radius_m == r
     assert not grid.is_free(np.array([0.1, 2.0])) and grid.is_free(np.array([0.3, 1.4]))
     assert not grid.is_free(np.array([3.5, 3.5]))  # on the desk
-    assert not grid.is_free(np.array([3.5, 2.9 - 0.8 * r])) and grid.is_free(np.array([3.5, 2.9 - 1.5 * r]))
+    assert not grid.is_free(np.array([3.5, 3.3 - 0.8 * r])) and grid.is_free(np.array([3.5, 3.3 - 1.5 * r]))
     assert not grid.is_free(np.array([-1.0, 1.0])) and not grid.is_free(np.array([1.0, 40.0]))
     pts = np.random.default_rng(SEED).uniform((0, 0), sc.environment.size_m[:2], size=(20000, 2))
     free = grid.is_free(pts)

@@ -48,6 +48,16 @@ SCAN_OFFSETS_RAD = (0.0, 0.45, -0.45, 0.9, -0.9)
 ALL_AROUND_OFFSETS_RAD = (1.35, 1.8, 2.25, 2.7, 3.14, -2.7, -2.25, -1.8, -1.35)
 #: Viewpoints tried per target.
 MAX_VIEWPOINTS = 3
+#: The search covers the radio posterior with its std floored at this (m): a map about a metre off.
+SEARCH_FLOOR_M = 0.7
+#: Viewpoint rings around the estimate, as fractions of ``view_distance_m``.
+SEARCH_RINGS_M = (1.0, 0.7)
+#: A viewpoint sees where the target may be between these distances (m): recognition needs
+#: pixels (the mission rig recognises at 1.4-2 m with 9-16 inliers), and closer than the near
+#: one the object leaves the vertical field of view.
+SEARCH_NEAR_M, SEARCH_RANGE_M = 1.2, 2.2
+#: What a viewpoint's scan costs, in metres of driving (the greedy choice's denominator).
+SEARCH_VIEW_COST_M = 3.0
 #: Two frames agree on a detection when their map positions are this close (m).
 CONFIRM_TOLERANCE_M = 0.3
 #: A fix this close to a wall (or beyond it) is a detection on the wall's texture, not the object.
@@ -93,6 +103,7 @@ class VisualPhase:
         self.half_fov = math.atan2(0.5 * self.rig.width, self.rig.f_px)
         self.frames_taken = 0
         self._partial: float | None = None  # bearing of the last detection without a distance
+        self._partial_step = STEP_CLOSER_M  # how far to step towards it
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -150,6 +161,7 @@ class VisualPhase:
         if fix.recognised and fix.bbox_left is not None and (unmeasured or weak):
             u = 0.5 * (fix.bbox_left[0] + fix.bbox_left[2])
             self._partial = math.atan2(self.rig.cx - u, self.rig.f_px)  # seen, not measured: its bearing
+            self._partial_step = self._closer_step(oid, fix.bbox_left)
         if not fix.recognised or unmeasured or weak:
             if self.m.log is not None:
                 self.m.log.detection(float(self.env.now), oid, False, float(fix.score or 0.0), int(fix.inliers or 0),
@@ -180,6 +192,21 @@ class VisualPhase:
                                  tuple(float(v) for v in fix.bbox_left) if fix.bbox_left is not None else None,
                                  z, b, (float(xy[0]), float(xy[1])))
         return out
+
+    def _closer_step(self, oid: str, bbox: Any) -> float:
+        """How far to step towards a detection without a distance: STEP_CLOSER_M, less where the
+        object would leave the vertical field of view (a high object seen near the frame's top
+        edge; its range from the box's width and the object's size in the HELLO profile)."""
+        rig = self.rig
+        w, d, _h = self._size(oid)
+        width_px = max(1.0, float(bbox[2] - bbox[0]))
+        r = rig.f_px * 0.5 * (w + d) / width_px  # the range the box's width implies
+        half_v = math.atan2(0.5 * rig.height, rig.f_px)
+        margin = 0.9 * math.tan(half_v)
+        tan_top, tan_bot = (rig.cy - float(bbox[1])) / rig.f_px, (float(bbox[3]) - rig.cy) / rig.f_px
+        edge = max(tan_top, tan_bot, 1e-6)  # the box's edge nearest the frame's top or bottom
+        step = r * (1.0 - edge / margin)  # tan grows as 1/range: keep it inside the margin
+        return float(min(STEP_CLOSER_M, max(0.0, step)))
 
     def _mask(self, left: np.ndarray, right: np.ndarray, window: tuple[float, float]
               ) -> tuple[np.ndarray, np.ndarray]:
@@ -274,22 +301,67 @@ class VisualPhase:
         yield from self.body.turn_to(float(self.body.pose[2]) + _wrap(heading - float(pose[2])))
 
     # ------------------------------------------------------------------ phases
-    def _viewpoints(self, target_xy: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    def _viewpoints(self, target_xy: np.ndarray, cov: np.ndarray | None = None
+                    ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Up to MAX_VIEWPOINTS viewpoints that together see most of where the target may be.
+
+        Where it may be: a fixed grid of points over the radio posterior (its covariance floored
+        at SEARCH_FLOOR_M: a radio map is about a metre off), weighted by the Gaussian, inside
+        the area. A viewpoint on a ring around the estimate (radii SEARCH_RINGS_M x
+        ``view_distance_m``, 24 bearings; free and reachable) sees the points between
+        SEARCH_NEAR_M and SEARCH_RANGE_M in line of sight (any bearing: the scan turns), and is
+        blind to the weight closer than SEARCH_NEAR_M. Chosen greedily: the largest newly seen
+        weight less the blind weight, per (metre driven + SEARCH_VIEW_COST_M), the
+        first from where the robot is, each next from the last. Returns ``(xy, path)`` pairs,
+        the path planned from the robot's position for the first (the others are planned when
+        the robot gets there). Empty where no reachable viewpoint sees the estimate itself.
+        """
         from wsrn.mission._planner import distance_map, plan_path
 
         grid = self.m.grid
         here = self.m.estimated_pose()[:2]
-        dist = distance_map(grid, here)
-        ring = [target_xy + self.m.params.view_distance_m * np.array([math.cos(a), math.sin(a)])
-                for a in np.linspace(0, 2 * math.pi, 24, endpoint=False)]
-        ok = [p for p in ring if grid.is_free(p) and grid.line_of_sight(p, target_xy, ignore_goal=True)]
-        if not ok:
+        target_xy = np.asarray(target_xy, float)
+        c = np.eye(2) * SEARCH_FLOOR_M**2 if cov is None else np.asarray(cov, float)
+        vals, vecs = np.linalg.eigh(0.5 * (c + c.T))
+        std = np.sqrt(np.maximum(vals, SEARCH_FLOOR_M**2))
+        g = np.linspace(-2.5, 2.5, 11)
+        u = np.array([(a, b) for a in g for b in g if a * a + b * b <= 2.5**2])
+        pts = target_xy + (u * std) @ vecs.T
+        size = np.asarray(self.m.scenario.environment.size_m[:2], float)
+        inside = np.all((pts >= 0.0) & (pts <= size), axis=1)
+        pts, w = pts[inside], np.exp(-0.5 * np.sum(u[inside] ** 2, axis=1))
+        d0 = self.m.params.view_distance_m
+        cands = [target_xy + r * d0 * np.array([math.cos(a), math.sin(a)])
+                 for r in SEARCH_RINGS_M for a in np.linspace(0, 2 * math.pi, 24, endpoint=False)]
+        cands = [q for q in cands if grid.is_free(q)]
+        if not cands or not len(pts):
             return []
-        lengths = grid.sample(dist, np.array(ok))
-        order = [i for i in np.argsort(lengths) if np.isfinite(lengths[i])]
-        out = []
-        for i in order[:MAX_VIEWPOINTS]:
-            out.append((ok[i], plan_path(grid, here, ok[i])))
+        cands_a = np.array(cands)
+        reach = np.isfinite(grid.sample(distance_map(grid, here), cands_a))
+        if not any(r and grid.line_of_sight(q, target_xy, ignore_goal=True) for q, r in zip(cands_a, reach)):
+            return []  # no reachable viewpoint sees the estimate: unreachable (behind a wall)
+        seen = np.zeros((len(cands), len(pts)), bool)
+        blind = np.zeros(len(cands))  # where it may be, too close to be seen from there
+        for i, q in enumerate(cands_a):
+            d = np.linalg.norm(pts - q, axis=1)
+            blind[i] = float(w[d < SEARCH_NEAR_M].sum())
+            for j in np.flatnonzero((d >= SEARCH_NEAR_M) & (d <= SEARCH_RANGE_M)):
+                seen[i, j] = grid.line_of_sight(q, pts[j], ignore_goal=True)
+        covered = np.zeros(len(pts), bool)
+        out: list[tuple[np.ndarray, np.ndarray]] = []
+        start = here
+        for _ in range(MAX_VIEWPOINTS):
+            lengths = grid.sample(distance_map(grid, start), cands_a)
+            gain = (seen & ~covered).astype(float) @ w - blind
+            score = np.where(np.isfinite(lengths), gain / (np.nan_to_num(lengths, posinf=0.0) + SEARCH_VIEW_COST_M),
+                             -1.0)
+            k = int(np.argmax(score))
+            if score[k] <= 0.0:
+                break
+            goal = cands_a[k]
+            out.append((goal, plan_path(grid, here, goal) if not out else np.array([start, goal])))
+            covered |= seen[k]
+            start = goal
         return out
 
     def approach(self, oid: str) -> Generator[simpy.Event, Any, None]:
@@ -305,7 +377,7 @@ class VisualPhase:
         mean, _ = self._estimate(oid)
         t0 = self.env.now
         m.progress(f"{out.name}: to a viewpoint")
-        views = self._viewpoints(mean)
+        views = self._viewpoints(mean, self._estimate(oid)[1])
         if not views:
             out.outcome, out.reason = "unreachable", "no free viewpoint in line of sight of the estimate"
             m._phase("travel", t0, oid, out.outcome)
@@ -404,7 +476,7 @@ class VisualPhase:
             if self._partial is not None and self.env.now <= deadline:
                 turned = self._partial
                 yield from self.body.turn_to(float(self.body.pose[2]) + turned)
-                yield from self._step_forward(STEP_CLOSER_M)
+                yield from self._step_forward(self._partial_step)
                 fix = yield from self._look(oid, deadline)
                 if fix is not None:
                     return fix
@@ -459,6 +531,8 @@ class VisualPhase:
 
     def _step_forward(self, distance: float) -> Generator[simpy.Event, Any, None]:
         """Drive straight ahead up to ``distance`` where the floor plan is free (from the body's pose)."""
+        if distance < 0.05:
+            return
         pose = np.asarray(self.body.pose, float)
         ahead = np.array([math.cos(pose[2]), math.sin(pose[2])])
         for step in (distance, 0.6 * distance, 0.3 * distance):
@@ -498,6 +572,63 @@ class VisualPhase:
             m.log.matches(float(self.env.now), oid, fix.images[0], fix.images[1], f.kp_left, f.class_left,
                           f.kp_right, f.class_right)
 
+    def _side_ok(self, s_w: np.ndarray, u: np.ndarray) -> bool:
+        """Whether the interaction point of an approach along ``u`` (world) to the surface ``s_w`` is free.
+
+        The point ``interaction_distance_m`` before the surface must be on free floor, and the
+        segment from it to the surface free up to the furniture the object stands on.
+        """
+        grid = self.m.grid
+        p = s_w - self.m.params.interaction_distance_m * u
+        return bool(grid.is_free(p)) and grid.line_of_sight(p, s_w, ignore_goal=True)
+
+    def _free_side(self, oid: str, surface: np.ndarray, deadline: float) -> Generator[simpy.Event, Any, np.ndarray]:
+        """Where the interaction point along the current bearing is not free floor (an object on
+        furniture, seen across a corner), go round to the nearest side from which it is.
+
+        The sides are tried by increasing turn about the measured surface (15 ° steps, up to 90 °
+        each way); the robot drives to ``FINAL_FIX_SURFACE_M`` before the surface on that side,
+        faces it and takes a new fix there (the surface seen from the new side). Returns the
+        surface in the robot frame (unchanged where the current side is free or none is).
+        """
+        pose = np.asarray(self.body.pose, float)
+        r = _rot(float(pose[2]))
+        s_w = pose[:2] + r @ np.asarray(surface, float)
+        u = (s_w - pose[:2]) / max(float(np.linalg.norm(s_w - pose[:2])), 1e-9)
+        if self._side_ok(s_w, u):
+            return surface
+        from wsrn.mission._planner import PlanningError, plan_path
+
+        grid = self.m.grid
+        for deg in (15, -15, 30, -30, 45, -45, 60, -60, 75, -75, 90, -90):
+            ud = _rot(math.radians(deg)) @ u
+            if not self._side_ok(s_w, ud):
+                continue
+            for back in (FINAL_FIX_SURFACE_M, 1.2, 0.9):
+                q = s_w - back * ud
+                if not (grid.is_free(q) and grid.line_of_sight(q, s_w - self.m.params.interaction_distance_m * ud)):
+                    continue
+                try:
+                    path = plan_path(grid, pose[:2], q)
+                except PlanningError:
+                    continue
+                yield from self.body.follow(path)
+                here = np.asarray(self.body.pose, float)
+                heading = math.atan2(s_w[1] - here[1], s_w[0] - here[0])
+                yield from self.body.turn_to(float(here[2]) + _wrap(heading - float(here[2])))
+                here = np.asarray(self.body.pose, float)
+                predicted = _rot(-float(here[2])) @ (s_w - here[:2])
+                for _ in range(2):
+                    if self.env.now > deadline:
+                        break
+                    frame = self.grab()
+                    yield self.env.timeout(FRAME_PROCESSING_S)
+                    f = self._fix(oid, frame, self._window(oid))
+                    if f is not None:
+                        return f.surface_robot
+                return predicted
+        return surface
+
     def _close_in(self, oid: str, fix: Any, deadline: float) -> Generator[simpy.Event, Any, str]:
         """Legs towards the interaction point, re-aiming on frames grabbed on the move ("" or why not)."""
         d_int = self.m.params.interaction_distance_m
@@ -525,7 +656,10 @@ class VisualPhase:
                 surface = _rot(-heading) @ surface - np.array([step, 0.0])
                 continue
             surface = f.surface_robot
-        # the final leg: to d_int in front of the surface, facing it
+        # the final leg: to d_int in front of the surface, facing it (from another side where
+        # the interaction point on this one is not free floor)
+        surface = yield from self._free_side(oid, surface, deadline)
+        u = surface / float(np.linalg.norm(surface))
         goal = surface - d_int * u
         heading = math.atan2(goal[1], goal[0])
         need = float(np.linalg.norm(goal))
