@@ -6,12 +6,13 @@ import csv
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from wsrn.cli import main
-from wsrn.radio import LINKTYPE_IEEE802_15_4_WITHFCS, decode_frame, read_pcap
+from wsrn.radio import LINKTYPE_IEEE802_15_4_TAP, decode_frame, mpdus, read_pcap
 
 FAST = """
 scenario = "indoor"
@@ -106,14 +107,21 @@ def test_run_odometry_integrates_to_the_true_path(indoor_run):
 
 
 def test_pcap_of_a_run_reads_back_with_correct_fcs(indoor_run):
-    linktype, recs = read_pcap(indoor_run[0] / "radio.pcap")
-    assert linktype == LINKTYPE_IEEE802_15_4_WITHFCS
+    linktype, _ = read_pcap(indoor_run[0] / "radio.pcap")
+    assert linktype == LINKTYPE_IEEE802_15_4_TAP
+    recs = mpdus(indoor_run[0] / "radio.pcap")
     summary = json.loads((indoor_run[0] / "summary.json").read_text())
     assert len(recs) == summary["losses"]["frames_on_air"]
-    times = [t for t, _ in recs]
+    times = [t for t, _, _ in recs]
     assert times == sorted(times)
-    for _, mpdu in recs:
+    channels = set()
+    for _, mpdu, tap in recs:
         decode_frame(mpdu)  # raises DecodeError on a bad FCS
+        assert tap.fcs_type == 1 and tap.page == 0 and 11 <= tap.channel <= 26
+        channels.add(tap.channel)
+        assert tap.rss_dbm is None or -120.0 < tap.rss_dbm < 10.0
+    assert len(channels) > 1  # the multichannel harvest shows
+    assert sum(tap.rss_dbm is not None for _, _, tap in recs) > len(recs) // 3  # heard at the robot
 
 
 def test_same_seed_gives_byte_identical_outputs(indoor_run):
@@ -158,6 +166,15 @@ def test_tshark_reads_a_run_pcap_with_every_fcs_correct(indoor_run):
     statuses = re.findall(r"FCS: 0x[0-9a-fA-F]{4} \((Correct|Incorrect)", out)
     assert len(statuses) == summary["losses"]["frames_on_air"]
     assert set(statuses) == {"Correct"}
+    # with wsrn's Lua dissector every frame is one of its messages, on the harvest's channels
+    lua = Path(__file__).resolve().parents[2] / "tools" / "wireshark" / "wsrn.lua"
+    rows = subprocess.run(["tshark", "-n", "-X", f"lua_script:{lua}", "-r", str(indoor_run[0] / "radio.pcap"),
+                           "-T", "fields", "-e", "wsrn.type", "-e", "wpan-tap.ch_num"],
+                          capture_output=True, text=True, check=True, timeout=120).stdout.splitlines()
+    kinds = [r.split("\t") for r in rows]
+    assert len(kinds) == len(statuses) and all(k in {"1", "2", "3", "4"} for k, _ in kinds)
+    channels = {int(c) for _, c in kinds}
+    assert len(channels) > 1 and channels <= set(range(11, 27))  # the harvest's channel hops show
 
 
 def test_ranging_fit_then_map_a_run(indoor_run, tmp_path, capsys):

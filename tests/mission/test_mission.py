@@ -86,11 +86,11 @@ def test_same_seed_gives_the_same_summary(mission_run):
 def test_the_descriptor_frames_are_in_the_pcap(mission_run):
     from wsrn.protocol import decode_on_air
     from wsrn.protocol._transfer import DescriptorData, DescriptorRequest
-    from wsrn.radio import read_pcap
+    from wsrn.radio import mpdus
 
     out, summary = mission_run[0]
-    _, recs = read_pcap(out / "radio.pcap")
-    kinds = [type(decode_on_air(m)[1]) for _, m in recs]
+    recs = mpdus(out / "radio.pcap")
+    kinds = [type(decode_on_air(m)[1]) for _, m, _ in recs]
     assert DescriptorRequest in kinds
     assert sum(k is DescriptorData for k in kinds) >= 2 * 100  # two clouds of ~40 kB in 105-byte fragments
 

@@ -6,6 +6,7 @@ import re
 import shutil
 import struct
 import subprocess
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
@@ -14,10 +15,14 @@ from hypothesis import strategies as st
 from wsrn.errors import PcapError, RadioError
 from wsrn.protocol import Hello, RssiGet, get_frame, hello_frame
 from wsrn.radio import (
+    LINKTYPE_IEEE802_15_4_TAP,
     LINKTYPE_IEEE802_15_4_WITHFCS,
     PcapWriter,
     encode_frame,
+    mpdus,
     read_pcap,
+    split_tap,
+    tap_header,
 )
 
 
@@ -209,3 +214,99 @@ def test_tshark_reads_wpan_with_correct_fcs(tmp_path):
     assert re.findall(r"Sequence Number: (\d+)", out) == ["1", "2", "2"]
     assert "Epoch Time: 2.000000123 seconds" in out
     assert out.count("Destination PAN: 0x22a5") == 3
+
+
+# ----------------------------------------------------------------------------- 802.15.4 TAP (283)
+@given(channel=st.integers(0, 0xFFFF), page=st.integers(0, 0xFF),
+       rss=st.one_of(st.none(), st.floats(-150, 30, width=32)), lqi=st.one_of(st.none(), st.integers(0, 255)),
+       mpdu=st.binary(max_size=127))
+def test_tap_header_round_trip(channel, page, rss, lqi, mpdu):
+    head = tap_header(channel, rss_dbm=rss, lqi=lqi, page=page)
+    assert len(head) % 4 == 0 and struct.unpack_from("<BBH", head) == (0, 0, len(head))
+    info, rest = split_tap(head + mpdu)
+    assert rest == mpdu
+    assert (info.fcs_type, info.channel, info.page, info.lqi) == (1, channel, page, lqi)
+    assert info.rss_dbm == rss and info.other == ()
+
+
+def test_tap_header_bytes_and_unknown_tlvs_kept():
+    head = tap_header(26, rss_dbm=-71.5)
+    assert head.hex() == "00001c00" "0000010001000000" "030003001a000000" "01000400" "0000 8fc2".replace(" ", "")
+    extra = struct.pack("<HH", 5, 8) + bytes(range(8))  # start-of-frame timestamp, not read by wsrn
+    rec = bytearray(head + extra + b"mpdu")
+    rec[2:4] = struct.pack("<H", len(head) + len(extra))
+    info, rest = split_tap(bytes(rec))
+    assert rest == b"mpdu" and info.other == ((5, bytes(range(8))),) and info.channel == 26
+
+
+@pytest.mark.parametrize("record, message", [
+    (b"\x00\x00", "shorter than"), (b"\x01\x00\x04\x00", "version 1"), (b"\x00\x00\x40\x00", "header length 64"),
+    (b"\x00\x00\x08\x00\x03\x00\x10\x00", "runs past"), (b"\x00\x00\x06\x00\x03\x00", "truncated TLV"),
+])
+def test_split_tap_errors(record, message):
+    with pytest.raises(PcapError, match=message):
+        split_tap(record)
+
+
+def test_tap_writer_needs_the_channel_and_mpdus_reads_both_link_types(tmp_path):
+    frames = _frames()
+    tap = tmp_path / "tap.pcap"
+    with PcapWriter(tap, linktype=LINKTYPE_IEEE802_15_4_TAP) as w:
+        with pytest.raises(RadioError, match="channel"):
+            w.write(0.5, frames[0])
+        w.write(1.0, frames[0], channel=11, rss_dbm=-80.0)
+        w.write(2.0, frames[1], channel=26)
+    got = mpdus(tap)
+    assert [(t, m) for t, m, _ in got] == [(1.0, frames[0]), (2.0, frames[1])]
+    assert [(i.channel, i.rss_dbm) for _, _, i in got] == [(11, -80.0), (26, None)]
+    plain = tmp_path / "plain.pcap"
+    with PcapWriter(plain) as w:
+        w.write(1.0, frames[0], channel=11)  # ignored for link type 195
+    assert mpdus(plain) == [(1.0, frames[0], None)]
+    other = tmp_path / "eth.pcap"
+    with PcapWriter(other, linktype=1) as w:
+        w.write(1.0, b"x")
+    with pytest.raises(PcapError, match="link type 1"):
+        mpdus(other)
+
+
+LUA = Path(__file__).resolve().parents[2] / "tools" / "wireshark" / "wsrn.lua"
+
+
+@pytest.mark.skipif(shutil.which("tshark") is None, reason="tshark not installed: the TAP and Lua tests need it")
+def test_tshark_decodes_tap_fields_and_wsrn_messages_with_the_lua_dissector(tmp_path):
+    from wsrn.protocol import RssiReport, Sync, report_frame, sync_frame
+    from wsrn.protocol._transfer import DescriptorHeader, DescriptorRequest, data_frame, request_frame
+
+    mac = 0x0012_4B00_0102_0304
+    msgs = [
+        hello_frame(1, mac, Hello("box", "carton", (300, 200, 150), info=b"\x01", seq=7)),
+        sync_frame(2, 0x0000, mac, Sync(tmp_addr=3, rendezvous_us=1_500_000)),
+        get_frame(3, RssiGet(round=9, next_channel=16, slot_us=10_000, order=(3, 1))),
+        report_frame(4, RssiReport(tmp_addr=3, round=9, next_channel=16, rssi_dbm=(-61, None, -77))),
+        request_frame(5, mac, DescriptorRequest(first=0, bitmap=b"\x05", tail=True)),
+        data_frame(6, mac, DescriptorHeader(total_bytes=70_000, fragments=667, fragment_bytes=105, crc32=0xCBF43926)),
+    ]
+    path = tmp_path / "wsrn.pcap"
+    with PcapWriter(path, linktype=LINKTYPE_IEEE802_15_4_TAP) as w:
+        for i, m in enumerate(msgs):
+            w.write(1.0 + i, encode_frame(m), channel=11 + i, rss_dbm=-50.0 - i)
+    fields = ["wpan-tap.ch_num", "wpan-tap.rss", "wpan.fcs_ok", "wsrn.type", "wsrn.hello.name", "wsrn.hello.profile",
+              "wsrn.hello.size_x_mm", "wsrn.sync.tmp_addr", "wsrn.sync.rendezvous_us", "wsrn.get.order",
+              "wsrn.report.rssi_dbm", "wsrn.report.not_heard", "wsrn.request.tail", "wsrn.request.wanted",
+              "wsrn.data.total_bytes", "wsrn.data.crc32"]
+    cmd = ["tshark", "-n", "-X", f"lua_script:{LUA}", "-r", str(path), "-T", "fields", "-E", "separator=|",
+           "-E", "aggregator=,"] + [a for f in fields for a in ("-e", f)]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=60).stdout
+    rows = [dict(zip(fields, line.split("|"), strict=True)) for line in out.splitlines()]
+    assert [r["wpan-tap.ch_num"] for r in rows] == [str(11 + i) for i in range(6)]
+    assert [float(r["wpan-tap.rss"]) for r in rows] == [-50.0 - i for i in range(6)]
+    assert all(r["wpan.fcs_ok"] in ("1", "True") for r in rows)
+    assert [r["wsrn.type"] for r in rows] == ["1", "2", "3", "4", "6", "7"]
+    h, s, g, rep, req, dat = rows
+    assert (h["wsrn.hello.name"], h["wsrn.hello.profile"], h["wsrn.hello.size_x_mm"]) == ("box", "carton", "300")
+    assert (s["wsrn.sync.tmp_addr"], s["wsrn.sync.rendezvous_us"]) == ("3", "1500000")
+    assert g["wsrn.get.order"] == "3,1"
+    assert rep["wsrn.report.rssi_dbm"] == "-61,-77" and rep["wsrn.report.not_heard"] == "1"
+    assert req["wsrn.request.tail"] in ("1", "True") and req["wsrn.request.wanted"] == "2"
+    assert dat["wsrn.data.total_bytes"] == "70000" and dat["wsrn.data.crc32"].lower() == "0xcbf43926"

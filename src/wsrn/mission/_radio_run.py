@@ -31,7 +31,7 @@ from wsrn.protocol._mote import MoteEvent, SmartObjectMote
 from wsrn.protocol._robot import HarvestRecord, RobotNode, RssiSample
 from wsrn.radio._channel import ChannelModel
 from wsrn.radio._medium import Medium, RadioEnergy
-from wsrn.radio._pcap import PcapWriter
+from wsrn.radio._pcap import LINKTYPE_IEEE802_15_4_TAP, PcapWriter
 from wsrn.world import Scenario
 
 __all__ = ["RadioRun", "RadioWorld", "build_radio_world", "simulate_radio", "write_radio_outputs", "RSSI_CSV_COLUMNS"]
@@ -341,7 +341,7 @@ def run_radio_to_dir(
     scenario = config.resolve_scenario()
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
-        with PcapWriter(tmp / "radio.pcap") as pcap:
+        with PcapWriter(tmp / "radio.pcap", linktype=LINKTYPE_IEEE802_15_4_TAP) as pcap:
             run = simulate_radio(scenario, config, seed, pcap=pcap, progress=progress)
         summary = run.summary()
         write_radio_outputs(run, summary, tmp)

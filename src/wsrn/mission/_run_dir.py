@@ -62,7 +62,7 @@ def run_mission_to_dir(config: RunConfig, seed: int, out_dir: str | Path,
     from wsrn.mission._controller import Mission
     from wsrn.mission._log import MissionLog
     from wsrn.mission._radio_run import summary_json, write_radio_outputs
-    from wsrn.radio._pcap import PcapWriter
+    from wsrn.radio._pcap import LINKTYPE_IEEE802_15_4_TAP, PcapWriter
 
     out = Path(out_dir)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -70,7 +70,7 @@ def run_mission_to_dir(config: RunConfig, seed: int, out_dir: str | Path,
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}{_TMP_PREFIX}", dir=out.parent))
     try:
         log = MissionLog()
-        with PcapWriter(tmp / "radio.pcap") as pcap:
+        with PcapWriter(tmp / "radio.pcap", linktype=LINKTYPE_IEEE802_15_4_TAP) as pcap:
             result = Mission(config, seed, pcap=pcap, log=log, progress=progress).run()
         summary = result.summary()
         write_radio_outputs(result.radio, summary, tmp)

@@ -33,6 +33,7 @@ from wsrn.radio._cc2420 import (
 )
 from wsrn.radio._channel import CHANNELS, ChannelModel
 from wsrn.radio._frames import BYTE_S, airtime_s
+from wsrn.radio._pcap import LINKTYPE_IEEE802_15_4_TAP
 
 __all__ = [
     "Medium",
@@ -342,6 +343,12 @@ class Medium:
         Fault injection: frames for which it returns True are dropped at that receiver
         (tests and what-if experiments: "lose every SYNC to object X").
     pcap : object with ``write(ts_s, mpdu)``, optional
+        Where every frame on air goes. A :class:`~wsrn.radio.PcapWriter` of link type 283
+        (802.15.4 TAP) also gets the frame's channel and the power at the sniffer, which
+        stands at the radio named ``sniffer`` (the robot's: the RSS its harvest sees; a
+        frame the sniffer sends itself carries no RSS).
+    sniffer : str
+        Name of the radio the capture's RSS is measured at (``"robot"``).
     """
 
     def __init__(
@@ -354,8 +361,10 @@ class Medium:
         pcap: Any = None,
         loss_rng: np.random.Generator | None = None,
         fault: Callable[[str, str, bytes, float], bool] | None = None,
+        sniffer: str = "robot",
     ) -> None:
         self.env = env
+        self.sniffer = sniffer
         self.channel_model = channel
         self.rng = rng
         self.temporal_sigma_db = float(temporal_sigma_db)
@@ -430,7 +439,12 @@ class Medium:
         signal = _Signal(sender, ch, now, now + duration, mpdu, rx)
         self.frames_on_air += 1
         if self.pcap is not None:
-            self.pcap.write(now, mpdu)
+            if getattr(self.pcap, "linktype", None) == LINKTYPE_IEEE802_15_4_TAP:
+                at = next((r for r in self.radios if r.name == self.sniffer), None)
+                rss = None if at is None or at is sender else float(rx[at.index])
+                self.pcap.write(now, mpdu, channel=int(ch), rss_dbm=rss)
+            else:
+                self.pcap.write(now, mpdu)
         for obs in self.observers:
             obs(signal)
         p_mw = _mw(rx)

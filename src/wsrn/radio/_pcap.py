@@ -1,8 +1,15 @@
 """Classic libpcap capture files of 802.15.4 MPDUs (readable by Wireshark and tshark).
 
 :class:`PcapWriter` writes little-endian, nanosecond-resolution files (magic 0xA1B23C4D,
-version 2.4, snaplen 65535, link type 195 = ``LINKTYPE_IEEE802_15_4_WITHFCS`` by default:
-each record is one MPDU with its 2-byte FCS). :func:`read_pcap` reads classic pcap files of
+version 2.4, snaplen 65535). Link type 195 = ``LINKTYPE_IEEE802_15_4_WITHFCS`` (the default of
+the class): each record is one MPDU with its 2-byte FCS. Link type 283 =
+``LINKTYPE_IEEE802_15_4_TAP`` (what the runs write): each record is a TAP header, then the MPDU
+with its FCS. The TAP header (all little-endian) is ``version u8 = 0, reserved u8 = 0, length
+u16`` (the whole header's bytes, TLVs included), then TLVs of ``type u16, length u16`` (of the
+value, unpadded) and the value padded with zeros to a multiple of 4 bytes. wsrn writes the
+TLVs FCS type (0: one byte, 1 = 16-bit CRC), channel assignment (3: channel u16, page u8) and,
+when given, RSS (1: float32 dBm) and LQI (10: u8); :func:`split_tap` reads them back (unknown
+types are kept as raw bytes). Wireshark shows them as ``wpan-tap.*`` fields. :func:`read_pcap` reads classic pcap files of
 either timestamp resolution (µs magic 0xA1B2C3D4, ns magic 0xA1B23C4D) and either byte
 order. pcapng is not supported.
 
@@ -18,14 +25,20 @@ import numbers
 import os
 import struct
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 from wsrn.errors import PcapError, RadioError
 
 __all__ = [
+    "LINKTYPE_IEEE802_15_4_TAP",
     "LINKTYPE_IEEE802_15_4_WITHFCS",
+    "TapInfo",
+    "mpdus",
+    "split_tap",
+    "tap_header",
     "PCAP_MAGIC_NS",
     "PCAP_MAGIC_US",
     "PCAP_SNAPLEN_BYTES",
@@ -34,6 +47,11 @@ __all__ = [
 ]
 
 LINKTYPE_IEEE802_15_4_WITHFCS = 195
+LINKTYPE_IEEE802_15_4_TAP = 283
+#: TAP TLV types (IEEE 802.15.4 TAP, the tcpdump.org link-type registry's definition).
+TAP_FCS_TYPE, TAP_RSS, TAP_CHANNEL, TAP_LQI = 0, 1, 3, 10
+#: FCS type values: 1 = 16-bit ITU-T CRC (the 2.4 GHz O-QPSK PHY's).
+TAP_FCS_16_BIT = 1
 PCAP_MAGIC_US = 0xA1B2C3D4
 PCAP_MAGIC_NS = 0xA1B23C4D
 PCAP_SNAPLEN_BYTES = 65535
@@ -46,6 +64,114 @@ _NS_PER_S = 1_000_000_000
 _US_PER_S = 1_000_000
 _U32_MAX = 0xFFFF_FFFF
 _PCAPNG_MAGIC = b"\x0a\x0d\x0d\x0a"
+
+
+@dataclass(frozen=True)
+class TapInfo:
+    """What the TAP header of one record says (None where its TLV is absent).
+
+    ``other`` holds the TLVs of types wsrn does not interpret, as ``(type, value bytes)``.
+    """
+
+    fcs_type: int | None = None
+    channel: int | None = None
+    page: int | None = None
+    rss_dbm: float | None = None
+    lqi: int | None = None
+    other: tuple[tuple[int, bytes], ...] = ()
+
+
+def _tlv(kind: int, value: bytes) -> bytes:
+    pad = (-len(value)) % 4
+    return struct.pack("<HH", kind, len(value)) + value + b"\0" * pad
+
+
+def tap_header(channel: int, rss_dbm: float | None = None, lqi: int | None = None, page: int = 0,
+               fcs_type: int = TAP_FCS_16_BIT) -> bytes:
+    """The IEEE 802.15.4 TAP header of one frame (see the module docstring for the layout).
+
+    Raises
+    ------
+    RadioError
+        A field out of its range (channel 0..65535, page 0..255, LQI 0..255, RSS finite).
+    """
+    for name, v, hi in (("channel", channel, 0xFFFF), ("page", page, 0xFF), ("fcs_type", fcs_type, 0xFF)):
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or not 0 <= v <= hi:
+            raise RadioError(f"tap {name}: must be an integer in 0..{hi}, got {v!r}")
+    body = _tlv(TAP_FCS_TYPE, bytes([fcs_type])) + _tlv(TAP_CHANNEL, struct.pack("<HB", channel, page))
+    if rss_dbm is not None:
+        if not math.isfinite(float(rss_dbm)):
+            raise RadioError(f"tap rss_dbm: must be finite, got {rss_dbm!r}")
+        body += _tlv(TAP_RSS, struct.pack("<f", float(rss_dbm)))
+    if lqi is not None:
+        if isinstance(lqi, bool) or not isinstance(lqi, numbers.Integral) or not 0 <= lqi <= 0xFF:
+            raise RadioError(f"tap lqi: must be an integer in 0..255, got {lqi!r}")
+        body += _tlv(TAP_LQI, bytes([lqi]))
+    return struct.pack("<BBH", 0, 0, 4 + len(body)) + body
+
+
+def split_tap(record: bytes) -> tuple[TapInfo, bytes]:
+    """``(TapInfo, MPDU)`` of one TAP record.
+
+    Raises
+    ------
+    PcapError
+        Not a version-0 TAP header, a length beyond the record, or a TLV running past it.
+    """
+    data = bytes(record)
+    if len(data) < 4:
+        raise PcapError(f"TAP record: {len(data)} bytes, shorter than the 4-byte header")
+    version, _reserved, length = struct.unpack_from("<BBH", data, 0)
+    if version != 0:
+        raise PcapError(f"TAP record: header version {version}, only 0 is defined")
+    if not 4 <= length <= len(data):
+        raise PcapError(f"TAP record: header length {length} outside 4..{len(data)}")
+    fields: dict[str, Any] = {}
+    other: list[tuple[int, bytes]] = []
+    pos = 4
+    while pos < length:
+        if pos + 4 > length:
+            raise PcapError(f"TAP record: truncated TLV header at offset {pos}")
+        kind, n = struct.unpack_from("<HH", data, pos)
+        value = data[pos + 4: pos + 4 + n]
+        if pos + 4 + n > length:
+            raise PcapError(f"TAP record: TLV type {kind} at offset {pos} runs past the header ({n} bytes)")
+        if kind == TAP_FCS_TYPE and n == 1:
+            fields["fcs_type"] = value[0]
+        elif kind == TAP_CHANNEL and n == 3:
+            fields["channel"], fields["page"] = struct.unpack("<HB", value)
+        elif kind == TAP_RSS and n == 4:
+            fields["rss_dbm"] = float(struct.unpack("<f", value)[0])
+        elif kind == TAP_LQI and n == 1:
+            fields["lqi"] = value[0]
+        else:
+            other.append((kind, value))
+        pos += 4 + n + (-n) % 4
+    return TapInfo(**fields, other=tuple(other)), data[length:]
+
+
+def mpdus(path: str | os.PathLike[str]) -> list[tuple[float, bytes, TapInfo | None]]:
+    """The frames of a capture of link type 195 or 283: ``(time s, MPDU with FCS, TapInfo or None)``.
+
+    Raises
+    ------
+    PcapError
+        Unreadable, not pcap, another link type, or a malformed TAP header (the message says
+        which record).
+    """
+    linktype, records = read_pcap(path)
+    if linktype == LINKTYPE_IEEE802_15_4_WITHFCS:
+        return [(t, m, None) for t, m in records]
+    if linktype != LINKTYPE_IEEE802_15_4_TAP:
+        raise PcapError(f"{path}: link type {linktype}, not 802.15.4 (195 or 283)")
+    out = []
+    for i, (t, rec) in enumerate(records):
+        try:
+            info, m = split_tap(rec)
+        except PcapError as exc:
+            raise PcapError(f"{path}: record {i}: {exc}") from None
+        out.append((t, m, info))
+    return out
 
 
 class PcapWriter:
@@ -105,8 +231,10 @@ class PcapWriter:
             )
         )
 
-    def write(self, ts_s: float, mpdu: bytes) -> None:
-        """Append one record.
+    def write(self, ts_s: float, mpdu: bytes, *, channel: int | None = None, rss_dbm: float | None = None,
+              lqi: int | None = None) -> None:
+        """Append one record (for link type 283 the TAP header is built from ``channel``,
+        ``rss_dbm`` and ``lqi``; ``channel`` is then required).
 
         Parameters
         ----------
@@ -135,6 +263,10 @@ class PcapWriter:
         if not isinstance(mpdu, bytes | bytearray | memoryview):
             raise RadioError(f"mpdu: must be bytes, got {type(mpdu).__name__}")
         data = bytes(mpdu)
+        if self.linktype == LINKTYPE_IEEE802_15_4_TAP:
+            if channel is None:
+                raise RadioError("channel: a TAP capture (link type 283) needs each frame's channel")
+            data = tap_header(channel, rss_dbm=rss_dbm, lqi=lqi) + data
         if len(data) > PCAP_SNAPLEN_BYTES:
             raise RadioError(
                 f"mpdu: {len(data)} bytes, more than the snaplen {PCAP_SNAPLEN_BYTES}"
