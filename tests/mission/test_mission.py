@@ -256,3 +256,35 @@ def test_two_objects_of_the_same_look_are_told_apart_by_the_radio_map(tmp_path):
     assert all(c.approach_error_m < 0.10 for c in cups)
     stops = [np.array(c.stop_pose[:2]) for c in cups]
     assert np.linalg.norm(stops[0] - stops[1]) > 0.8  # two stops, one per cup
+
+
+def test_trajectories_in_tum_format_for_evo(mission_run):
+    from wsrn.mission._tum import read_tum, tum_text
+
+    out, _ = mission_run[0]
+    truth_csv = np.loadtxt(out / "truth_path.csv", delimiter=",", skiprows=1).reshape(-1, 4)
+    series = {}
+    for name in ("truth", "odometry", "estimate"):
+        text = (out / f"{name}.tum").read_text()
+        rows = [ln.split() for ln in text.splitlines() if ln and not ln.startswith("#")]
+        assert rows and all(len(r) == 8 for r in rows)
+        q = np.array(rows, float)[:, 4:8]
+        np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-8)  # unit quaternions
+        t, xyh = read_tum(text)
+        assert np.all(np.diff(t) > 0)  # strictly increasing: evo associates by time
+        assert np.allclose(np.array(rows, float)[:, 3], 0.4)  # at the antenna's height
+        series[name] = (t, xyh)
+    t, xyh = series["truth"]
+    idx = np.searchsorted(truth_csv[:, 0], t + 1e-6, side="right") - 1  # of equal times, the last
+    assert np.all(np.abs(truth_csv[idx, 0] - t) < 1e-5)
+    ref = truth_csv[idx, 1:]
+    np.testing.assert_allclose(xyh[:, :2], ref[:, :2], atol=1e-6)
+    np.testing.assert_allclose(np.angle(np.exp(1j * (xyh[:, 2] - ref[:, 2]))), 0.0, atol=1e-6)
+    # odometry starts at the truth and drifts; the robot's own estimate stays near the truth
+    to, xo = series["odometry"]
+    np.testing.assert_allclose(xo[0, :2], xyh[0, :2], atol=1e-9)
+    te, xe = series["estimate"]
+    truth_at = np.column_stack([np.interp(te, t, xyh[:, k]) for k in (0, 1)])
+    assert np.median(np.linalg.norm(xe[:, :2] - truth_at, axis=1)) < 0.5
+    with pytest.raises(Exception, match="3 timestamps for 2 poses"):
+        tum_text(np.zeros(3), np.zeros((2, 3)))

@@ -353,12 +353,30 @@ def run_radio_to_dir(
     return run, summary
 
 
+def write_tum_trajectories(run: RadioRun, out_dir: Path) -> None:
+    """``truth.tum`` (the true path) and ``odometry.tum`` (wheel odometry dead-reckoned from the
+    true start, mid-step heading model), at the antenna's height, for evo."""
+    from wsrn.mapping._observations import integrate_odometry
+    from wsrn.mission._tum import tum_text
+
+    z = float(run.scenario.robot.antenna_height_m)
+    truth = np.asarray(run.robot.true_path, float).reshape(-1, 4)
+    atomic_write(out_dir / "truth.tum", tum_text(truth[:, 0], truth[:, 1:4], z, comment="wsrn: true path"))
+    odo = np.asarray(run.robot.odometry, float).reshape(-1, 3)
+    start = truth[0] if len(truth) else np.array([0.0, *run.scenario.robot.start])
+    poses = integrate_odometry(start[1:4], odo[:, 1], odo[:, 2])
+    times = np.concatenate([[start[0]], odo[:, 0]])
+    atomic_write(out_dir / "odometry.tum",
+                 tum_text(times, poses, z, comment="wsrn: wheel odometry, dead-reckoned from the true start"))
+
+
 def write_radio_outputs(run: RadioRun, summary: dict[str, Any], out_dir: Path) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_write(out_dir / "rssi.csv", _rssi_csv(run.samples))
     atomic_write(out_dir / "summary.json", summary_json(summary))
     atomic_write(out_dir / "odometry.csv", _rows_csv(ODOMETRY_CSV_COLUMNS, run.robot.odometry))
     atomic_write(out_dir / "truth_path.csv", _rows_csv(TRUTH_PATH_CSV_COLUMNS, run.robot.true_path))
+    write_tum_trajectories(run, out_dir)
     atomic_write(out_dir / "scenario.toml", dump_toml(run.scenario))
     cfg_text = dump_toml(run.config)
     atomic_write(out_dir / "config.toml", f"# wsrn {__version__} run config; seed = {run.seed}\n" + cfg_text)

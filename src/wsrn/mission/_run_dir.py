@@ -23,7 +23,7 @@ __all__ = ["run_mission_to_dir", "RUN_FILES"]
 
 #: What a mission run folder holds (report and MCAP only for missions that got that far).
 RUN_FILES = ("summary.json", "rssi.csv", "odometry.csv", "truth_path.csv", "radio.pcap", "scenario.toml",
-             "config.toml", "mission.mcap", "report.html")
+             "config.toml", "truth.tum", "odometry.tum", "estimate.tum", "mission.mcap", "report.html")
 _TMP_PREFIX = ".run-"
 
 
@@ -75,6 +75,13 @@ def run_mission_to_dir(config: RunConfig, seed: int, out_dir: str | Path,
         summary = result.summary()
         write_radio_outputs(result.radio, summary, tmp)
         (tmp / "summary.json").write_text(summary_json(summary))
+        est = log.estimated_path()
+        if len(est):
+            from wsrn.mission._tum import tum_text
+
+            (tmp / "estimate.tum").write_text(tum_text(
+                est[:, 0], est[:, 1:4], float(result.radio.scenario.robot.antenna_height_m),
+                comment="wsrn: the robot's own pose estimate (online map + odometry)"))
         if report:
             from wsrn.report import write_mcap, write_report_html
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from wsrn.config import atomic_write
 from wsrn.report._mcap import CHI2_2D_95, KEYPOINT_COLOURS
-from wsrn.report._plots import covariance_ellipse
+from wsrn.report._plots import covariance_ellipse, save_figure
 
 __all__ = ["write_report_html", "draw_mission_map", "draw_timeline", "draw_stereo_matches"]
 
@@ -48,17 +48,14 @@ def _new_figure(width_in: float, height_in: float):
 
 
 def _svg_uri(fig) -> str:
-    import matplotlib
-
     buf = io.BytesIO()
-    with matplotlib.rc_context(_SVG_RC):
-        fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": None})
+    save_figure(fig, buf, "svg", rc=_SVG_RC)
     return "data:image/svg+xml;base64," + base64.b64encode(buf.getvalue()).decode()
 
 
 def _png_uri(fig) -> str:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", metadata={"Software": None})
+    save_figure(fig, buf, "png")
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode()
 
 

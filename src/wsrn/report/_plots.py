@@ -11,7 +11,23 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["draw_map", "plot_map", "draw_errors", "plot_errors", "covariance_ellipse"]
+__all__ = ["draw_map", "plot_map", "draw_errors", "plot_errors", "covariance_ellipse", "save_figure"]
+
+#: Editable SVG text (fonts as text, not paths) and element ids that do not change between runs.
+SVG_RC = {"svg.fonttype": "none", "svg.hashsalt": "wsrn"}
+
+
+def save_figure(fig, path_or_buf, fmt: str | None = None, rc: Mapping | None = None, **kwargs) -> None:
+    """Save a figure so that the same figure gives the same bytes: no date or software version
+    in the metadata (PNG, SVG, PDF), fixed SVG ids, SVG text kept as editable text (``rc``
+    overrides those settings, e.g. text as paths for a page that must look the same anywhere)."""
+    import matplotlib
+
+    fmt = fmt or Path(path_or_buf).suffix.lstrip(".").lower() or "png"
+    meta = {"png": {"Software": None}, "svg": {"Date": None, "Creator": None},
+            "pdf": {"CreationDate": None, "Producer": None, "Creator": None}}.get(fmt, {})
+    with matplotlib.rc_context({**SVG_RC, **(rc or {})}):
+        fig.savefig(path_or_buf, format=fmt, metadata=meta, **kwargs)
 
 
 def covariance_ellipse(mean: np.ndarray, cov: np.ndarray, n_sigma: float = 2.0, points: int = 64) -> np.ndarray:
@@ -65,7 +81,7 @@ def plot_map(result, truth, obs, path: str | Path, title: str | None = None) -> 
     draw_map(ax, result, truth, obs, title)
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path)
+    save_figure(fig, path)
     plt.close(fig)
     return path
 
@@ -89,6 +105,6 @@ def plot_errors(errors: Mapping[str, np.ndarray], object_labels: list[str], path
     draw_errors(ax, errors, object_labels, title)
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path)
+    save_figure(fig, path)
     plt.close(fig)
     return path
