@@ -41,6 +41,8 @@ __all__ = [
     "analyse_windows",
     "analyse_blur",
     "predicted_blur",
+    "EgoMotion",
+    "NOMINAL_DEPTH_M",
 ]
 
 #: Side of the square analysis windows (pixels) and their stride.
@@ -319,6 +321,96 @@ def predicted_blur(
     angle = np.arctan2(dy, dx) % np.pi
     angle = np.where((length > 0) & (angle < np.pi), angle, 0.0)
     return length, angle
+
+
+#: Depth assumed for the translation part of :class:`EgoMotion`'s PSF when none is given
+#: (metres): the middle of the distances at which the robot recognises (1-3 m).
+NOMINAL_DEPTH_M = 2.0
+
+
+@dataclass(frozen=True)
+class EgoMotion:
+    """What the robot knows of its own motion during a frame's exposure.
+
+    The blur of each image region follows (:func:`predicted_blur`): the rotation part
+    (``ω·t·f`` pixels, horizontal) whatever the depth, the forward translation radial and
+    inversely proportional to the depth, which is not known per pixel: ``depth_m`` (e.g. the
+    radio map's range to the target, whose region is the one that matters), else
+    :data:`NOMINAL_DEPTH_M`.
+
+    Attributes
+    ----------
+    v_m_s, omega_rad_s : float
+        Forward speed (m/s) and yaw rate (rad/s, counter-clockwise positive), as the
+        renderer's :class:`wsrn.camera.Motion`.
+    exposure_s : float
+        Exposure time (s), e.g. ``StereoFrame.exposure_s`` or ``Lighting.exposure_s()``.
+    f_px : float, optional
+        Focal length (pixels); :func:`wsrn.vision.object_fix` fills it from the calibration.
+    principal_point : pair of float, optional
+        ``(cx, cy)`` in frame pixels; default the frame's centre ``((W - 1) / 2, (H - 1) / 2)``.
+    forward_m : float
+        The camera's mounting offset ahead of the turning axis (m).
+    depth_m : float, optional
+        Depth of the scene for the translation part (m); default :data:`NOMINAL_DEPTH_M`.
+    """
+
+    v_m_s: float
+    omega_rad_s: float
+    exposure_s: float
+    f_px: float | None = None
+    principal_point: tuple[float, float] | None = None
+    forward_m: float = 0.0
+    depth_m: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("v_m_s", "omega_rad_s", "exposure_s", "forward_m"):
+            val = getattr(self, name)
+            if isinstance(val, bool) or not np.isfinite(float(val)):
+                raise ValueError(f"EgoMotion.{name} must be finite, got {val!r}")
+        if self.exposure_s < 0:
+            raise ValueError(f"EgoMotion.exposure_s must be >= 0, got {self.exposure_s!r}")
+        if self.f_px is not None and not (np.isfinite(float(self.f_px)) and self.f_px > 0):
+            raise ValueError(f"EgoMotion.f_px must be > 0, got {self.f_px!r}")
+        if self.depth_m is not None and not (np.isfinite(float(self.depth_m)) and self.depth_m > 0):
+            raise ValueError(f"EgoMotion.depth_m must be a finite number > 0, got {self.depth_m!r}")
+        if self.principal_point is not None:
+            pp = np.asarray(self.principal_point, dtype=np.float64)
+            if pp.shape != (2,) or not np.all(np.isfinite(pp)):
+                raise ValueError(f"EgoMotion.principal_point must be (cx, cy), got {self.principal_point!r}")
+
+    def psf_map(
+        self,
+        frame_shape: tuple[int, ...],
+        region: tuple[int, int, int, int] | None = None,
+        scale: float = 1.0,
+    ) -> np.ndarray:
+        """Per-pixel PSF ``(h, w, 2)`` of (length px, angle rad) over a frame or a region of it.
+
+        Parameters
+        ----------
+        frame_shape : tuple of int
+            The whole frame's ``(H, W, ...)`` (the principal point's default is its centre).
+        region : tuple of int, optional
+            ``(x0, y0, x1, y1)`` integer region of the frame (default the whole frame) ...
+        scale : float
+            ... resized by this factor: the map is for the resized region's pixels (lengths
+            times ``scale``).
+        """
+        if self.f_px is None:
+            raise ValueError("EgoMotion.f_px is needed for a PSF map (the camera's focal length)")
+        H, W = int(frame_shape[0]), int(frame_shape[1])
+        x0, y0, x1, y1 = region if region is not None else (0, 0, W, H)
+        cx, cy = self.principal_point if self.principal_point is not None else ((W - 1) / 2.0, (H - 1) / 2.0)
+        h = int(round((y1 - y0) * scale)) if scale != 1.0 else y1 - y0
+        w = int(round((x1 - x0) * scale)) if scale != 1.0 else x1 - x0
+        xs = (np.arange(w) + 0.5) / scale - 0.5 + x0 - cx
+        ys = (np.arange(h) + 0.5) / scale - 0.5 + y0 - cy
+        xy = np.stack(np.broadcast_arrays(xs[None, :], ys[:, None]), axis=-1)
+        depth = NOMINAL_DEPTH_M if self.depth_m is None else float(self.depth_m)
+        length, angle = predicted_blur(self.v_m_s, self.omega_rad_s, self.exposure_s, float(self.f_px), depth, xy,
+                                       self.forward_m)
+        return np.stack([length * scale, angle], axis=-1)
 
 
 #: Public name of :func:`analyse_windows` (exported as ``wsrn.vision.analyse_blur``).

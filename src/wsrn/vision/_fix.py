@@ -35,10 +35,11 @@ disparity); when the target is not detected every feature is background.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from wsrn.vision._blur import EgoMotion
 from wsrn.vision._features import Features, VisionError, extract
 from wsrn.vision._recognition import Recognizer
 from wsrn.vision._stereo import Rectifier, StereoCalibration, stereo_object_distance
@@ -125,6 +126,7 @@ def object_fix(
     tolerance: float = 0.05,
     disparity_resolution_px: float = DISPARITY_RESOLUTION_PX,
     features: tuple[Features, Features] | None = None,
+    motion: EgoMotion | None = None,
 ) -> VisualFix:
     """Recognise one object in a stereo pair and measure its depth, bearing and range.
 
@@ -149,6 +151,11 @@ def object_fix(
         A disparity's (and a column's) resolution, in the uncertainty (module notes).
     features : tuple of Features, optional
         The rectified images' features, already extracted with the recognizer's settings.
+    motion : EgoMotion, optional
+        The robot's own motion during the exposure (frames grabbed while moving): both
+        images' features are extracted by MoBIF with the PSF it predicts
+        (:meth:`Recognizer.extract_frame`; the focal length and principal point from the
+        calibration where ``motion`` leaves them out). Ignored when ``features`` are given.
 
     Returns
     -------
@@ -172,8 +179,18 @@ def object_fix(
                           f"{shape[1]}x{shape[0]} and {np.asarray(right).shape[1]}x{np.asarray(right).shape[0]}")
     if features is None:
         rl, rr = rect.rectify(left, right)
-        features = (extract(rl, recognizer.method, **recognizer.feature_params),
-                    extract(rr, recognizer.method, **recognizer.feature_params))
+        if motion is not None:
+            if not isinstance(motion, EgoMotion):
+                raise VisionError(f"motion must be an EgoMotion, got {type(motion).__name__}")
+            if motion.f_px is None:
+                motion = replace(motion, f_px=float(rect.f_px))
+            if motion.principal_point is None:
+                p = rect.calib.K_left if rect.identity else rect.P_left
+                motion = replace(motion, principal_point=(float(p[0, 2]), float(p[1, 2])))
+            features = (recognizer.extract_frame(rl, motion=motion), recognizer.extract_frame(rr, motion=motion))
+        else:
+            features = (extract(rl, recognizer.method, **recognizer.feature_params),
+                        extract(rr, recognizer.method, **recognizer.feature_params))
     fl, fr = features
     cloud = recognizer.clouds[recognizer.names.index(cloud_name)]
     det = next((d for d in recognizer.recognize_features(fl, shape).detections if d.object == cloud_name), None)

@@ -56,6 +56,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from wsrn.vision._blur import EgoMotion
 from wsrn.vision._cloud import CloudError, DescriptorCloud
 from wsrn.vision._features import METHODS, Features, VisionError, extract
 
@@ -566,6 +567,8 @@ class Recognizer:
         roi: tuple[float, float, float, float] | None = None,
         upsample: float | None = None,
         expected_size_px: float | None = None,
+        motion: EgoMotion | None = None,
+        psf: object = None,
     ) -> Recognition:
         """Recognise the clouds' objects in one frame (or a region of it).
 
@@ -590,6 +593,16 @@ class Recognizer:
             by ``target / expected_size_px`` (at least 1, at most :data:`MAX_UPSAMPLE`),
             ``target`` the size the clouds' distances are centred on (recorded by
             :func:`~wsrn.vision.build_cloud`, else :data:`TARGET_SIZE_PX`).
+        motion : EgoMotion, optional
+            The robot's own motion during the exposure (with the camera's ``f_px``): the
+            frame's features are extracted by MoBIF with the PSF it predicts per pixel
+            (:meth:`EgoMotion.psf_map`, Wiener deconvolution of the blurred regions), then
+            matched against the clouds as usual (docs/mobif.md). Where the predicted blur is
+            under 3 px everywhere this is exactly the plain extraction.
+        psf : optional
+            A known PSF instead: ``(length_px, angle_rad)`` for the whole frame or an
+            ``(H, W, 2)`` map over the whole frame (cropped and scaled here with ``roi`` /
+            ``upsample``). Not together with ``motion``.
 
         Returns
         -------
@@ -632,7 +645,8 @@ class Recognizer:
             img = cv2.resize(np.ascontiguousarray(img), None, fx=u, fy=u, interpolation=cv2.INTER_LINEAR)
         if min(img.shape[:2]) < 16:
             return Recognition(best=None, detections=[], n_keypoints=0)
-        feats = extract(img, self.method, **self.feature_params)
+        region = None if roi is None else (x0, y0, x1, y1)
+        feats = self._extract(img, shape, region, u, motion, psf)
         if u > 1.0 or x0 or y0:
             k = feats.keypoints.copy()
             k[:, 0] = (k[:, 0] + 0.5) / u - 0.5 + x0
@@ -640,6 +654,55 @@ class Recognizer:
             k[:, 2] /= u
             feats = Features(keypoints=k, descriptors=feats.descriptors)
         return self.recognize_features(feats, shape)
+
+    def frame_psf(self, shape: tuple[int, ...], motion: EgoMotion | None = None, psf: object = None,
+                  region: tuple[int, int, int, int] | None = None, scale: float = 1.0) -> object:
+        """The PSF to extract a frame (or a region of it, resized by ``scale``) with: ``None``
+        (no motion known), a ``(length, angle)`` pair or an ``(h, w, 2)`` map (see
+        :meth:`recognize`)."""
+        if motion is not None and psf is not None:
+            raise VisionError("pass motion= or psf=, not both")
+        if motion is not None:
+            if not isinstance(motion, EgoMotion):
+                raise VisionError(f"motion must be an EgoMotion, got {type(motion).__name__}")
+            try:
+                return motion.psf_map(shape, region, scale)
+            except ValueError as e:
+                raise VisionError(str(e)) from None
+        if psf is None:
+            return None
+        arr = np.asarray(psf, dtype=np.float64)
+        if arr.shape == (2,):
+            return (float(arr[0]) * scale, float(arr[1]))
+        H, W = int(shape[0]), int(shape[1])
+        if arr.shape != (H, W, 2):
+            raise VisionError(f"psf must be a (length, angle) pair or an ({H}, {W}, 2) map, got shape {arr.shape}")
+        if region is not None:
+            arr = arr[region[1] : region[3], region[0] : region[2]]
+        if scale != 1.0:
+            size = (int(round(arr.shape[1] * scale)), int(round(arr.shape[0] * scale)))
+            arr = np.stack([cv2.resize(np.ascontiguousarray(arr[..., i]), size, interpolation=cv2.INTER_NEAREST)
+                            for i in range(2)], axis=-1)
+            arr[..., 0] *= scale
+        return arr
+
+    def _extract(self, img: np.ndarray, shape: tuple[int, ...], region, scale: float, motion, psf) -> Features:
+        p = self.frame_psf(shape, motion, psf, region, scale)
+        if p is None:
+            return extract(img, self.method, **self.feature_params)
+        if isinstance(p, np.ndarray) and p.shape[:2] != img.shape[:2]:  # rounding of the resized region
+            p = np.stack([cv2.resize(np.ascontiguousarray(p[..., i]), (img.shape[1], img.shape[0]),
+                                     interpolation=cv2.INTER_NEAREST) for i in range(2)], axis=-1)
+        # MoBIF with the known PSF: a sharp prediction runs exactly the plain SIFT extraction
+        return extract(img, "mobif", psf=p, **self.feature_params)
+
+    def extract_frame(self, image: np.ndarray, motion: EgoMotion | None = None, psf: object = None) -> Features:
+        """A whole frame's features as :meth:`recognize` extracts them (``motion`` / ``psf``:
+        MoBIF with that PSF; else the recognizer's ``method`` and ``feature_params``)."""
+        img = np.asarray(image)
+        if img.ndim < 2 or min(img.shape[:2]) < 1:
+            raise VisionError(f"image must be (H, W) or (H, W, C), got shape {img.shape}")
+        return self._extract(img, img.shape[:2], None, 1.0, motion, psf)
 
     def recognize_features(self, feats: Features, shape: tuple[int, ...]) -> Recognition:
         """Recognise the clouds' objects from a frame's already extracted features.
