@@ -45,6 +45,10 @@ HEIGHT_M = 0.25
 #: The object stands on a 12 cm square stand, its base 0.45 m above the floor (the rig's axes at 0.6 m).
 BASE_M = 0.45
 CLOUD_ANGLES = range(0, 360, 30)
+#: The room's textures in ``main`` (docs/rendering.md): "auto" (real photographs when ../shared/data
+#: has them, else the synthetic clutter), "photo" or "synthetic"; ``WSRN_BENCH_TEXTURES=synthetic``
+#: gives the table measured before issue 9 §5.
+TEXTURES = os.environ.get("WSRN_BENCH_TEXTURES", "auto")
 RIG = StereoRig()  # 1032 x 778, f 1000 px, b 0.12 m, axes 0.6 m above the floor
 
 
@@ -129,10 +133,10 @@ def coil_dir() -> Path | None:
     return coil
 
 
-def room_scene(coil: Path) -> Scene:
+def room_scene(coil: Path, textures: str = "synthetic") -> Scene:
     """The benches' scene: the built-in indoor room and its furniture, no objects yet."""
     return Scene.from_scenario(builtin_scenario("indoor"), [load_coil_appearance(coil, OBJECTS[0], HEIGHT_M)],
-                               seed=11, pedestals=False)
+                               seed=11, pedestals=False, textures=textures)
 
 
 #: Cloud options per descriptor. SIFT: "informative" = survives a paste into clutter (outline
@@ -176,7 +180,8 @@ def main(quick: bool = False) -> dict:
     if coil is None:
         return {"skipped": "coil absent"}
     t_start = time.perf_counter()
-    base = room_scene(coil)
+    base = room_scene(coil, TEXTURES)
+    print("textures:", base.textures, flush=True)
     apps = {o: load_coil_appearance(coil, o, HEIGHT_M) for o in OBJECTS}
     methods = ("sift",) if quick else ("sift", "mobif")
     clouds = {(m, o): robot_cloud(apps[o], f"obj{o}", m) for m in methods for o in OBJECTS}
@@ -266,8 +271,9 @@ def main(quick: bool = False) -> dict:
                         "stereo_pair_over_cv_sift": median([t["stereo_s"] / t["cv_sift_s"] for t in sel])}
     print("speed", speed)
     out = {"rows": rows, "trials": trials, "markdown": text, "rig": RIG.__dict__, "speed": speed,
-           "render_s_median": median([t["render_s"] for t in trials]), "wall_s": time.perf_counter() - t_start}
-    save("render", out)
+           "render_s_median": median([t["render_s"] for t in trials]), "wall_s": time.perf_counter() - t_start,
+           "textures": base.textures}
+    save("render" if base.textures == "synthetic" else f"render_{base.textures}", out)
     return out
 
 

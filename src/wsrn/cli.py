@@ -183,6 +183,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--size", type=_size_pair, default=(1032, 778), metavar="WxH", help="image size (default 1032x778)")
     p.add_argument("--f-px", type=float, default=1000.0, help="focal length in pixels (default 1000)")
     p.add_argument("--baseline", type=float, default=0.12, help="stereo baseline in metres (default 0.12)")
+    p.add_argument("--textures", choices=("auto", "photo", "synthetic"), default="auto",
+                   help="the room's surfaces: real photographs as materials (from $WSRN_DATA or ../shared/data) "
+                        "or synthetic clutter; auto (default): photo when the photographs are there")
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("experiment", help="the paper's experiments")
@@ -676,13 +679,14 @@ def cmd_render(args: argparse.Namespace) -> int:
         raise ConfigError("render: --config is not used by this command (set the camera and light with its options)")
     scenario = resolve_scenario(args.scenario or "indoor")
     apps = [load_coil_appearance(args.coil, i, args.object_height) for i in ids]
-    scene = Scene.from_scenario(scenario, apps, seed=args.seed)
+    scene = Scene.from_scenario(scenario, apps, seed=args.seed, textures=args.textures)
     rig = StereoRig(width=args.size[0], height=args.size[1], f_px=args.f_px, baseline_m=args.baseline)
     kernel = None if args.shake is None else load_blur_kernel(args.shake)
     frame = render_stereo(scene, rig, args.pose, Lighting(level=args.light),
                           Motion(v_m_s=args.speed, omega_rad_s=args.turn, shake_kernel=kernel), rng=args.seed)
     out = args.out or Path("runs") / f"render-{scenario.name}-{args.seed}"
-    meta = {"scenario": scenario.name, "pose": list(args.pose), "seed": args.seed, "coil_ids": ids}
+    meta = {"scenario": scenario.name, "pose": list(args.pose), "seed": args.seed, "coil_ids": ids,
+            "textures": scene.textures}
     files = save_frame(frame, rig, out, meta)
     if args.json:
         print(json.dumps({**frame.truth_dict(), "out": str(out), "files": [f.name for f in files]}, indent=2))

@@ -6,7 +6,7 @@ and the smart objects, each shown by its real photographs: a set of turntable vi
 72 views, 5 degrees apart, on a black background) of which the one closest to the current
 viewing direction is drawn on a vertical planar *sprite* standing at the object's position,
 turned to face the rig, with the object's physical height. Every surface is textured with
-seeded clutter (:func:`wsrn.vision._synthetic.cluttered_background`) in world coordinates,
+seeded clutter or real photographs made into materials (:mod:`wsrn.camera._materials`) in world coordinates,
 so both cameras, and every frame, see the same world.
 
 Geometry
@@ -68,7 +68,9 @@ import numpy as np
 from wsrn.config import atomic_write
 from wsrn.vision._features import VisionError
 from wsrn.vision._stereo import StereoCalibration, save_calibration_toml, write_pfm
-from wsrn.vision._synthetic import BACKGROUND_LEVEL, cluttered_background, object_mask
+from wsrn.vision._synthetic import BACKGROUND_LEVEL, object_mask
+
+from ._materials import check_textures, resolve_textures, surface_texture
 
 __all__ = [
     "NO_OBJECT",
@@ -424,6 +426,17 @@ class Scene:
         Axis-aligned boxes ``((x0, y0, z0), (x1, y1, z1))`` (furniture, shelving, pedestals).
     seed : int
         Seed of every texture.
+    textures : {"synthetic", "photo", "auto"}
+        The surfaces' texture set (:mod:`wsrn.camera._materials`): seeded synthetic clutter,
+        or real photographs made into the surfaces' materials (read from ``texture_dir``);
+        ``"auto"``: ``"photo"`` when the photographs are there, else ``"synthetic"`` with a
+        notice. :attr:`textures` is the set used. Geometry and ground truth do not depend on it.
+    texture_dir : str or pathlib.Path, optional
+        The data folder holding the photographs (default ``$WSRN_DATA`` or ``../shared/data``).
+    materials : dict, optional
+        Surface key (``"floor"``, ``"ceiling"``, ``"walls"``, ``"box<i>"``, ``"ground"``) ->
+        material name (:data:`wsrn.world.MATERIALS`) for the photo textures; default concrete
+        walls and floor, ceiling board, wooden boxes.
     """
 
     def __init__(
@@ -435,7 +448,13 @@ class Scene:
         backdrop_radius_m: float = 40.0,
         backdrop_centre: Sequence[float] = (0.0, 0.0),
         backdrop_height_m: float = 6.0,
+        textures: str = "synthetic",
+        texture_dir: str | Path | None = None,
+        materials: dict[str, str] | None = None,
     ) -> None:
+        self.textures, self.texture_dir = resolve_textures(check_textures(textures), texture_dir)
+        self.materials = {"floor": "concrete", "ceiling": "ceiling_board", "walls": "concrete", "ground": "concrete",
+                          **(materials or {})}
         self.objects = list(objects)
         labels = [o.label for o in self.objects]
         if len(set(labels)) != len(labels):
@@ -468,19 +487,22 @@ class Scene:
         """
         new = Scene(objects, self.room and (tuple(self.room[0]), tuple(self.room[1])),
                     self.boxes if boxes is None else boxes, self.seed, self.backdrop_radius_m,
-                    tuple(self.backdrop_centre), self.backdrop_height_m)
+                    tuple(self.backdrop_centre), self.backdrop_height_m, textures=self.textures,
+                    texture_dir=self.texture_dir, materials=self.materials)
         new._textures = self._textures
         return new
 
     @classmethod
     def from_scenario(cls, scenario: Any, appearances: Sequence[ObjectAppearance], seed: int = 0,
-                      pedestals: bool = True) -> Scene:
+                      pedestals: bool = True, textures: str = "synthetic",
+                      texture_dir: str | Path | None = None) -> Scene:
         """The scene of a :class:`wsrn.world.Scenario`: its room, obstacles and objects.
 
         ``appearances[i]`` dresses ``scenario.objects[i]`` (cycled when there are fewer). The
         object stands with its base at ``z - height/2`` of its position; with ``pedestals`` a
         box (a stand) fills the space between the floor and an object that is off the floor.
-        Each object's yaw is seeded.
+        Each object's yaw is seeded. The photo textures dress each surface as the scenario's
+        material (walls, floor, ceiling, each obstacle's; the stands are metal).
         """
         if not appearances:
             raise VisionError("from_scenario needs at least one ObjectAppearance")
@@ -489,6 +511,8 @@ class Scene:
         if env.kind == "room":
             room = ((0.0, 0.0, 0.0), tuple(float(s) for s in env.size_m))
         boxes = [(tuple(o.lo), tuple(o.hi)) for o in scenario.obstacles]
+        materials = {"floor": env.floor, "ceiling": env.ceiling, "walls": env.walls, "ground": env.floor,
+                     **{f"box{i}": o.material for i, o in enumerate(scenario.obstacles)}}
         rng = np.random.default_rng([int(seed), 0x5EED])
         objs = []
         for i, so in enumerate(scenario.objects):
@@ -498,9 +522,11 @@ class Scene:
             objs.append(PlacedObject(app, (x, y, base), float(rng.uniform(-math.pi, math.pi)), label=i))
             if pedestals and base > 0.02:
                 half = 0.4 * app.m_per_px * app.views.shape[2] / 2
+                materials[f"box{len(boxes)}"] = "metal"
                 boxes.append(((x - half, y - half, 0.0), (x + half, y + half, base)))
         size = env.size_m
-        return cls(objs, room, boxes, seed, backdrop_centre=(size[0] / 2, size[1] / 2))
+        return cls(objs, room, boxes, seed, backdrop_centre=(size[0] / 2, size[1] / 2), textures=textures,
+                   texture_dir=texture_dir, materials=materials)
 
     # ------------------------------------------------------------------ textures
 
@@ -510,7 +536,10 @@ class Scene:
             w = int(np.clip(round(size_m[0] * TEXELS_PER_M), 16, _MAX_TEXELS))
             h = int(np.clip(round(size_m[1] * TEXELS_PER_M), 16, _MAX_TEXELS))
             rng = np.random.default_rng([self.seed, *key.encode()])
-            img = cluttered_background((h, w), rng).astype(np.float32) / 255.0
+            kind = ("wall" if key.startswith("wall") else key if key in ("floor", "backdrop") else "surface")
+            material = self.materials.get("walls" if kind == "wall" else key, "wood" if key.startswith("box")
+                                          else "concrete")
+            img = surface_texture(self.textures, self.texture_dir, (h, w), rng, material, kind, TEXELS_PER_M)
             levels = [img]
             for _ in range(_MIP_LEVELS - 1):
                 if min(levels[-1].shape[:2]) < 4:

@@ -148,6 +148,11 @@ class CameraParams:
     coil_dir : str
         A folder of COIL-100 views to dress the objects with real photographs; empty: the
         built-in procedural looks (no data set needed).
+    textures : {"synthetic", "photo", "auto"}
+        The room's surfaces (docs/rendering.md): seeded synthetic clutter, or real photographs
+        made into the walls', floor's and furniture's materials (read from ``$WSRN_DATA`` or
+        ``../shared/data``); ``"auto"``: photo when the photographs are there, else synthetic
+        with a notice.
     """
 
     width: int = 516
@@ -158,8 +163,11 @@ class CameraParams:
     forward_m: float = 0.1
     light: float = 1.0
     coil_dir: str = ""
+    textures: str = "synthetic"
 
     def __post_init__(self) -> None:
+        if self.textures not in ("synthetic", "photo", "auto"):
+            raise ValueError(f"textures: must be 'synthetic', 'photo' or 'auto', got {self.textures!r}")
         if self.width < 64 or self.height < 64:
             raise ValueError(f"width, height: at least 64 px, got {self.width}x{self.height}")
         _check_positive(f_px=self.f_px, baseline_m=self.baseline_m, height_m=self.height_m, light=self.light)

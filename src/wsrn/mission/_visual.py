@@ -97,7 +97,8 @@ class VisualPhase:
                              height_m=cam.height_m, forward_m=cam.forward_m)
         self.calib = self.rig.calibration()
         self.lighting = Lighting(level=cam.light)
-        self.scene = Scene.from_scenario(mission.scenario, mission._appearances, seed=mission.seed)
+        self.scene = Scene.from_scenario(mission.scenario, mission._appearances, seed=mission.seed,
+                                         textures=cam.textures)
         self.clouds: dict[str, Any] = {}
         self.frame_rng = np.random.default_rng(mission._camera_seq)
         self.half_fov = math.atan2(0.5 * self.rig.width, self.rig.f_px)
