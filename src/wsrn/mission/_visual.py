@@ -142,8 +142,24 @@ class VisualPhase:
         from wsrn.camera import Motion, render_stereo
 
         self.frames_taken += 1
-        return render_stereo(self.scene, self.rig, np.array(self.body.pose, float), self.lighting,
-                             Motion(v_m_s=motion_v, omega_rad_s=motion_w), rng=self.frame_rng)
+        frame = render_stereo(self.scene, self.rig, np.array(self.body.pose, float), self.lighting,
+                              Motion(v_m_s=motion_v, omega_rad_s=motion_w), rng=self.frame_rng)
+        self._grabbed = (frame, float(motion_v), float(motion_w))  # the motion the body knows, for _fix
+        return frame
+
+    def _ego_motion(self, oid: str, frame: Any) -> Any:
+        """The body's motion while ``frame`` was exposed (None: still, or not grabbed here), with
+        the radio map's range to the target for the translation part of the predicted blur."""
+        grabbed = getattr(self, "_grabbed", None)
+        if grabbed is None or grabbed[0] is not frame or (grabbed[1] == 0.0 and grabbed[2] == 0.0):
+            return None
+        from wsrn.vision._blur import EgoMotion
+
+        pose = self.m.estimated_pose()
+        rng_m = float(np.linalg.norm(self._estimate(oid)[0] - np.asarray(pose[:2], float)))
+        return EgoMotion(grabbed[1], grabbed[2], float(frame.exposure_s), f_px=self.rig.f_px,
+                         principal_point=(self.rig.cx, self.rig.cy), forward_m=self.rig.forward_m,
+                         depth_m=max(0.3, rng_m - self.rig.forward_m))
 
     def _fix(self, oid: str, frame: Any, window: tuple[float, float] | None) -> Any:
         """Recognise the target in a frame and turn the fix into the map frame (None: not seen)."""
@@ -153,7 +169,8 @@ class VisualPhase:
         left, right = frame.left, frame.right
         if window is not None:
             left, right = self._mask(left, right, window)
-        fix = object_fix(left, right, self.calib, self.recognizer(oid), cloud.name)
+        fix = object_fix(left, right, self.calib, self.recognizer(oid), cloud.name,
+                         motion=self._ego_motion(oid, frame))
         if self.m.log is not None:
             self.m.log.frame(float(self.env.now), "left", frame.left)
             self.m.log.frame(float(self.env.now), "right", frame.right)
