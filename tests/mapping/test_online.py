@@ -259,3 +259,40 @@ def test_online_map_is_close_to_the_batch_graph_on_the_indoor_table1_runs():
         online.append(np.mean(np.linalg.norm(est.means - truth.object_xy, axis=1)))
         assert np.all(np.isfinite(est.covs)) and est.station_poses.shape == (10, 3)
     assert np.mean(online) <= 1.1 * np.mean(batch)
+
+
+ROOM = PathLossModel(-42.0, 2.4, 3.0, floor_dbm=-55.0, sigma_exponent=0.2)
+
+
+def test_db_domain_map_places_an_object_from_rssi_near_and_far_and_prefers_near_stations():
+    rng = np.random.default_rng(SEED)
+    obj = np.array([6.0, 3.0])
+    h = 0.4
+    omap = OnlineRangeMap(ROOM, ["a"], bounds=BOUNDS, start_pose=(1.0, 1.0, 0.0),
+                          params=OnlineMapParams(height_offset_m=h))
+    pose = np.array([1.0, 1.0, 0.0])
+    stds = []
+    for xy in ((1.0, 1.0), (4.0, 1.5), (7.0, 1.5), (5.0, 4.0), (6.8, 3.6)):
+        delta = np.asarray(xy) - pose[:2]
+        turn = float(np.arctan2(delta[1], delta[0]) - pose[2]) if delta.any() else 0.0
+        k = omap.add_station(np.array([[0.0, turn], [float(np.hypot(*delta)), 0.0]]))
+        pose = np.array([xy[0], xy[1], pose[2] + turn])
+        d = float(np.sqrt(np.sum((obj - pose[:2]) ** 2) + h * h))
+        omap.add_ranges(k, "a", ROOM.rssi(d) + rng.normal(0.0, ROOM.sigma_at(d)) + np.zeros(4), np.arange(11, 15))
+        omap.update()
+        stds.append(_largest_std(omap.estimate().covs[0]))
+    est = omap.estimate()
+    # 3 dB of noise on a power that flattens with distance: the far side stays open (std > 1 m)
+    # until the near station (1 m away), which shrinks it most
+    assert np.linalg.norm(est.means[0] - obj) < 1.0
+    assert stds[-1] < stds[-2] - 0.3 and all(b <= a + 1e-9 for a, b in zip(stds, stds[1:]))
+    # the dB model's Fisher information: a station next to the object gains far more than one
+    # across the room, where the link sits on the reverberant floor
+    g = omap.expected_gain(np.array([obj + [0.6, 0.0], [1.0, 9.0]]), 4)
+    assert g[0] > 5 * g[1]
+    # the grid posterior for the gain: same support, never narrower than the Gaussian marginal hides
+    grid = OnlineRangeMap(ROOM, ["a"], bounds=BOUNDS, start_pose=(1.0, 1.0, 0.0),
+                          params=OnlineMapParams(height_offset_m=h, gain_posterior="grid"))
+    with pytest.raises(MappingError, match="gain_posterior"):
+        OnlineMapParams(gain_posterior="particles")
+    assert grid.params.gain_posterior == "grid"

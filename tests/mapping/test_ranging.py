@@ -76,3 +76,28 @@ def test_curved_path_loss_fits_and_inverts_its_own_curve():
     assert np.allclose(straight.log_range_sigma(d_m=q), straight.log_range_sigma())
     back = type(m).from_dict(m.to_dict())
     assert (back.p0_dbm, back.eta, back.curvature_db, back.sigma_db) == (m.p0_dbm, m.eta, m.curvature_db, m.sigma_db)
+
+
+def test_floor_model_fits_its_own_room_and_reads_near_links_as_precise():
+    from wsrn.mapping import PathLossModel
+
+    rng = np.random.default_rng(7)
+    true = PathLossModel(-42.0, 2.4, 3.0, floor_dbm=-55.0, sigma_exponent=0.2)
+    ids = np.array(["a", "b"])[rng.integers(0, 2, 4000)]
+    d = np.exp(rng.uniform(np.log(0.3), np.log(10.0), ids.size))
+    p = true.rssi(d) + np.where(ids == "a", 1.5, -1.5) + rng.normal(0, 1, d.size) * true.sigma_at(d)
+    m = fit_path_loss(d, p, groups=ids, floor=True)
+    assert m.has_floor and m.eta == pytest.approx(2.4, abs=0.15) and m.floor_dbm == pytest.approx(-55.0, abs=0.6)
+    assert m.sigma_db == pytest.approx(3.0, abs=0.2) and m.sigma_exponent == pytest.approx(0.2, abs=0.05)
+    assert m.offset("a") == pytest.approx(1.5, abs=0.2)
+    q = np.array([0.5, 1.0, 2.0, 3.0])
+    # the mean power is the power sum: above the floor, and eq. (1') inverts it there
+    assert np.all(true.rssi(q) > -55.0) and np.allclose(true.distance(true.rssi(q)), q, rtol=1e-9)
+    # a reading at or below the floor is read at the floor's margin, not as an infinite range
+    assert np.isfinite(true.distance(-60.0)) and true.distance(-60.0) == pytest.approx(true.distance(-54.5))
+    # far links (on the floor) carry little: the distance std grows much faster than d
+    s = true.range_std(np.array([0.5, 1.0, 5.0]))
+    assert s[0] < 0.2 and s[2] / 5.0 > 3 * s[1] / 1.0
+    assert PathLossModel.from_dict(m.to_dict()) == m
+    with pytest.raises(RangingError, match="two different models"):
+        fit_path_loss(d, p, curvature=True, floor=True)

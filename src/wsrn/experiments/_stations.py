@@ -9,7 +9,9 @@ batch, its defaults as in Table 1) then maps the first ``k`` stations of each ru
 run are exactly the run a budget of ``k`` would have made. The paper's four mappers map the
 full fixed-path runs, the same runs as Table 1's, for the ratio the issue asks for.
 
-The ranging model is calibrated as in Table 1 (:func:`wsrn.mission.calibration_model`).
+The ranges (eq. 2) and the mission's online map are calibrated as in Table 1
+(:func:`wsrn.mission.calibration_model`, ``tour="path"``); the batch graph's likelihood is the
+dB-domain model (eq. 1', ``tour="both"``), as in Table 1.
 """
 
 from __future__ import annotations
@@ -60,7 +62,8 @@ def _one(args: tuple) -> dict[str, Any]:
     from wsrn.mission import Mission, calibration_model
 
     cfg = _mode_config(scenario, mode, policy, budget)
-    model = calibration_model(cfg)
+    model = calibration_model(cfg, tour="path")  # eq. (2)'s ranges: Table 1's calibration
+    rssi_model = calibration_model(cfg, tour="both")  # the dB-domain model (eq. 1'): the graph's likelihood
     result = Mission(cfg, seed, ranging=model).run()
     run = run_data_from_radio_run(result.radio)
     run.summary["stations"] = [v.as_dict() for v in result.stations]
@@ -70,7 +73,7 @@ def _one(args: tuple) -> dict[str, Any]:
     for k in range(1, n + 1):
         part = truncate_run(run, k)
         try:
-            obs = observations_from_run(part, model)
+            obs = observations_from_run(part, model, rssi_model=rssi_model)
             res = make_mapper("graph", covariances=False).locate(obs)
             curve.append(float(np.nanmean(res.errors(truth))))
         except Exception:  # too few ranges to map at all: no point on the curve
@@ -102,7 +105,8 @@ def run_station_curves(
     jobs = []
     for sc in scenarios:
         for mode in modes:
-            calibration_model(_mode_config(sc, mode, "path", budget))  # warm the cache before forking
+            for tour in ("path", "both"):  # warm the cache before forking
+                calibration_model(_mode_config(sc, mode, "path", budget), tour=tour)
             for policy in policies:
                 for seed in seeds:
                     jobs.append((sc, mode, policy, int(seed), budget, policy == "path"))

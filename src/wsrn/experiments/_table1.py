@@ -11,6 +11,10 @@ Both modes collect the same number of samples per station (the paper's point: mu
 ranging takes about the time single-channel ranging needs to average the fast fading). The
 ranging model (eq. 1: P0, eta, per-object offsets) is calibrated on separate runs of the same
 scenario (seeds from 1000 up), in the same mode, with the true distances known.
+The ``graph`` mapper also gets the dB-domain model (eq. 1': the reverberant floor and a
+distance-dependent std, fitted on the same seeds' fixed-path and lattice tours) and uses its
+likelihood on the RSSI itself (``FactorGraphMapper``, ``range_noise="rssi"``); the paper's four
+map eq. (2)'s ranges.
 """
 
 from __future__ import annotations
@@ -68,14 +72,15 @@ def _simulate(scenario: str, mode: str, seed: int):
     return run_data_from_radio_run(simulate_radio(cfg.resolve_scenario(), cfg, seed))
 
 
-def _one_seed(args: tuple[str, str, int, dict, tuple[str, ...]]) -> dict[str, float]:
-    scenario, mode, seed, model_dict, mappers = args
+def _one_seed(args: tuple[str, str, int, dict, tuple[str, ...], dict | None]) -> dict[str, float]:
+    scenario, mode, seed, model_dict, mappers, rssi_dict = args
     from wsrn.mapping import PathLossModel, make_mapper
     from wsrn.mapping._from_run import observations_from_run
 
     model = PathLossModel.from_dict(model_dict)
+    rssi_model = PathLossModel.from_dict(rssi_dict) if rssi_dict else None
     run = _simulate(scenario, mode, seed)
-    obs = observations_from_run(run, model)
+    obs = observations_from_run(run, model, rssi_model=rssi_model)
     truth = run.ground_truth()
     out = {}
     for name in mappers:
@@ -101,9 +106,17 @@ def run_table1(
     mappers: Iterable[str] = ("ekf", "pf", "mds", "mds-internode", "graph"),
     workers: int = 2,
     progress: Callable[[int, int], None] | None = None,
+    rssi_domain: bool = True,
 ) -> tuple[list[Table1Row], dict[str, Any]]:
-    """Run the experiment; returns the table rows and the raw per-seed errors."""
+    """Run the experiment; returns the table rows and the raw per-seed errors.
+
+    ``rssi_domain``: the observations also carry the dB-domain model (eq. 1', calibrated on the
+    same seeds' fixed-path and lattice tours, :func:`wsrn.mission.calibration_model`), which
+    the ``graph`` mapper then uses for its likelihood; the paper's four map eq. (2)'s ranges
+    (the fixed path's straight calibration) either way.
+    """
     from wsrn.mapping._from_run import calibrate
+    from wsrn.mission import calibration_model
 
     seeds, scenarios, modes, mappers = list(seeds), list(scenarios), list(modes), tuple(mappers)
     jobs, keys = [], []
@@ -112,8 +125,9 @@ def run_table1(
         for mode in modes:
             cal_runs = [_simulate(sc, mode, s) for s in CALIBRATION_SEEDS]
             models[(sc, mode)] = calibrate(cal_runs)
+            rssi = calibration_model(mode_config(sc, mode), tour="both").to_dict() if rssi_domain else None
             for seed in seeds:
-                jobs.append((sc, mode, seed, models[(sc, mode)].to_dict(), mappers))
+                jobs.append((sc, mode, seed, models[(sc, mode)].to_dict(), mappers, rssi))
                 keys.append((sc, mode, seed))
     results: list[dict[str, float]] = []
     if workers > 1:

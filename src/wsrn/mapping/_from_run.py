@@ -177,12 +177,13 @@ def _robot_pairs(run: RunData, mask: np.ndarray) -> dict[tuple[int, str], list[i
 
 
 def calibrate(runs: Iterable[RunData], channels: Iterable[int] | None = None,
-              curvature: bool = False) -> PathLossModel:
+              curvature: bool = False, floor: bool = False) -> PathLossModel:
     """Fit eq. (1) with a per-object offset on runs whose ground truth is known.
 
     The fitted quantity is the same one the mappers use: ``P̄rx`` per (station, object),
-    averaged over the selected channels and both directions. ``curvature``: see
-    :func:`~wsrn.mapping.fit_path_loss`.
+    averaged over the selected channels and both directions, against the true 3-D distance
+    (station antenna to mote). ``curvature``, ``floor`` (eq. 1', the reverberant floor and a
+    distance-dependent std): see :func:`~wsrn.mapping.fit_path_loss`.
     """
     d, p, keys = [], [], []
     for run in runs:
@@ -194,11 +195,13 @@ def calibrate(runs: Iterable[RunData], channels: Iterable[int] | None = None,
             d.append(float(np.linalg.norm(st_xyz[st] - obj_xyz[obj])))
             p.append(float(np.mean(run.rssi_dbm[idx])))
             keys.append(obj)
-    return fit_path_loss(np.array(d), np.array(p), groups=np.array(keys) if keys else None, curvature=curvature)
+    return fit_path_loss(np.array(d), np.array(p), groups=np.array(keys) if keys else None, curvature=curvature,
+                         floor=floor)
 
 
 def observations_from_run(
-    run: RunData, model: PathLossModel, channels: Iterable[int] | None = None, internode: bool = True
+    run: RunData, model: PathLossModel, channels: Iterable[int] | None = None, internode: bool = True,
+    rssi_model: PathLossModel | None = None,
 ) -> Observations:
     """Ranges (eq. 2) and odometry of a run, ready for any mapper.
 
@@ -211,7 +214,12 @@ def observations_from_run(
         Use only the samples of these channels (e.g. one channel for the single-channel case).
     internode : bool
         Also build object-object ranges (for MDS Internode and the factor graph).
+    rssi_model : PathLossModel, optional
+        A dB-domain model (eq. 1') passed on in ``Observations.rssi_model`` (the ranges stay
+        ``model``'s).
     """
+    if rssi_model is not None and not rssi_model.has_floor:
+        raise ValueError("observations_from_run: rssi_model must be a dB-domain model (floor_dbm set)")
     mask = _select(run, channels)
     ids = run.object_ids
     index = {oid: i for i, oid in enumerate(ids)}
@@ -261,4 +269,5 @@ def observations_from_run(
         t0_s=0.0,
         object_ranges=obj_ranges,
         station_times_s=stations_t,
+        rssi_model=rssi_model,
     )

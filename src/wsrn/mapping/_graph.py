@@ -113,6 +113,7 @@ SOLVERS = ("batch", "isam2")
 BIAS_MODES = ("none", "shared", "per-object")
 SCALE_MODES = ("none", "shared")
 ROBUST_LOSSES = ("huber", "tukey", "none")
+RANGE_NOISES = ("auto", "gaussian", "lognormal", "rssi")
 #: iSAM2: read the current pose estimate back every this many updates (for the next prediction).
 ISAM2_REFRESH_UPDATES = 10
 _INITS = ("global", "delayed")
@@ -422,6 +423,8 @@ class _Problem:
     chain: KeyframeChain
     has_ranges: np.ndarray  # (n,) bool: the robot ranged the object
     guess: np.ndarray  # (n, 2), NaN: not placed (yet)
+    prior_xy: np.ndarray | None = None  # (n, 2): the objects' priors centred here instead of at the guess
+    prior_sigma_m: float | None = None
 
 
 def _log_mean(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -549,6 +552,9 @@ class FactorGraphMapper(Mapper):
         covariances: bool = True,
         range_noise: str = "auto",
         lognormal_iterations: int = 1,
+        rssi_iterations: int = 6,
+        height_offset_m: float = 0.4,
+        rssi_prior_sigma_m: float = 3.0,
     ) -> None:
         for pname, value, choices in (("solver", solver, SOLVERS), ("bias", bias, BIAS_MODES),
                                       ("scale", scale, SCALE_MODES), ("robust", robust, ROBUST_LOSSES),
@@ -603,12 +609,22 @@ class FactorGraphMapper(Mapper):
         self.final_updates = int(final_updates)
         self.bias_factor = bias_factor
         self.covariances = bool(covariances)
-        if range_noise not in ("auto", "gaussian", "lognormal"):
-            raise MappingError(f"graph: range_noise must be auto, gaussian or lognormal, got {range_noise!r}")
+        if range_noise not in RANGE_NOISES:
+            raise MappingError(f"graph: range_noise must be one of {RANGE_NOISES}, got {range_noise!r}")
+        if int(rssi_iterations) < 1 or not (np.isfinite(height_offset_m) and height_offset_m >= 0):
+            raise MappingError(f"graph: rssi_iterations must be >= 1 and height_offset_m >= 0, got "
+                               f"{rssi_iterations!r}, {height_offset_m!r}")
+        if range_noise == "rssi" and solver != "batch":
+            raise MappingError("graph: range_noise='rssi' needs solver='batch' (it re-linearises by repeated solves)")
         if int(lognormal_iterations) < 1:
             raise MappingError(f"graph: lognormal_iterations must be >= 1, got {lognormal_iterations!r}")
         self.range_noise = range_noise
         self.lognormal_iterations = int(lognormal_iterations)
+        self.rssi_iterations = int(rssi_iterations)
+        self.height_offset_m = float(height_offset_m)
+        if not (np.isfinite(rssi_prior_sigma_m) and rssi_prior_sigma_m > 0):
+            raise MappingError(f"graph.rssi_prior_sigma_m: must be > 0, got {rssi_prior_sigma_m!r}")
+        self.rssi_prior_sigma_m = float(rssi_prior_sigma_m)
 
     # ------------------------------------------------------------------ noise and factors
 
@@ -712,10 +728,75 @@ class FactorGraphMapper(Mapper):
     def _locate(self, obs: Observations) -> MapResult:
         res = self._locate_gaussian(obs)
         mode = self.range_noise
+        has_rssi = bool(np.all(np.isfinite(obs.ranges.rssi_dbm)))
         if mode == "auto":
-            mode = "lognormal" if np.any(np.isfinite(obs.ranges.rssi_dbm)) else "gaussian"
+            if obs.rssi_model is not None and has_rssi and self.solver == "batch":
+                mode = "rssi"
+            else:
+                mode = "lognormal" if np.any(np.isfinite(obs.ranges.rssi_dbm)) else "gaussian"
         if mode == "gaussian":
             return res
+        if mode == "rssi":
+            return self._locate_rssi(obs, self._locate_lognormal(obs, res))
+        return self._locate_lognormal(obs, res)
+
+    def _locate_rssi(self, obs: Observations, res: MapResult) -> MapResult:
+        """The dB-domain likelihood (eq. 1'), solved by re-linearisation from ``res``.
+
+        Each reading's ``(P̄ - h(d)) / sigma(d)`` (``d`` the 3-D distance with the height
+        ``height_offset_m`` for robot-object links, level object pairs) becomes, at the current
+        horizontal distance ``d_c``, the Gaussian range factor with measured range
+        ``d_c + (P̄ - h(d_c)) / g`` and sigma ``sigma(d_c) / |g|`` (``g`` the mean power's
+        slope, dB/m): the same whitened residual and gradient at ``d_c``. Solve, re-linearise,
+        solve again (warm), ``rssi_iterations`` times or until no object moves by a centimetre.
+        Each object's weak prior is centred on the log-normal solution ``res`` with sigma
+        ``rssi_prior_sigma_m``: a link on the reverberant floor only says "far", so an object
+        heard by few stations, all far, would otherwise drift without bound.
+        """
+        m = obs.rssi_model
+        if m is None or not m.has_floor:
+            raise MappingError("graph: range_noise='rssi' needs Observations.rssi_model (a dB-domain model)")
+        if not np.all(np.isfinite(obs.ranges.rssi_dbm)):
+            raise MappingError("graph: range_noise='rssi' needs rssi_dbm for every range")
+        ids = obs.object_ids
+        p_r = obs.ranges.rssi_dbm - np.array([m.offset(ids[j]) for j in obs.ranges.object_index])
+        oi = obs.object_ranges
+        use_oo = len(oi) > 0 and bool(np.all(np.isfinite(oi.rssi_dbm)))
+        p_o = oi.rssi_dbm - np.array([0.5 * (m.offset(ids[i]) + m.offset(ids[j])) for i, j in zip(oi.i, oi.j)]) \
+            if use_oo else None
+
+        def surrogate(p: np.ndarray, dh: np.ndarray, dz: float) -> tuple[np.ndarray, np.ndarray]:
+            dc = np.maximum(dh, 0.05)
+            d = np.sqrt(dc * dc + dz * dz)
+            g = np.minimum(np.asarray(m.rssi_slope(d), float) * dc / d, -0.05)
+            r = dc + (p - np.asarray(m.rssi(d), float)) / g
+            return np.clip(r, 0.0, 100.0), np.clip(np.asarray(m.sigma_at(d), float) / np.abs(g), 1e-3, 100.0)
+
+        if not np.all(np.isfinite(res.positions)):
+            return res
+        poses = poses_at(res.robot_path_time_s, res.robot_path, obs.ranges.time_s)
+        cur = res.positions.copy()
+        start = cur.copy()
+        for _ in range(self.rssi_iterations):
+            dh = np.linalg.norm(poses[:, :2] - cur[obs.ranges.object_index], axis=1)
+            r, sg = surrogate(p_r, dh, self.height_offset_m)
+            new = replace(obs, ranges=replace(obs.ranges, range_m=r, sigma_m=sg))
+            if use_oo:
+                d2 = np.linalg.norm(cur[oi.i] - cur[oi.j], axis=1)
+                r2, s2 = surrogate(p_o, d2, 0.0)
+                new = replace(new, object_ranges=replace(oi, range_m=r2, sigma_m=s2))
+            res = self._locate_gaussian(new, warm=cur, prior_xy=start)
+            if not np.all(np.isfinite(res.positions)):
+                break
+            moved = float(np.max(np.linalg.norm(res.positions - cur, axis=1)))
+            cur = res.positions
+            poses = poses_at(res.robot_path_time_s, res.robot_path, obs.ranges.time_s)
+            if moved < 0.01:
+                break
+        (res.info or {}).update(range_noise="rssi", rssi_iterations=self.rssi_iterations)
+        return res
+
+    def _locate_lognormal(self, obs: Observations, res: MapResult) -> MapResult:
         sig_ln = obs.ranges.sigma_m / np.maximum(obs.ranges.range_m, 1e-6)
         oi = obs.object_ranges
         sig_ln_oo = oi.sigma_m / np.maximum(oi.range_m, 1e-6)
@@ -734,14 +815,16 @@ class FactorGraphMapper(Mapper):
         (res.info or {}).update(range_noise="lognormal", lognormal_iterations=self.lognormal_iterations)
         return res
 
-    def _locate_gaussian(self, obs: Observations) -> MapResult:
+    def _locate_gaussian(self, obs: Observations, warm: np.ndarray | None = None,
+                         prior_xy: np.ndarray | None = None) -> MapResult:
         t_start = time.perf_counter()
         chain = build_keyframes(obs, self.keyframe_m, self.keyframe_rad)
         n = obs.n_objects
-        p = _Problem(obs, chain, np.bincount(obs.ranges.object_index, minlength=n) > 0, np.full((n, 2), np.nan))
+        p = _Problem(obs, chain, np.bincount(obs.ranges.object_index, minlength=n) > 0, np.full((n, 2), np.nan),
+                     prior_xy, self.rssi_prior_sigma_m)
         t_kf = time.perf_counter()
         if self.solver == "batch":
-            values, graph, scale, info, marg = self._solve_batch(p)
+            values, graph, scale, info, marg = self._solve_batch(p, warm)
         else:
             values, graph, scale, info, marg = self._solve_isam2(p)
         t_solve = time.perf_counter()
@@ -788,7 +871,11 @@ class FactorGraphMapper(Mapper):
         for k in range(len(chain) - 1):
             graph.add(self._between(chain, k))
         for j in np.flatnonzero(placed):
-            graph.add(self._landmark_prior(j, p.guess[j]))
+            if p.prior_xy is not None and np.all(np.isfinite(p.prior_xy[j])):
+                noise = gtsam.noiseModel.Isotropic.Sigma(2, float(p.prior_sigma_m))
+                graph.add(gtsam.PriorFactorPoint2(L(j), np.asarray(p.prior_xy[j], float), noise))
+            else:
+                graph.add(self._landmark_prior(j, p.guess[j]))
         rr = obs.ranges
         cache: dict[float, gtsam.noiseModel.Base] = {}
         for i in range(len(rr)):
@@ -861,11 +948,17 @@ class FactorGraphMapper(Mapper):
                 curv += (bp / sb) ** 2
         return slope, curv
 
-    def _solve_batch(self, p: _Problem) -> tuple[gtsam.Values, gtsam.NonlinearFactorGraph, float, dict, Any]:
+    def _solve_batch(self, p: _Problem, warm: np.ndarray | None = None
+                     ) -> tuple[gtsam.Values, gtsam.NonlinearFactorGraph, float, dict, Any]:
         t0 = time.perf_counter()
         use_bias = self.bias != "none"
         with_scale = self.scale != "none"
-        b_grid = self._global_guesses(p, use_bias and self.init_profile_bias)
+        if warm is not None and not use_bias and not with_scale:  # a re-linearised solve starts at the last one
+            p.guess[:] = np.where(p.has_ranges[:, None], warm, np.nan)
+            self._place_by_object_ranges(p)
+            b_grid = np.zeros(p.obs.n_objects)
+        else:
+            b_grid = self._global_guesses(p, use_bias and self.init_profile_bias)
         t_init = time.perf_counter()
         initial = gtsam.Values()
         for k in range(len(p.chain)):

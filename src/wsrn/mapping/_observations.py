@@ -19,6 +19,7 @@ Conventions
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -195,6 +196,10 @@ class Observations:
     station_times_s : (m,) array
         When the robot stood at each harvesting station (its virtual beacons, §3.2);
         empty when the ranges were taken on the move.
+    rssi_model : PathLossModel, optional
+        A dB-domain model of the mean power (eq. 1', ``has_floor``) for the ranges'
+        ``rssi_dbm`` (as measured: its per-object offsets are removed by the mapper), for a
+        mapper that works in the RSSI domain (``graph``); the ranges themselves stay eq. (2)'s.
     """
 
     object_ids: tuple[str, ...]
@@ -204,6 +209,7 @@ class Observations:
     t0_s: float = 0.0
     object_ranges: ObjectRanges = field(default_factory=ObjectRanges.empty)
     station_times_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    rssi_model: Any = None
 
     def __post_init__(self) -> None:
         n = len(self.object_ids)

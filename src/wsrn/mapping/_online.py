@@ -67,7 +67,13 @@ __all__ = [
 MIN_RANGE_M = 0.2
 OPTIMIZERS = ("dogleg", "gauss-newton")
 GAIN_CRITERIA = ("logdet", "trace", "std")
+GAIN_POSTERIORS = ("map", "grid")
 _GAIN_CHUNK = 1_000_000  # elements of a (candidates, samples) block
+#: The dB model's range factors: linearised no nearer than this (m), with a slope of at least
+#: this (dB/m) and a sigma of at most this (m).
+DB_MIN_DISTANCE_M = 0.05
+DB_MIN_SLOPE_DB_PER_M = 0.05
+DB_MAX_SIGMA_M = 100.0
 
 
 @dataclass(frozen=True)
@@ -94,6 +100,10 @@ class OnlineMapParams:
     extra_updates : int
         iSAM2 iterations without new factors after each update's own (the re-weighted,
         newly entered objects settle faster).
+    db_iterations : int
+        With a dB-domain model (:attr:`PathLossModel.has_floor`): further rounds per update in
+        which the range factors are re-linearised at the new estimate and iSAM2 updated again
+        (see :meth:`OnlineRangeMap._range_factors`).
     optimizer : {"dogleg", "gauss-newton"}
         iSAM2's step (Powell's dog leg keeps range-only steps inside a trust region).
     polish_max_variables : int
@@ -128,6 +138,12 @@ class OnlineMapParams:
         What :meth:`OnlineRangeMap.expected_gain` expects to drop, summed over objects:
         ``log det Sigma`` (D-optimal), ``trace Sigma`` (A-optimal, m^2) or
         ``sqrt(trace Sigma)`` (the RMS position error, m: what a mean-error target asks for).
+    gain_posterior : {"map", "grid"}
+        The posterior :meth:`OnlineRangeMap.expected_gain` samples for an object in iSAM2:
+        ``"map"`` (the default) iSAM2's Gaussian marginal; ``"grid"`` the grid posterior of all
+        its ranges from the stations' current poses (as before it entered: keeps the tails and
+        a second mode that the Gaussian hides; an object with a camera fix keeps the marginal).
+        Measured in docs/BENCHMARKS.md, "Where to measure".
     height_offset_m : float
         Typical height difference between the robot's antenna and the objects' motes: a range
         is ``sqrt(d^2 + h^2)``, so a station right above an object tells little about its
@@ -152,6 +168,7 @@ class OnlineMapParams:
     reweight_tol: float = 0.05
     relinearize_threshold: float = 0.01
     extra_updates: int = 1
+    db_iterations: int = 3
     optimizer: str = "dogleg"
     polish_max_variables: int = 200
     polish_iterations: int = 20
@@ -166,6 +183,7 @@ class OnlineMapParams:
     sigma_heading_rad_per_step: float = 0.002
     gain_samples: int = 200
     gain_criterion: str = "logdet"
+    gain_posterior: str = "map"
     height_offset_m: float = 0.0
     shadowing_corr_m: float = 0.0
     shadowing_fraction: float = 0.5
@@ -174,8 +192,9 @@ class OnlineMapParams:
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.name in ("optimizer", "gain_criterion"):
-                choices = OPTIMIZERS if f.name == "optimizer" else GAIN_CRITERIA
+            if f.name in ("optimizer", "gain_criterion", "gain_posterior"):
+                choices = {"optimizer": OPTIMIZERS, "gain_criterion": GAIN_CRITERIA,
+                           "gain_posterior": GAIN_POSTERIORS}[f.name]
                 if v not in choices:
                     raise MappingError(f"online.{f.name}: expected one of {choices}, got {v!r}")
                 continue
@@ -183,7 +202,7 @@ class OnlineMapParams:
                 if not isinstance(v, bool):
                     raise MappingError(f"online.{f.name}: expected a bool, got {v!r}")
                 continue
-            if f.name in ("max_grid_cells", "init_min_stations", "extra_updates", "gain_samples", "seed",
+            if f.name in ("max_grid_cells", "init_min_stations", "extra_updates", "gain_samples", "seed", "db_iterations",
                           "polish_max_variables", "polish_iterations", "cov_refresh_every"):
                 if not isinstance(v, (int, np.integer)) or isinstance(v, bool):
                     raise MappingError(f"online.{f.name}: expected an int, got {v!r}")
@@ -311,6 +330,8 @@ class _Link:
     factor: int = -1  # iSAM2 factor index, -1: not in the graph
     sigma_used: float = np.nan
     dirty: bool = True  # new samples since the factor was built
+    pbar: float = np.nan  # P̄rx with the calibrated offset removed (dBm)
+    range_used: float = np.nan  # the factor's measured range (the dB model's equivalent range)
 
 
 class OnlineRangeMap:
@@ -477,6 +498,22 @@ class OnlineRangeMap:
         """Std of a log range (eq. 2): the model's, at distance ``d_m`` for a curved model."""
         return self.model.log_range_sigma(1 if self.params.sigma_per_average else n, d_m=d_m)
 
+    def _db_terms(self, pbar: np.ndarray | float, dh: np.ndarray, dz: float, pose_var: np.ndarray | float = 0.0
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The dB-domain likelihood of a link (eq. 1', :attr:`PathLossModel.has_floor`).
+
+        For horizontal distances ``dh`` and a height difference ``dz``: the whitened residual
+        ``(P̄ - h(d)) / s`` with ``d = sqrt(dh^2 + dz^2)`` and ``s^2 = sigma(d)^2 + g^2 pose_var``,
+        ``g = h'(d) dh / d`` the slope of the mean power along the horizontal distance (dB/m),
+        and ``g`` and ``s`` themselves.
+        """
+        m = self.model
+        dh = np.maximum(np.asarray(dh, float), 1e-3)
+        d = np.sqrt(dh * dh + dz * dz)
+        g = np.asarray(m.rssi_slope(d), float) * dh / d
+        s = np.sqrt(np.square(m.sigma_at(d)) + g * g * pose_var)
+        return (pbar - np.asarray(m.rssi(d), float)) / s, g, s
+
     @staticmethod
     def _samples_in(rssi_dbm: np.ndarray, channels: np.ndarray, where: str) -> tuple[np.ndarray, np.ndarray]:
         p = np.asarray(rssi_dbm, float).ravel()
@@ -500,6 +537,7 @@ class OnlineRangeMap:
         link.n += len(p)
         link.channels.update(int(x) for x in c)
         pbar = link.rssi_sum / link.n  # P̄rx over every sample of the link (the paper's channel mean)
+        link.pbar = pbar - offset_db
         link.range_m = max(MIN_RANGE_M, float(self.model.distance(pbar - offset_db)))
         link.sigma_ln = float(self._sigma_ln(link.n, link.range_m if self.model.curvature_db else None))
         link.dirty = True
@@ -580,12 +618,17 @@ class OnlineRangeMap:
         ll = np.zeros(len(cells))
         n_st = 0
         keep = np.ones(len(cells), bool)
+        db = self.model.has_floor
         for k, _ in self._links_of[j]:
             link = self._ranges[(k, j)]
             d = np.maximum(np.hypot(cells[:, 0] - self._poses[k, 0], cells[:, 1] - self._poses[k, 1]), 1e-3)
             keep &= d <= p.max_range_m + 3.0 * self._pose_sigma[k] + 1.0
-            sig = np.sqrt(link.sigma_ln**2 + (self._pose_sigma[k] / d) ** 2)
-            ll -= _huber((np.log(link.range_m) - np.log(d)) / sig, p.huber_k)
+            if db:
+                u, _, sd = self._db_terms(link.pbar, d, p.height_offset_m, self._pose_sigma[k] ** 2)
+                ll -= _huber(u, p.huber_k) + np.log(sd)
+            else:
+                sig = np.sqrt(link.sigma_ln**2 + (self._pose_sigma[k] / d) ** 2)
+                ll -= _huber((np.log(link.range_m) - np.log(d)) / sig, p.huber_k)
             n_st += 1
         for a, b in self._pairs_of[j]:
             link = self._pairs[(a, b)]
@@ -594,8 +637,12 @@ class OnlineRangeMap:
                 continue
             d = np.maximum(np.hypot(cells[:, 0] - self._means[o, 0], cells[:, 1] - self._means[o, 1]), 1e-3)
             s2 = 0.5 * np.trace(self._covs[o])
-            sig = np.sqrt(link.sigma_ln**2 + s2 / d**2)
-            ll -= _huber((np.log(link.range_m) - np.log(d)) / sig, p.huber_k)
+            if db:
+                u, _, sd = self._db_terms(link.pbar, d, 0.0, s2)
+                ll -= _huber(u, p.huber_k) + np.log(sd)
+            else:
+                sig = np.sqrt(link.sigma_ln**2 + s2 / d**2)
+                ll -= _huber((np.log(link.range_m) - np.log(d)) / sig, p.huber_k)
         if n_st and keep.any() and not keep.all():
             idx = np.flatnonzero(keep) if sup is None else sup[keep]
             self._support[j] = idx
@@ -625,11 +672,16 @@ class OnlineRangeMap:
             ranges.append(link.range_m)
             sig.append(link.sigma_ln)
         a, r, s = np.array(anchors), np.log(np.array(ranges)), np.array(sig)
+        pbar = np.array([self._ranges[(k, j)].pbar for k, _ in self._links_of[j]])
         for _ in range(2):
             off = np.arange(-9, 10) / 6.0
             cand = xy + np.stack(np.meshgrid(off * step[0], off * step[1], indexing="ij"), -1).reshape(-1, 2)
             d = np.maximum(np.linalg.norm(cand[:, None, :] - a[None], axis=2), 1e-3)
-            cost = _huber((r[None] - np.log(d)) / s[None], self.params.huber_k).sum(axis=1)
+            if self.model.has_floor:
+                u, _, sd = self._db_terms(pbar[None], d, self.params.height_offset_m)
+                cost = (_huber(u, self.params.huber_k) + np.log(sd)).sum(axis=1)
+            else:
+                cost = _huber((r[None] - np.log(d)) / s[None], self.params.huber_k).sum(axis=1)
             xy = cand[int(np.argmin(cost))]
             step = step / 6.0
         return np.clip(xy, self.bounds[0], self.bounds[1])
@@ -694,57 +746,39 @@ class OnlineRangeMap:
 
         # 3. ranges (new or re-weighted) of placed objects, robot-object then object-object
         touched = np.zeros(len(self._ids), bool)
-        for links, robot in ((self._ranges, True), (self._pairs, False)):
-            items = [(key, link) for key, link in links.items()
-                     if self._placed[key[1]] and (robot or self._placed[key[0]])]
-            if not items:
-                continue
-            ka = np.array([key[0] for key, _ in items])
-            jb = np.array([key[1] for key, _ in items])
-            a_xy = self._poses[ka, :2] if robot else self._means[ka]
-            d = np.hypot(*(a_xy - self._means[jb]).T)
-            r = np.array([link.range_m for _, link in items])
-            s_ln = np.array([link.sigma_ln for _, link in items])
-            s_new = np.maximum(1e-3, _log_mean(r, d) * s_ln)
-            s_old = np.array([link.sigma_used for _, link in items])
-            fresh = np.array([link.factor < 0 or link.dirty for _, link in items])
-            redo = fresh | (np.abs(s_new / np.where(np.isfinite(s_old), s_old, 1.0) - 1.0) > p.reweight_tol)
-            for q in np.flatnonzero(redo):
-                (a, b), link = items[q]
-                if link.factor >= 0:
-                    remove.append(link.factor)
-                noise = gtsam.noiseModel.Robust.Create(self._huber, gtsam.noiseModel.Isotropic.Sigma(1, s_new[q]))
-                f = gtsam.RangeFactor2D(X(a), L(b), link.range_m, noise) if robot else \
-                    gtsam.RangeFactor2(L(a), L(b), link.range_m, noise)
-                link.sigma_used, link.dirty = float(s_new[q]), False
-                add(f, ("link", link))
-                touched[b] = True
-                if not robot:
-                    touched[a] = True
+        self._range_factors(add, remove, touched)
         for q, (k, j, r, b, sr, sb) in enumerate(self._fixes):
             if self._fix_factor[q] < 0:
                 touched[j] = True
                 noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([sb, sr]))
                 add(gtsam.BearingRangeFactor2D(X(k), L(j), gtsam.Rot2(b), r, noise), ("fix", q))
 
-        # 4. iSAM2
-        if graph.size() or remove:
-            res = self._isam.update(graph, values, remove)
-            for idx in remove:
-                self._live.pop(int(idx), None)
-            self._assign(res.getNewFactorsIndices(), [(graph.at(i), slots[i]) for i in range(graph.size())])
-        for _ in range(p.extra_updates):
-            self._isam.update()
-        n_vars = len(self._poses) + int(self._placed.sum())
-        polished = bool(self._live) and n_vars <= p.polish_max_variables
-        if polished:
-            self._polish()
-        est = self._isam.calculateEstimate()
-        for k in range(len(self._poses)):
-            q = est.atPose2(X(k))
-            self._poses[k] = q.x(), q.y(), q.theta()
-        for j in np.flatnonzero(self._placed):
-            self._means[j] = est.atPoint2(L(int(j)))
+        # 4. iSAM2 (with the dB model: re-linearised range factors, up to db_iterations rounds)
+        rounds = 1 + (p.db_iterations if self.model.has_floor else 0)
+        polished = False
+        for it in range(rounds):
+            if it:
+                graph, values, slots, remove = gtsam.NonlinearFactorGraph(), gtsam.Values(), [], []
+                self._range_factors(add, remove, touched)
+                if not graph.size():
+                    break
+            if graph.size() or remove:
+                res = self._isam.update(graph, values, remove)
+                for idx in remove:
+                    self._live.pop(int(idx), None)
+                self._assign(res.getNewFactorsIndices(), [(graph.at(i), slots[i]) for i in range(graph.size())])
+            for _ in range(p.extra_updates):
+                self._isam.update()
+            n_vars = len(self._poses) + int(self._placed.sum())
+            if bool(self._live) and n_vars <= p.polish_max_variables:
+                self._polish()
+                polished = True
+            est = self._isam.calculateEstimate()
+            for k in range(len(self._poses)):
+                q = est.atPose2(X(k))
+                self._poses[k] = q.x(), q.y(), q.theta()
+            for j in np.flatnonzero(self._placed):
+                self._means[j] = est.atPoint2(L(int(j)))
         last = len(self._poses) - 1
         self._pose_cov = np.asarray(self._isam.marginalCovariance(X(last)))
         c = self._pose_cov[:2, :2]
@@ -754,6 +788,60 @@ class OnlineRangeMap:
             touched[:] = True
         self._cov_stale |= touched & self._placed
         self._samples = None
+
+    def _range_factors(self, add, remove: list[int], touched: np.ndarray) -> None:
+        """(Re-)build the range factors whose measurement or sigma moved at the current estimate.
+
+        Log-normal ranges (eq. 2): sigma ``Lmean(r_hat, d) * sigma_ln``, swapped once it moved
+        by more than ``reweight_tol``. The dB model (eq. 1'): the range factor is the
+        linearisation of ``(P̄ - h(d)) / sigma(d)`` at the current horizontal distance ``d_c``
+        (robot-object links at the height ``height_offset_m``, object pairs level): measured
+        range ``d_c + (P̄ - h(d_c)) / g`` and sigma ``sigma(d_c) / |g|``, ``g`` the slope of
+        the mean power (dB/m), so its whitened residual and gradient at ``d_c`` are the dB
+        model's; swapped once that range moved by more than ``reweight_tol`` sigmas or the
+        sigma by more than ``reweight_tol``. Its fixed points are the dB model's optimum.
+        """
+        p = self.params
+        db = self.model.has_floor
+        for links, robot in ((self._ranges, True), (self._pairs, False)):
+            items = [(key, link) for key, link in links.items()
+                     if self._placed[key[1]] and (robot or self._placed[key[0]])]
+            if not items:
+                continue
+            ka = np.array([key[0] for key, _ in items])
+            jb = np.array([key[1] for key, _ in items])
+            a_xy = self._poses[ka, :2] if robot else self._means[ka]
+            d = np.hypot(*(a_xy - self._means[jb]).T)
+            if db:
+                pbar = np.array([link.pbar for _, link in items])
+                dc = np.maximum(d, DB_MIN_DISTANCE_M)
+                u, g, sd = self._db_terms(pbar, dc, p.height_offset_m if robot else 0.0)
+                g = np.minimum(g, -DB_MIN_SLOPE_DB_PER_M)
+                r_new = np.clip(dc - u * sd / np.abs(g), 0.0, 2.0 * p.max_range_m)
+                s_new = np.minimum(sd / np.abs(g), DB_MAX_SIGMA_M)
+            else:
+                r_new = np.array([link.range_m for _, link in items])
+                s_ln = np.array([link.sigma_ln for _, link in items])
+                s_new = np.maximum(1e-3, _log_mean(r_new, d) * s_ln)
+            s_old = np.array([link.sigma_used for _, link in items])
+            fresh = np.array([link.factor < 0 or link.dirty for _, link in items])
+            redo = fresh | (np.abs(s_new / np.where(np.isfinite(s_old), s_old, 1.0) - 1.0) > p.reweight_tol)
+            if db:
+                r_old = np.array([link.range_used for _, link in items])
+                redo |= ~(np.abs(r_new - r_old) <= p.reweight_tol * s_new)
+            for q in np.flatnonzero(redo):
+                (a, b), link = items[q]
+                if link.factor >= 0:
+                    remove.append(link.factor)
+                    link.factor = -1
+                noise = gtsam.noiseModel.Robust.Create(self._huber, gtsam.noiseModel.Isotropic.Sigma(1, s_new[q]))
+                f = gtsam.RangeFactor2D(X(a), L(b), float(r_new[q]), noise) if robot else \
+                    gtsam.RangeFactor2(L(a), L(b), float(r_new[q]), noise)
+                link.sigma_used, link.range_used, link.dirty = float(s_new[q]), float(r_new[q]), False
+                add(f, ("link", link))
+                touched[b] = True
+                if not robot:
+                    touched[a] = True
 
     def _assign(self, indices: Sequence[int], entries: list[tuple[gtsam.NonlinearFactor, tuple[str, object]]]
                 ) -> None:
@@ -807,9 +895,17 @@ class OnlineRangeMap:
         rng = np.random.default_rng(p.seed)
         n, s = len(self._ids), p.gain_samples
         out = np.empty((n, s, 2))
+        covs = self._covs.copy()
         z = rng.standard_normal((s, 2))
         for j in range(n):
-            if self._placed[j]:
+            if p.gain_posterior == "grid" and self._placed[j] and self._links_of[j] and not \
+                    any(jj == j for _, jj, *_ in self._fixes):
+                cells, ll, _ = self._grid_loglik(j)
+                w = self._weights(ll)
+                idx = rng.choice(len(w), size=s, p=w)
+                out[j] = cells[idx] + (rng.random((s, 2)) - 0.5) * self._cell
+                covs[j] = self._grid_moments(cells, w)[1]
+            elif self._placed[j]:
                 chol = np.linalg.cholesky(self._covs[j] + 1e-12 * np.eye(2))
                 out[j] = self._means[j] + z @ chol.T
             elif not self._links_of[j]:  # the flat prior
@@ -820,7 +916,8 @@ class OnlineRangeMap:
                 idx = rng.choice(len(w), size=s, p=w)
                 out[j] = cells[idx] + (rng.random((s, 2)) - 0.5) * self._cell
         self._samples = out
-        self._info = np.linalg.inv(self._covs)
+        self._gain_covs = covs
+        self._info = np.linalg.inv(covs)
         return out, self._info
 
     def expected_gain(self, candidates: np.ndarray, n_samples: int,
@@ -828,12 +925,16 @@ class OnlineRangeMap:
         """Expected drop of the map's uncertainty from harvesting at each candidate.
 
         For object ``i`` with posterior covariance ``Sigma_i`` (iSAM2's marginal, or the grid
-        posterior's for objects not yet placed), one channel-averaged log-normal range (eq. 2)
+        posterior's for objects not yet placed or with ``gain_posterior="grid"``), and samples
+        of that posterior, one channel-averaged log-normal range (eq. 2)
         from ``c`` has Fisher information ``J(c, p) = u u^T / (sigma_ln(n)^2 ||c - p||^2 +
         sigma_p^2)`` at object position ``p`` (``u`` the unit vector; ``sigma_p`` the
         candidate's position std, which reaches the log range as ``sigma_p / ||c - p||``; with
         ``height_offset_m = h`` the distance is ``sqrt(||c - p||^2 + h^2)`` and ``J`` shrinks
-        by its horizontal share), zero beyond ``max_range_m``. It is averaged over samples of
+        by its horizontal share), zero beyond ``max_range_m``; with a dB-domain model (eq. 1')
+        ``sigma_ln(n) ||c - p||`` is the model's :meth:`~PathLossModel.range_std` at that
+        distance, so far links (on the reverberant floor) gain nearly nothing and near ones
+        much. It is averaged over samples of
         the object's posterior, ``Sigma_i+ = (Sigma_i^-1 + E[J])^-1``, and the gain is
         ``log det Sigma_i - log det Sigma_i+`` (``"logdet"``, D-optimal, nats),
         ``tr Sigma_i - tr Sigma_i+`` (``"trace"``, m^2) or ``sqrt(tr Sigma_i) - sqrt(tr
@@ -870,6 +971,7 @@ class OnlineRangeMap:
         samples, info = self._posterior_samples()
         sig0 = float(self._sigma_ln(int(n_samples)))
         curved = bool(self.model.curvature_db)
+        db = self.model.has_floor
         s2 = np.full(len(c), sig0**2)
         corr = self.params.shadowing_corr_m
         if corr > 0 and self.n_stations:
@@ -881,7 +983,7 @@ class OnlineRangeMap:
         n_s = samples.shape[1]
         r2max = self.params.max_range_m**2
         base = _logdet2(info[:, 0, 0], info[:, 0, 1], info[:, 1, 1])
-        tr0 = self._covs[:, 0, 0] + self._covs[:, 1, 1]
+        tr0 = self._gain_covs[:, 0, 0] + self._gain_covs[:, 1, 1]
         out = np.zeros(len(c))
         ps2 = ps**2
         step = max(1, _GAIN_CHUNK // n_s)
@@ -899,7 +1001,9 @@ class OnlineRangeMap:
                 far = d2 > r2max
                 d2 += h2
                 np.maximum(d2, MIN_RANGE_M**2, out=d2)
-                if curved:  # the log range's std at each candidate-sample distance
+                if db:  # the dB model: the distance's std at each candidate-sample distance
+                    wgt = np.square(self.model.range_std(np.sqrt(d2))) * (s2[sel, None] / sig0**2)
+                elif curved:  # the log range's std at each candidate-sample distance
                     wgt = np.square(self._sigma_ln(int(n_samples), np.sqrt(d2))) * (s2[sel, None] / sig0**2)
                     wgt *= d2
                 else:

@@ -5,6 +5,18 @@
 ``d_hat = d0 * 10 ** ((Ptx + K - mean(Prx)) / (10 eta))``                (2)
 
 Here ``P0 = Ptx + K`` is the received power at the reference distance ``d0``.
+
+Indoors the power does not fall for ever: a reverberant (diffuse) field of about constant power
+``F`` fills the room, so the mean received power is the power sum
+
+``h(d) = 10 log10(10 ** ((P0 - 10 eta log10(d / d0)) / 10) + 10 ** (F / 10))``          (1')
+
+(:class:`PathLossModel` with ``floor_dbm``), whose slope ``dh/dd`` goes to zero where the direct
+ray sinks below ``F``: a far link says little about its length, a near one much. Its residual
+std may grow with distance, ``sigma(d) = sigma_db (d / d0) ** sigma_exponent``. Such a model is
+used in the RSSI (dB) domain (:meth:`PathLossModel.range_std`: the Fisher information of one
+reading about the distance is ``1 / range_std(d)**2``), never inverted into ranges for the
+paper's mappers.
 """
 
 from __future__ import annotations
@@ -15,7 +27,11 @@ import numpy as np
 
 from wsrn.errors import WsrnError
 
-__all__ = ["PathLossModel", "RangingError", "fit_path_loss", "rssi_to_distance", "channel_average"]
+__all__ = ["PathLossModel", "RangingError", "fit_path_loss", "rssi_to_distance", "channel_average", "FLOOR_MARGIN_DB"]
+
+_LN10_10 = np.log(10.0) / 10.0
+#: A power this close to the reverberant floor (or below it) is inverted as if this far above it.
+FLOOR_MARGIN_DB = 0.5
 
 
 class RangingError(WsrnError, ValueError):
@@ -45,6 +61,13 @@ class PathLossModel:
     n: int = 0
     offsets_db: dict[str, float] | None = None
     curvature_db: float = 0.0
+    floor_dbm: float | None = None
+    sigma_exponent: float = 0.0
+
+    @property
+    def has_floor(self) -> bool:
+        """The model is eq. (1') (a reverberant floor ``floor_dbm``), meant for the dB domain."""
+        return self.floor_dbm is not None
 
     def offset(self, key: str | None) -> float:
         """Per-object (or per-link) RSSI offset fitted from calibration, 0 if unknown."""
@@ -57,6 +80,10 @@ class PathLossModel:
                "n": self.n, "offsets_db": dict(self.offsets_db or {})}
         if self.curvature_db:
             out["curvature_db"] = self.curvature_db
+        if self.floor_dbm is not None:
+            out["floor_dbm"] = self.floor_dbm
+        if self.sigma_exponent:
+            out["sigma_exponent"] = self.sigma_exponent
         return out
 
     @classmethod
@@ -65,17 +92,58 @@ class PathLossModel:
             m = cls(float(data["p0_dbm"]), float(data["eta"]), float(data["sigma_db"]),
                     float(data.get("d0_m", 1.0)), int(data.get("n", 0)),
                     {str(k): float(v) for k, v in dict(data.get("offsets_db", {})).items()},
-                    float(data.get("curvature_db", 0.0)))
+                    float(data.get("curvature_db", 0.0)),
+                    None if data.get("floor_dbm") is None else float(data["floor_dbm"]),
+                    float(data.get("sigma_exponent", 0.0)))
         except (KeyError, TypeError, ValueError) as exc:
             raise RangingError(f"{source}: invalid ranging model ({exc!r}); expected p0_dbm, eta, sigma_db") from None
         if not (m.eta > 0 and m.sigma_db >= 0 and m.d0_m > 0):
             raise RangingError(f"{source}: need eta > 0, sigma_db >= 0, d0_m > 0")
+        if m.floor_dbm is not None and (m.curvature_db or not np.isfinite(m.floor_dbm)):
+            raise RangingError(f"{source}: a floor model needs a finite floor_dbm and no curvature")
         return m
 
     def rssi(self, d_m: np.ndarray) -> np.ndarray:
-        """Eq. (1) without the fading term (plus ``curvature_db * x**2``, ``x = log10(d / d0)``)."""
+        """Eq. (1) without the fading term (plus ``curvature_db * x**2``, ``x = log10(d / d0)``);
+        with ``floor_dbm`` eq. (1'), the power sum with the reverberant floor."""
         x = np.log10(np.asarray(d_m, float) / self.d0_m)
-        return self.p0_dbm - 10.0 * self.eta * x + self.curvature_db * x**2
+        direct = self.p0_dbm - 10.0 * self.eta * x + self.curvature_db * x**2
+        if self.floor_dbm is None:
+            return direct
+        return np.logaddexp(direct * _LN10_10, self.floor_dbm * _LN10_10) / _LN10_10
+
+    def direct_fraction(self, d_m: np.ndarray | float) -> np.ndarray | float:
+        """Share of the direct ray in eq. (1')'s mean power at ``d`` (1 without a floor)."""
+        if self.floor_dbm is None:
+            return np.ones(np.shape(d_m)) if np.ndim(d_m) else 1.0
+        x = np.log10(np.asarray(d_m, float) / self.d0_m)
+        gap = (self.floor_dbm - (self.p0_dbm - 10.0 * self.eta * x)) * _LN10_10
+        out = 1.0 / (1.0 + np.exp(np.clip(gap, -700.0, 700.0)))
+        return float(out) if np.ndim(out) == 0 else out
+
+    def sigma_at(self, d_m: np.ndarray | float) -> np.ndarray | float:
+        """Residual std (dB) at distance ``d``: ``sigma_db (d / d0) ** sigma_exponent``."""
+        if not self.sigma_exponent:
+            return np.full(np.shape(d_m), self.sigma_db) if np.ndim(d_m) else self.sigma_db
+        out = self.sigma_db * (np.maximum(np.asarray(d_m, float), 1e-3) / self.d0_m) ** self.sigma_exponent
+        return float(out) if np.ndim(out) == 0 else out
+
+    def rssi_slope(self, d_m: np.ndarray | float) -> np.ndarray | float:
+        """``dh/dd`` in dB per metre (negative): ``-slope_db_per_decade(d) / (d ln 10)``."""
+        d = np.maximum(np.asarray(d_m, float), 1e-3)
+        out = -np.asarray(self.slope_db_per_decade(d), float) / (d * np.log(10.0))
+        return float(out) if np.ndim(out) == 0 else out
+
+    def range_std(self, d_m: np.ndarray | float) -> np.ndarray | float:
+        """``sigma(d) / |dh/dd|`` (m): the std of a distance read from one mean power at ``d``.
+
+        Its inverse square is the Fisher information of one reading about the distance. For
+        the straight eq. (1) it is ``d * log_range_sigma()``; with a floor it grows without
+        bound where the direct ray sinks below ``F``.
+        """
+        d = np.maximum(np.asarray(d_m, float), 1e-3)
+        out = np.asarray(self.sigma_at(d), float) / np.abs(np.asarray(self.rssi_slope(d), float))
+        return float(out) if np.ndim(out) == 0 else out
 
     @property
     def max_x(self) -> float:
@@ -86,9 +154,16 @@ class PathLossModel:
         """Eq. (2), after removing the calibrated offset of ``key`` (an object id).
 
         With a curvature the quadratic in ``x`` is solved on its decreasing branch (a power
-        weaker than the model's floor gives the distance of the floor).
+        weaker than the model's floor gives the distance of the floor). With a reverberant
+        floor eq. (1') is inverted, a power within :data:`FLOOR_MARGIN_DB` of the floor (or
+        below it) read at that margin: the result is only a starting value (such a model is
+        meant for the dB domain, :meth:`range_std`).
         """
         p = np.asarray(rssi_dbm, float) - self.offset(key)
+        if self.floor_dbm is not None:
+            excess = np.maximum(p, self.floor_dbm + FLOOR_MARGIN_DB)
+            direct = excess + np.log1p(-np.exp((self.floor_dbm - excess) * _LN10_10)) / _LN10_10
+            return rssi_to_distance(direct, self.p0_dbm, self.eta, self.d0_m)
         if not self.curvature_db:
             return rssi_to_distance(p, self.p0_dbm, self.eta, self.d0_m)
         c, b = self.curvature_db, 10.0 * self.eta
@@ -97,7 +172,11 @@ class PathLossModel:
         return self.d0_m * 10.0**x
 
     def slope_db_per_decade(self, d_m: np.ndarray | float | None = None) -> np.ndarray | float:
-        """``-dP/dlog10(d)`` at ``d`` (``10 eta`` for the straight eq. 1); floored at 1 dB."""
+        """``-dP/dlog10(d)`` at ``d`` (``10 eta`` for the straight eq. 1; ``10 eta`` times the
+        direct ray's share of the power with a floor, floored at 0.01 dB); floored at 1 dB for
+        a curvature."""
+        if self.floor_dbm is not None and d_m is not None:
+            return np.maximum(10.0 * self.eta * np.asarray(self.direct_fraction(d_m), float), 0.01)
         if d_m is None or not self.curvature_db:
             return 10.0 * self.eta if d_m is None else np.full(np.shape(d_m), 10.0 * self.eta)
         x = np.minimum(np.log10(np.asarray(d_m, float) / self.d0_m), self.max_x)
@@ -112,7 +191,8 @@ class PathLossModel:
         distance, its std about ``d * sigma_ln``.
         """
         slope = self.slope_db_per_decade(d_m)
-        out = self.sigma_db * np.log(10.0) / slope / np.sqrt(max(1, n_samples))
+        sig = self.sigma_db if d_m is None else self.sigma_at(d_m)
+        out = sig * np.log(10.0) / slope / np.sqrt(max(1, n_samples))
         return float(out) if np.ndim(out) == 0 else out
 
 
@@ -139,7 +219,7 @@ def rssi_to_distance(
 
 def fit_path_loss(
     d_m: np.ndarray, rssi_dbm: np.ndarray, d0_m: float = 1.0, groups: np.ndarray | None = None,
-    curvature: bool = False,
+    curvature: bool = False, floor: bool = False,
 ) -> PathLossModel:
     """Least-squares fit of eq. (1) to calibration data with known distances.
 
@@ -147,6 +227,10 @@ def fit_path_loss(
     (diffuse) field flattens the fall of the power with distance, so a straight eq. (1) fitted
     over 1-8 m reads near links (< 1 m) about 3 dB too strong and their ranges 30-40 % short
     (docs/BENCHMARKS.md, "Where to measure"); the curved model removes that bias.
+
+    With ``floor`` eq. (1') is fitted instead (``P0``, ``eta``, the reverberant floor ``F``
+    and the offsets by weighted nonlinear least squares, then ``sigma_db`` and
+    ``sigma_exponent`` by maximum likelihood of the residuals, twice): see :func:`_fit_floor`.
 
     With ``groups`` (one label per sample, e.g. the object's id), a per-group RSSI offset is
     fitted too (the motes' CC2420 offsets and antenna differences), with the offsets summing to
@@ -178,9 +262,12 @@ def fit_path_loss(
     x = -10.0 * np.log10(d / d0_m)
     if np.ptp(x) == 0:
         raise RangingError("calibration distances must not all be equal")
+    if curvature and floor:
+        raise RangingError("fit_path_loss: curvature and floor are two different models; choose one")
     a = np.column_stack([np.ones_like(x), x] + ([(x / 10.0) ** 2] if curvature else []))
     base = a.shape[1]
     offsets: dict[str, float] | None = None
+    labels, inv = np.array(["_"]), np.zeros(d.size, int)
     if groups is not None:
         g = np.asarray(groups).ravel()
         if g.size != ok.size:
@@ -192,6 +279,8 @@ def fit_path_loss(
             onehot[np.arange(len(g)), inv] = 1.0
             a = np.column_stack([a, onehot[:, 1:] - onehot[:, :1]])  # sum-to-zero contrasts
     coef, *_ = np.linalg.lstsq(a, p, rcond=None)
+    if floor:
+        return _fit_floor(d, p, d0_m, coef[:2], labels if groups is not None else None, inv)
     p0, eta = float(coef[0]), float(coef[1])
     curv = float(coef[2]) if curvature else 0.0
     if groups is not None and a.shape[1] > base:
@@ -203,6 +292,51 @@ def fit_path_loss(
         raise RangingError(f"curved fit is not a decreasing path loss (eta {eta:.3g}, curvature {curv:.3g}): "
                            "calibrate without curvature")
     return PathLossModel(p0, eta, sigma, d0_m, int(d.size), offsets, curv)
+
+
+def _fit_floor(d: np.ndarray, p: np.ndarray, d0_m: float, start: np.ndarray, labels: np.ndarray | None,
+               inv: np.ndarray) -> PathLossModel:
+    """Eq. (1') with per-group offsets (sum to zero) and a distance-dependent residual std.
+
+    The mean (``P0``, ``eta``, ``F``, offsets) by least squares weighted with the current
+    ``1 / sigma(d)``, then ``(sigma_db, sigma_exponent)`` by maximum likelihood of the
+    residuals (``log sigma`` linear in ``log d``); two rounds.
+    """
+    from scipy.optimize import least_squares, minimize
+
+    n_off = 0 if labels is None else len(labels) - 1
+    lx = np.log(d / d0_m)
+
+    def unpack(t: np.ndarray) -> tuple[PathLossModel, np.ndarray]:
+        off = np.zeros(1) if not n_off else np.concatenate([[-t[3:].sum()], t[3:]])
+        return PathLossModel(float(t[0]), float(t[1]), 1.0, d0_m, int(d.size), None, 0.0, float(t[2])), off
+
+    t = np.concatenate([[start[0], max(start[1], 1.0), float(np.min(p)) - 3.0], np.zeros(n_off)])
+    log_sig = np.array([np.log(max(np.std(p - (start[0] + start[1] * -10.0 * np.log10(d / d0_m))), 0.1)), 0.0])
+    lo = np.concatenate([[-np.inf, 0.5, -250.0], np.full(n_off, -np.inf)])
+    hi = np.concatenate([[np.inf, 8.0, np.inf], np.full(n_off, np.inf)])
+    for _ in range(2):
+        w = np.exp(-(log_sig[0] + log_sig[1] * lx))
+
+        def resid(t: np.ndarray) -> np.ndarray:
+            m, off = unpack(t)
+            return (m.rssi(d) + off[inv] - p) * w
+
+        t = least_squares(resid, np.clip(t, lo + 1e-9, hi - 1e-9), bounds=(lo, hi)).x
+        m, off = unpack(t)
+        r = p - m.rssi(d) - off[inv]
+
+        def nll(ab: np.ndarray) -> float:
+            ls = ab[0] + ab[1] * lx
+            return float(np.sum(ls + 0.5 * r * r * np.exp(-2.0 * ls)))
+
+        log_sig = minimize(nll, log_sig, method="Nelder-Mead").x
+    m, off = unpack(t)
+    offsets = None if labels is None else {str(lb): float(v) for lb, v in zip(labels, off)}
+    if not (m.eta > 0 and np.isfinite(m.floor_dbm)):
+        raise RangingError(f"floor fit failed (eta {m.eta:.3g}, floor {m.floor_dbm:.3g})")
+    return PathLossModel(m.p0_dbm, m.eta, float(np.exp(log_sig[0])), d0_m, int(d.size), offsets, 0.0,
+                         float(m.floor_dbm), float(log_sig[1]))
 
 
 def channel_average(rssi_dbm: np.ndarray, axis: int = -1) -> np.ndarray:

@@ -4,10 +4,17 @@ A real deployment calibrates its motes once, at known distances; the simulation 
 on separate runs of the same scenario and configuration (seeds :data:`CALIBRATION_SEEDS`,
 never the mission's own seed), with the true distances known: :func:`wsrn.mapping.calibrate`
 fits ``P0``, ``eta``, the residual ``sigma_dB``, each mote's RSSI offset and (``curvature``) the
-bend of the power-distance curve. Two tours:
+bend of the power-distance curve. Three tours:
 
 * ``"path"`` (the default): the scenario's fixed path, a straight eq. (1): exactly Table 1's
-  calibration;
+  calibration (the ranges of eq. 2 the paper's mappers use);
+* ``"both"``: the fixed path's runs and the lattice tour's together (near and far links),
+  fitted with eq. (1'), the reverberant floor and a distance-dependent std
+  (:func:`~wsrn.mapping.fit_path_loss` with ``floor``): a model for the RSSI (dB) domain,
+  whose Fisher information tells near links (precise) from far ones (on the floor, nearly
+  blind). The batch graph's likelihood in Table 1 and ``bench.stations``; given to the
+  mission (``ranging=``), its online map works in the dB domain too (measured no better at
+  choosing stations: docs/BENCHMARKS.md, "Where to measure");
 * ``"lattice"``: up to :data:`LATTICE_STATIONS` stations on a :data:`LATTICE_SPACING_M` lattice
   of the free floor, so that the calibration sees the near links (< 1 m) a robot that chooses
   its stations takes, with the curved model, which reads them without the straight line's
@@ -30,7 +37,7 @@ CALIBRATION_SEEDS = (1000, 1001, 1002, 1003)
 #: The lattice tour: station spacing and the most stations per run (a seeded subset).
 LATTICE_SPACING_M = 1.0
 LATTICE_STATIONS = 40
-TOURS = ("path", "lattice")
+TOURS = ("path", "lattice", "both")
 
 
 def _lattice(scenario):
@@ -63,10 +70,9 @@ def _cached(key: str, scenario_toml: str, tour: str, seeds: tuple[int, ...]) -> 
 
     cfg = from_dict(RunConfig, tomllib.loads(key))
     sc = from_dict(Scenario, tomllib.loads(scenario_toml))
-    if tour == "lattice":
-        sc = _lattice(sc)
-    runs = [run_data_from_radio_run(simulate_radio(sc, cfg, s)) for s in seeds]
-    return calibrate(runs, curvature=tour == "lattice").to_dict()
+    scenarios = {"path": [sc], "lattice": [_lattice(sc)], "both": [sc, _lattice(sc)]}[tour]
+    runs = [run_data_from_radio_run(simulate_radio(s_, cfg, s)) for s_ in scenarios for s in seeds]
+    return calibrate(runs, curvature=tour == "lattice", floor=tour == "both").to_dict()
 
 
 def calibration_model(config: RunConfig, tour: str = "path", exclude_seed: int | None = None):
