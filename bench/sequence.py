@@ -17,11 +17,13 @@ views (5° apart, the cloud's own views skipped). Two kinds:
   per cent in scale between frames, the same occluder, fresh blur per frame
   (``bench.vision``'s constants and ``wsrn.vision._synthetic``'s paste).
 
-Split: the evidence model is fitted on *calibration* frames (known objects at every third
-in-between view, unknown objects 45 48 49 54 55), with their own seeds; the figures are
-measured on *test* sequences of the known objects and of the other unknown objects
-(60 62 65 71 90), never seen in calibration. The decision threshold is
-``log(10 / 0.02)`` (stated false-alarm rate 2 %), not tuned on the test sequences.
+Split: the evidence model and the calibrated thresholds are fitted on *calibration* data
+(known objects' frames at every third in-between view, sequences of unknown objects 45 48 49
+54 55), with their own seeds; the figures are measured on *test* sequences of the known
+objects and of the other unknown objects (60 62 65 71 90), never seen in calibration. The
+bound threshold is ``log(10 / 0.02)`` (stated false-alarm rate 2 %); the calibrated one is the
+conformal quantile per sequence length (``calibrate_threshold``); neither is tuned on the
+test sequences.
 """
 
 from __future__ import annotations
@@ -51,11 +53,12 @@ from bench.vision import (  # noqa: E402
     _coil_view,
     _frame,
 )
-from wsrn.vision import Recognizer, apply_motion_blur, build_cloud  # noqa: E402
+from wsrn.vision import Recognizer, VisionError, apply_motion_blur, build_cloud  # noqa: E402
 from wsrn.vision._sequence import (  # noqa: E402
     DEFAULT_FALSE_ALARM,
-    SequenceRecognizer,
     EvidenceModel,
+    SequenceRecognizer,
+    calibrate_threshold,
     detection_arrays,
     fit_evidence_model,
     frame_sharpness,
@@ -114,7 +117,7 @@ def _run_frames(rec: Recognizer, frames: list[np.ndarray]) -> tuple[list, list[f
     return [rec.recognize(f) for f in frames], [frame_sharpness(f) for f in frames]
 
 
-def calibrate(rec: Recognizer, starts: list[int]) -> tuple[dict, dict]:
+def calibrate(rec: Recognizer, starts: list[int]) -> tuple[dict, dict, list]:
     """Fit the evidence model on the calibration split.
 
     "Present": the true cloud's count on independent robot frames of the known objects at
@@ -133,12 +136,14 @@ def calibrate(rec: Recognizer, starts: list[int]) -> tuple[dict, dict]:
             got = {d.object: d.inliers for d in r.detections}
             for name in rec.names:
                 (present if name == f"obj{o}" else absent).append(got.get(name, 0))
-    confuser, pairs, episodes = [], 0, 0
+    confuser, pairs, episodes, null_seqs = [], 0, 0, []
     for ki, kind in enumerate(KINDS):
         rng = np.random.default_rng(2000 + ki)
         for o in UNKNOWN_CALIB:
             for s in starts:
-                recs = [rec.recognize(f) for f in _sequence(o, _views(s, max(FRAMES)), kind, rng)]
+                frames = _sequence(o, _views(s, max(FRAMES)), kind, rng)
+                recs = [rec.recognize(f) for f in frames]
+                null_seqs.append((o, recs, [frame_sharpness(f) for f in frames]))
                 n_frames += len(recs)
                 inl = detection_arrays(recs, rec.names)[0]
                 absent.extend(inl.ravel().tolist())
@@ -155,7 +160,7 @@ def calibrate(rec: Recognizer, starts: list[int]) -> tuple[dict, dict]:
     hist = {"present": np.bincount(present).tolist(), "absent": np.bincount(absent).tolist(),
             "lookalike": np.bincount(confuser).tolist() if confuser else [], "lookalike_pairs": episodes,
             "null_pairs": pairs, "frames": n_frames}
-    return model.to_dict(), hist
+    return model.to_dict(), hist, null_seqs
 
 
 def _per_frame_rule(recs: list, min_inliers: int = MIN_INLIERS) -> str | None:
@@ -169,16 +174,19 @@ def _per_frame_rule(recs: list, min_inliers: int = MIN_INLIERS) -> str | None:
 
 
 def _decide(seq: SequenceRecognizer, recs: list, sharp: list, weights: bool = True, pose: bool = True,
-            lookalike: bool = True):
-    """One decision; the ablations: equal weights, no pose bonus, no look-alike component."""
-    saved = seq.use_pose, seq.model
+            lookalike: bool = True, thresholds: dict | None = None):
+    """One decision; the ablations: equal weights, no pose bonus, no look-alike component;
+    ``thresholds``: a calibrated threshold per sequence length instead of ``log(M / alpha)``."""
+    saved = seq.use_pose, seq.model, seq.threshold
     seq.use_pose = pose
     if not lookalike:
         seq.model = dataclasses.replace(seq.model, confuser_prior=0.0)
+    if thresholds is not None:
+        seq.threshold = thresholds[len(recs)]
     try:
         return seq.decide(recs, sharp if weights else [1.0] * len(recs), min(FRAME))
     finally:
-        seq.use_pose, seq.model = saved
+        seq.use_pose, seq.model, seq.threshold = saved
 
 
 def evaluate(seq: SequenceRecognizer, data: dict, variants: dict) -> list[dict]:
@@ -212,9 +220,11 @@ def _plot(rows: list[dict], quick: bool):
     for kind, c in (("independent", "tab:blue"), ("scene", "tab:red")):
         rs = [r for r in rows if r["kind"] == kind]
         ks = [r["frames"] for r in rs]
-        ax1.plot(ks, [r["top1_evidence"] for r in rs], "-o", color=c, label=f"{kind}: accumulated evidence")
+        ax1.plot(ks, [r["top1_evidence"] for r in rs], "-o", color=c, label=f"{kind}: evidence, log(M/alpha)")
+        ax1.plot(ks, [r["top1_calibrated"] for r in rs], "--^", color=c, label=f"{kind}: evidence, calibrated")
         ax1.plot(ks, [r["top1_any_frame"] for r in rs], ":s", color=c, label=f"{kind}: any frame >= 3 inliers")
-        ax2.plot(ks, [r["false_evidence"] for r in rs], "-o", color=c, label=f"{kind}: accumulated evidence")
+        ax2.plot(ks, [r["false_evidence"] for r in rs], "-o", color=c, label=f"{kind}: evidence, log(M/alpha)")
+        ax2.plot(ks, [r["false_calibrated"] for r in rs], "--^", color=c, label=f"{kind}: evidence, calibrated")
         ax2.plot(ks, [r["false_any_frame"] for r in rs], ":s", color=c, label=f"{kind}: any frame >= 3 inliers")
     ax2.axhline(DEFAULT_FALSE_ALARM, color="grey", lw=0.8, ls="--", label="stated false-alarm rate")
     for ax, yl in ((ax1, "top-1 (known objects' sequences)"), (ax2, "false detections (unknown objects)")):
@@ -233,6 +243,14 @@ def _plot(rows: list[dict], quick: bool):
     return p
 
 
+def _calibrated(scores: list[float]) -> float:
+    """The conformal threshold, or just above the largest null score when there are too few (``--quick``)."""
+    try:
+        return calibrate_threshold(scores, DEFAULT_FALSE_ALARM)
+    except VisionError:
+        return float(np.nextafter(max(scores), np.inf))
+
+
 def main(quick: bool = False) -> dict:
     if not (DATA / "coil").is_dir():
         print(f"bench.sequence: COIL not found under {DATA}; skipped")
@@ -242,10 +260,14 @@ def main(quick: bool = False) -> dict:
     rec = Recognizer(clouds, min_inliers=2, feature_params=ROBOT_FEATURE_PARAMS)
     n_start = 3 if quick else 12
     starts = [round(i * len(COIL_TEST_ANGLES) / n_start) for i in range(n_start)]
-    model_d, hist = calibrate(rec, starts)
+    model_d, hist, null_seqs = calibrate(rec, starts)
     model = EvidenceModel.from_dict(model_d)
     print("model", model_d, hist, f"{time.perf_counter() - t0:.0f} s", flush=True)
     seq = SequenceRecognizer(rec, model, false_alarm=DEFAULT_FALSE_ALARM)
+    # the conformal threshold per sequence length, from the calibration unknowns' sequences
+    thresholds = {k: _calibrated([_decide(seq, recs[:k], sharp[:k]).score for _, recs, sharp in null_seqs])
+                  for k in FRAMES}
+    print("calibrated thresholds", thresholds, flush=True)
     null_starts = starts if quick else [round(i * len(COIL_TEST_ANGLES) / (2 * n_start)) for i in range(2 * n_start)]
     kmax = max(FRAMES)
     data = {}
@@ -257,15 +279,17 @@ def main(quick: bool = False) -> dict:
         data[kind] = (known, unknown)
         print(f"{kind}: {len(known)} known + {len(unknown)} unknown sequences of {kmax} frames, "
               f"{time.perf_counter() - t0:.0f} s", flush=True)
-    variants = {"evidence": {}, "equal_weights": {"weights": False}, "no_pose": {"pose": False},
-                "no_lookalike": {"lookalike": False}}
+    variants = {"evidence": {}, "calibrated": {"thresholds": thresholds}, "equal_weights": {"weights": False},
+                "no_pose": {"pose": False}, "no_lookalike": {"lookalike": False}}
     rows = evaluate(seq, data, variants)
     plot = _plot(rows, quick)
-    cols = ["kind", "frames", "top1_evidence", "wrong_evidence", "false_evidence", "top1_equal_weights",
+    cols = ["kind", "frames", "top1_evidence", "wrong_evidence", "false_evidence", "top1_calibrated",
+            "wrong_calibrated", "false_calibrated", "top1_equal_weights",
             "false_equal_weights", "top1_no_pose", "false_no_pose", "top1_no_lookalike", "false_no_lookalike",
             "top1_any_frame", "false_any_frame"]
     print(table(rows, cols))
     res = {"rows": rows, "model": model_d, "calibration_counts": hist, "threshold": seq.threshold,
+           "calibrated_thresholds": thresholds, "calibration_null_sequences": len(null_seqs),
            "false_alarm": seq.false_alarm,
            "sequences": {k: {"known": len(v[0]), "unknown": len(v[1])} for k, v in data.items()},
            "plot": str(plot), "wall_s": time.perf_counter() - t0}

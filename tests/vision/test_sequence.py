@@ -19,6 +19,7 @@ from wsrn.vision._sequence import (
     EvidenceModel,
     SequenceRecognizer,
     accumulate_evidence,
+    calibrate_threshold,
     fit_evidence_model,
     frame_sharpness,
     sharpness_weights,
@@ -313,3 +314,17 @@ def test_coil_sequence_with_default_model():
 
     assert seq.recognize(scene(39)).best == "obj39"
     assert seq.recognize(scene(60)).best is None
+
+
+def test_calibrated_threshold_is_conformal():
+    rng = np.random.default_rng(1)
+    null = rng.normal(size=199)
+    thr = calibrate_threshold(null, 0.02)
+    # ceil(0.98 * 200) = 196th smallest: 3 of the 199 calibration scores reach it
+    assert (null >= thr).sum() == 3 and thr > np.sort(null)[195]
+    fresh = rng.normal(size=(400, 199))
+    assert np.mean(fresh >= thr) <= 0.03
+    with pytest.raises(VisionError, match="need at least 49"):
+        calibrate_threshold(null[:40], 0.02)
+    # ties: a score equal to the order statistic never passes
+    assert calibrate_threshold(np.zeros(100), 0.1) > 0.0

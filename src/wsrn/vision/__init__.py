@@ -22,6 +22,7 @@ from wsrn.vision._sequence import (
     SequenceDecision,
     SequenceRecognizer,
     accumulate_evidence,
+    calibrate_threshold,
     frame_sharpness,
     recognize_sequence,
 )
@@ -58,6 +59,7 @@ __all__ = [
     "accumulate_evidence",
     "apply_motion_blur",
     "build_cloud",
+    "calibrate_threshold",
     "cloud_info",
     "depth_from_disparity",
     "estimate_motion_blur",

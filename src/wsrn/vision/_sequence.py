@@ -71,6 +71,7 @@ __all__ = [
     "SequenceDecision",
     "SequenceRecognizer",
     "accumulate_evidence",
+    "calibrate_threshold",
     "detection_arrays",
     "fit_evidence_model",
     "frame_sharpness",
@@ -139,7 +140,8 @@ class EvidenceModel:
         if not (math.isfinite(self.pose_llr) and self.pose_llr >= 0):
             raise VisionError(f"evidence model: pose_llr must be >= 0, got {self.pose_llr!r}")
         if not 0 < float(self.pose_radius_fraction) <= 1:
-            raise VisionError(f"evidence model: pose_radius_fraction must be in (0, 1], got {self.pose_radius_fraction!r}")
+            raise VisionError(
+                f"evidence model: pose_radius_fraction must be in (0, 1], got {self.pose_radius_fraction!r}")
         if self.confuser_llr is not None:
             cl = tuple(float(v) for v in self.confuser_llr)
             if len(cl) != len(llr) or not all(math.isfinite(v) for v in cl):
@@ -332,6 +334,35 @@ def threshold_for(n_objects: int, false_alarm: float) -> float:
     if not 0.0 < float(false_alarm) < 1.0:
         raise VisionError(f"false_alarm must be in (0, 1), got {false_alarm!r}")
     return math.log(int(n_objects) / float(false_alarm))
+
+
+def calibrate_threshold(null_scores: Sequence[float] | np.ndarray, false_alarm: float) -> float:
+    """Empirical threshold from the decision scores of sequences that show none of the objects.
+
+    The conformal rule: with ``n`` null scores, the threshold is the ``ceil((1 - alpha)(n +
+    1))``-th smallest, so that a new null sequence exchangeable with them scores at or above
+    it with probability at most ``alpha`` (the guarantee is on average over calibration sets;
+    a small set gives a noisy threshold). The scores must come from sequences of the same
+    length, clouds and set-up as the ones it is used for (``bench.sequence`` calibrates one per
+    sequence length). Usually tighter than :func:`threshold_for`, which holds for any length
+    but assumes the model's ratios are right.
+
+    Raises
+    ------
+    VisionError
+        Fewer than ``ceil(1 / alpha) - 1`` scores (no order statistic gives ``alpha``), or bad values.
+    """
+    s = np.sort(np.asarray(null_scores, dtype=np.float64).ravel())
+    if not 0.0 < float(false_alarm) < 1.0:
+        raise VisionError(f"false_alarm must be in (0, 1), got {false_alarm!r}")
+    if not np.all(np.isfinite(s)):
+        raise VisionError("null scores must be finite")
+    r = int(math.ceil((1.0 - float(false_alarm)) * (s.size + 1)))
+    if r > s.size:
+        raise VisionError(f"{s.size} null scores cannot calibrate a false-alarm rate of {false_alarm}: "
+                          f"need at least {int(math.ceil(1 / float(false_alarm))) - 1}")
+    # strictly above the r-th smallest would be exact for ties; the decision is score >= threshold
+    return float(np.nextafter(s[r - 1], np.inf))
 
 
 # --------------------------------------------------------------------------- sharpness
