@@ -277,5 +277,105 @@ def main(quick: bool = False) -> dict:
     return out
 
 
+# --------------------------------------------------------------------------- --only motion
+
+
+#: ``--only motion``: the dim, driving condition (issue 9 §2: the blur the robot's own motion predicts).
+MOTION_DISTANCES = (1.0, 1.5, 2.0, 3.0)
+MOTION_RANGE_ERROR = 0.2  # the radio map's range to the target: relative error (s.d.)
+
+
+def motion_main(quick: bool = False) -> dict:
+    """SIFT, MoBIF (blind) and MoBIF with the PSF predicted from the robot's motion on the dim,
+    driving frames at 1-3 m, all against the SIFT clouds (frames at contrast 0.02, 4 inliers).
+
+    "predicted": :class:`wsrn.vision._blur.EgoMotion` from the renderer's (v, omega) and the
+    frame's exposure, the rig's f and mounting offset, the translation part at the nominal 2 m
+    depth; "predicted + range": at the target's true depth with a 20 % (s.d.) error, standing
+    for the radio map's range.
+    """
+    from wsrn.vision._blur import EgoMotion
+
+    coil = coil_dir()
+    if coil is None:
+        return {"skipped": "coil absent"}
+    t_start = time.perf_counter()
+    base = room_scene(coil)
+    apps = {o: load_coil_appearance(coil, o, HEIGHT_M) for o in OBJECTS}
+    clouds = {o: robot_cloud(apps[o], f"obj{o}", "sift") for o in OBJECTS}
+    rec = Recognizer([clouds[o] for o in OBJECTS], method="sift", feature_params={"contrast_threshold": 0.02},
+                     min_inliers=4)
+    light, motion = Lighting(level=0.05), Motion(v_m_s=0.3, omega_rad_s=0.15, max_subframe_shift_px=2.0,
+                                                 max_subframes=12)
+    n_objects = 3 if quick else 5  # 5 objects x 4 distances: about 15 min on the shared 2-core VM
+    rng = np.random.default_rng(2013)
+    calib = RIG.calibration()
+    max_disp = RIG.f_px * RIG.baseline_m / 0.5
+    variants = ("sift", "mobif_blind", "mobif_predicted", "mobif_predicted_range")
+    trials = []
+    for d in MOTION_DISTANCES:
+        for o in OBJECTS[:n_objects]:
+            fr, occluded = render_trial(base, apps[o], rng, d, light, motion, occlusion_prob=0.3)
+            truth = next((t for t in fr.objects if t.label == 0), None)
+            if truth is None:
+                continue
+            rng_err = float(rng.standard_normal())
+            target = f"obj{o}"
+            for var in variants:
+                t0 = time.perf_counter()
+                if var == "sift":
+                    feats = [rec.extract_frame(im) for im in (fr.left, fr.right)]
+                elif var == "mobif_blind":
+                    feats = [extract(im, "mobif", contrast_threshold=0.02) for im in (fr.left, fr.right)]
+                else:
+                    depth = None if var == "mobif_predicted" else max(0.3, truth.depth_m * (1 + MOTION_RANGE_ERROR
+                                                                                           * rng_err))
+                    ego = EgoMotion(motion.v_m_s, motion.omega_rad_s, fr.exposure_s, f_px=RIG.f_px,
+                                    principal_point=(RIG.cx, RIG.cy), forward_m=RIG.forward_m, depth_m=depth)
+                    feats = [rec.extract_frame(im, motion=ego) for im in (fr.left, fr.right)]
+                t_ex = (time.perf_counter() - t0) / 2
+                r = rec.recognize_features(feats[0], fr.left.shape)
+                det = next((x for x in r.detections if x.object == target), None)
+                st = None if det is None else stereo_object_distance(
+                    fr.left, fr.right, calib, clouds[o], max_disparity_px=max_disp, spatial=True, region=det.bbox,
+                    features=tuple(feats))
+                dist = None if st is None else st.distance_m
+                row = {"method": var, "distance_m": d, "object": o, "occluded": occluded,
+                       "exposure_s": fr.exposure_s, "truth_depth_m": truth.depth_m, "extract_s": t_ex,
+                       "recognised_top1": r.best == target, "false_best": r.best not in (None, target),
+                       "inliers": 0 if det is None else det.inliers,
+                       "error_cm": None if dist is None else 100 * (dist - truth.depth_m)}
+                trials.append(row)
+                print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
+    rows = []
+    for var in variants:
+        for d in MOTION_DISTANCES:
+            sel = [t for t in trials if t["method"] == var and t["distance_m"] == d]
+            if not sel:
+                continue
+            ok = [t for t in sel if t["error_cm"] is not None]
+            rows.append({"method": var, "distance_m": d, "trials": len(sel),
+                         "top1": float(np.mean([t["recognised_top1"] for t in sel])),
+                         "wrong_object": float(np.mean([t["false_best"] for t in sel])),
+                         "median_inliers": median([t["inliers"] for t in sel]),
+                         "within_10pct": sum(abs(t["error_cm"]) <= 10 * t["truth_depth_m"] for t in ok) / len(sel),
+                         "extract_s": median([t["extract_s"] for t in sel])})
+        sel = [t for t in trials if t["method"] == var]
+        rows.append({"method": var, "distance_m": "1-3", "trials": len(sel),
+                     "top1": float(np.mean([t["recognised_top1"] for t in sel])),
+                     "wrong_object": float(np.mean([t["false_best"] for t in sel]))})
+    text = table(rows, ["method", "distance_m", "trials", "top1", "wrong_object", "median_inliers", "within_10pct",
+                        "extract_s"])
+    print(text)
+    out = {"rows": rows, "trials": trials, "markdown": text, "wall_s": time.perf_counter() - t_start}
+    save("render_motion" + ("_quick" if quick else ""), out)
+    return out
+
+
 if __name__ == "__main__":
-    cli(main)
+    import sys
+
+    if sys.argv[1:3] == ["--only", "motion"]:  # python -m bench.render --only motion [--quick]
+        motion_main("--quick" in sys.argv[3:])
+    else:
+        cli(main)

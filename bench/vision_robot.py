@@ -84,8 +84,10 @@ def real_clutter(shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray
 
 
 def robot_frame(img: np.ndarray, rng: np.random.Generator, size_px: float, blur_px: float | None,
-                occlusion: float = ROBOT_OCCLUSION, info: list | None = None) -> np.ndarray:
-    """One frame: ``img`` at ``size_px`` in real clutter, occluded, optionally motion-blurred."""
+                occlusion: float = ROBOT_OCCLUSION, info: list | None = None,
+                psfs: list | None = None) -> np.ndarray:
+    """One frame: ``img`` at ``size_px`` in real clutter, occluded, optionally motion-blurred
+    (``psfs``, a list, receives its true ``(length, angle)`` or ``None``)."""
     scale = size_px / img.shape[1]
     size = round(img.shape[1] * scale)
     xy = (int(rng.integers(0, FRAME[1] - size)), int(rng.integers(0, FRAME[0] - size)))
@@ -102,14 +104,19 @@ def robot_frame(img: np.ndarray, rng: np.random.Generator, size_px: float, blur_
         oy = bbox[1] + int(rng.integers(0, bh - oh + 1))
         frame[oy : oy + oh, ox : ox + ow] = real_clutter((oh, ow), rng)
     if blur_px is not None:
-        frame = apply_motion_blur(frame, float(blur_px), float(rng.uniform(0, np.pi)))
+        theta = float(rng.uniform(0, np.pi))
+        frame = apply_motion_blur(frame, float(blur_px), theta)
+    if psfs is not None:
+        psfs.append(None if blur_px is None else (float(blur_px), theta))
     return frame
 
 
 def robot_frames(objects, angles, seed: int, size_px=ROBOT_SIZE_PX, blur=ROBOT_BLUR_PX,
-                 occlusion: float = ROBOT_OCCLUSION, info: list | None = None) -> list[tuple[int, bool, np.ndarray]]:
+                 occlusion: float = ROBOT_OCCLUSION, info: list | None = None,
+                 psfs: list | None = None) -> list[tuple[int, bool, np.ndarray]]:
     """``[(object, blurred, frame)]``: every other frame blurred (``blur`` a range, or None).
-    ``info`` (a list) receives ``(angle, size_px, (x, y), blur_px)`` of each frame."""
+    ``info`` (a list) receives ``(angle, size_px, (x, y), blur_px)`` of each frame, ``psfs``
+    each frame's true linear PSF ``(length, angle)`` or ``None``."""
     rng = np.random.default_rng(seed)
     out = []
     k = 0
@@ -118,7 +125,7 @@ def robot_frames(objects, angles, seed: int, size_px=ROBOT_SIZE_PX, blur=ROBOT_B
             s = float(rng.uniform(*size_px)) if isinstance(size_px, tuple) else float(size_px)
             blurred = blur is not None and k % 2 == 1
             b = float(rng.uniform(*blur)) if blurred else None
-            out.append((o, blurred, robot_frame(coil_view(o, a), rng, s, b, occlusion, info)))
+            out.append((o, blurred, robot_frame(coil_view(o, a), rng, s, b, occlusion, info, psfs)))
             k += 1
     return out
 
@@ -209,8 +216,8 @@ def sift_time(frames) -> float:
     return float(np.median(t))
 
 
-#: ``wsrn cloud build``'s defaults (the library's, plus its distances and 6 px of virtual blur).
-CLOUD_DEFAULTS = {"virtual_blur_px": 6.0, "distances": (1.0, 1.5, 2.2, 3.3, 5.0)}
+#: ``wsrn cloud build``'s defaults are the library's (trained selection, 1–5 m ladder, 6 px blur).
+CLOUD_DEFAULTS: dict = {}
 #: Test views per object: every ``TEST_STEP``-th of the 60 in-between views (quick: 2x sparser).
 TEST_STEP = 6
 
@@ -275,20 +282,77 @@ def _plot(curve: list[dict], quick: bool) -> Path:
     return p
 
 
+#: The odometry error of the "predicted" PSF (relative length, angle in degrees; s.d.), as bench.blur.
+PREDICTION_ERROR = (0.10, 3.0)
+
+
+def blurred_half(clouds, known_frames, known_psfs, absent_frames, absent_psfs, seed: int = 9) -> list[dict]:
+    """The blurred half of the robot case: the defaults (SIFT), MoBIF blind and MoBIF with the
+    predicted PSF (the true linear PSF with :data:`PREDICTION_ERROR`), all against the same
+    (SIFT) clouds; top-1 on the known objects' blurred frames, false on the absent ones'."""
+    rng = np.random.default_rng(seed)
+
+    def predicted(p):
+        return (p[0] * (1 + PREDICTION_ERROR[0] * rng.standard_normal()),
+                p[1] + np.deg2rad(PREDICTION_ERROR[1]) * rng.standard_normal())
+
+    kb = [(f, predicted(p)) for (o, _, f), p in zip(known_frames, known_psfs) if p is not None]
+    names = [f"obj{o}" for (o, _, _), p in zip(known_frames, known_psfs) if p is not None]
+    ab = [(f, predicted(p)) for (_, _, f), p in zip(absent_frames, absent_psfs) if p is not None]
+    sift, blind = Recognizer(clouds), Recognizer(clouds, method="mobif")
+    rows = []
+    for label, rec, use_psf in (("wsrn defaults (SIFT)", sift, False), ("MoBIF blind", blind, False),
+                                ("MoBIF, predicted PSF", sift, True)):
+        t = []
+
+        def best(f, p, rec=rec, use_psf=use_psf, t=t):
+            t0 = time.perf_counter()
+            b = rec.recognize(f, psf=p if use_psf else None).best
+            t.append(time.perf_counter() - t0)
+            return b
+
+        hits = [best(f, p) == n for (f, p), n in zip(kb, names)]
+        false = [best(f, p) is not None for f, p in ab]
+        rows.append({"method": label, "frames": len(kb), "top1_blurred": float(np.mean(hits)),
+                     "false_blurred": float(np.mean(false)), "s_per_frame": float(np.median(t))})
+        print(rows[-1], flush=True)
+    return rows
+
+
+def main_motion(quick: bool = False) -> dict:
+    """``--only motion``: the blurred half alone (same frames as :func:`main`)."""
+    t0 = time.perf_counter()
+    angles = TEST_ANGLES[:: TEST_STEP * (2 if quick else 1)]
+    kp: list = []
+    ap: list = []
+    kf = robot_frames(KNOWN, angles, 1, psfs=kp)
+    af = robot_frames(ABSENT, angles, 101, psfs=ap)
+    rows = blurred_half(_clouds(), kf, kp, af, ap)
+    print(table(rows, list(rows[0])))
+    res = {"blurred_half": rows, "wall_s": time.perf_counter() - t0}
+    save("vision_robot_motion" + ("_quick" if quick else ""), res)
+    return res
+
+
 def main(quick: bool = False) -> dict:
     """The robot case (defaults vs the OpenCV baseline), the size curve, the speed ratio."""
     if not (DATA / "coil").is_dir():
         return {}
     t0 = time.perf_counter()
     angles = TEST_ANGLES[:: TEST_STEP * (2 if quick else 1)]
-    kf = robot_frames(KNOWN, angles, 1)
-    af = robot_frames(ABSENT, angles, 101)
+    kp: list = []
+    ap: list = []
+    kf = robot_frames(KNOWN, angles, 1, psfs=kp)
+    af = robot_frames(ABSENT, angles, 101, psfs=ap)
     clouds = _clouds()
     rec = Recognizer(clouds)
     res = {"frames_known": len(kf), "frames_absent": len(af), "cloud_kB": max(c.nbytes for c in clouds) / 1e3,
            "recognizer": {"min_inliers": rec.min_inliers, "feature_params": rec.feature_params},
            "cloud_build": clouds[0].build}
     rows = [{"method": "wsrn defaults", **evaluate(rec, kf, af)}]
+    print(rows[-1], flush=True)
+    rows.append({"method": "selection clutter (the previous default)",
+                 **evaluate(Recognizer(_clouds(selection="clutter")), kf, af)})
     print(rows[-1], flush=True)
     base = Baseline(KNOWN)
     rows.append({"method": f"OpenCV SIFT baseline ({base.n_desc} descriptors)", **evaluate_baseline(base, kf, af)})
@@ -297,6 +361,7 @@ def main(quick: bool = False) -> dict:
     res["speed"] = {"opencv_sift_s": t_sift, "recognize_s": rows[0]["s_per_frame"],
                     "recognize_over_sift": rows[0]["s_per_frame"] / t_sift}
     res["robot"] = rows
+    res["blurred_half"] = blurred_half(clouds, kf, kp, af, ap)
     res["size_curve"] = size_curve(rec, angles)
     res["plot"] = str(_plot(res["size_curve"], quick))
     res["wall_s"] = time.perf_counter() - t0
@@ -308,6 +373,11 @@ def main(quick: bool = False) -> dict:
 
 
 if __name__ == "__main__":
+    import sys
+
     from bench._common import cli
 
-    cli(main)
+    if sys.argv[1:3] == ["--only", "motion"]:  # python -m bench.vision_robot --only motion [--quick]
+        main_motion("--quick" in sys.argv[3:])
+    else:
+        cli(main)
