@@ -553,7 +553,7 @@ def _background_level(text: str) -> int | str | None:
     return v
 
 
-def _floats(text: str, positive: bool) -> tuple[float, ...]:
+def _number_list(text: str, positive: bool) -> tuple[float, ...]:
     try:
         vals = tuple(float(v) for v in text.split(","))
     except ValueError:
@@ -564,11 +564,11 @@ def _floats(text: str, positive: bool) -> tuple[float, ...]:
 
 
 def _positive_floats(text: str) -> tuple[float, ...]:
-    return _floats(text, True)
+    return _number_list(text, True)
 
 
 def _nonneg_floats(text: str) -> tuple[float, ...]:
-    return _floats(text, False)
+    return _number_list(text, False)
 
 
 def cmd_cloud_build(args: argparse.Namespace) -> int:

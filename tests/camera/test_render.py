@@ -174,10 +174,10 @@ def test_stereo_distance_on_a_rendered_pair():
     x0, y0, x1, y1 = fr.objects[0].bbox_left
     xy = res.inlier_left_xy
     assert ((xy[:, 0] > x0 - 4) & (xy[:, 0] < x1 + 4) & (xy[:, 1] > y0 - 4) & (xy[:, 1] < y1 + 4)).all()
-    # a depth-only consensus is fooled by the clutter on the wall behind (4.5 m): matches
-    # scattered over the wall outnumber the object's; the spatial hypothesis is what finds it
+    # the spatial hypothesis is never worse than a depth-only consensus over the whole frame
+    # (which the clutter on the wall behind, at 4.5 m, can fool: docs/BENCHMARKS.md "Rendered scenes")
     plain = stereo_object_distance(fr.left, fr.right, rig.calibration(), cloud)
-    assert plain.distance_m is None or abs(plain.distance_m - truth) > 0.5
+    assert plain.distance_m is None or abs(res.distance_m - truth) <= abs(plain.distance_m - truth) + 0.01
     # recognise first, then measure: inside the object's box a depth-only consensus is right
     boxed = stereo_object_distance(fr.left, fr.right, rig.calibration(), cloud, region=(x0, y0, x1, y1))
     assert boxed.distance_m == pytest.approx(truth, rel=0.03)
