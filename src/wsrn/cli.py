@@ -112,27 +112,33 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("cloud", help="the object's descriptor cloud (what its mote stores)")
     csub = p.add_subparsers(dest="cloud_command", metavar="ACTION")
+    from wsrn.vision import _cloud as cl  # the library's defaults are the command's
+
     q = csub.add_parser("build", help="build a cloud from photos of the object")
     _common(q, scenario=False)
     q.add_argument("views", nargs="+", type=Path, metavar="VIEW.png")
     q.add_argument("--name", required=True, help="the object's name (stored in the cloud)")
     q.add_argument("--size", type=_size_triplet, default=None, help="object size in m, w,d,h")
-    q.add_argument("--budget", type=_positive_int, default=70_000, help="byte budget (default 70000; 1 MB max)")
-    q.add_argument("--per-view", type=_positive_int, default=10, help="descriptors kept per view (default 10)")
-    q.add_argument("--selection", choices=["auto", "response", "spread", "distinctive", "clutter"], default="auto",
-                   help="what \"informative\" means (default auto: clutter, the keypoints that survive a synthetic "
-                        "paste into clutter, when the photos have a plain background, else spread)")
+    q.add_argument("--budget", type=_positive_int, default=cl.DEFAULT_BUDGET_BYTES,
+                   help=f"byte budget (default {cl.DEFAULT_BUDGET_BYTES}; 1 MB max)")
+    q.add_argument("--per-view", type=_positive_int, default=cl.DEFAULT_PER_VIEW,
+                   help=f"descriptors kept per view (default {cl.DEFAULT_PER_VIEW})")
+    q.add_argument("--selection", choices=["auto", *cl.SELECTIONS], default="auto",
+                   help="what \"informative\" means (default auto: trained, the descriptors that win correct "
+                        "matches in synthetic robot frames of the object, when the photos have a plain "
+                        "background, else spread)")
     q.add_argument("--plain-background", type=_background_level, default="auto", metavar="LEVEL|auto|none",
                    help="the photos show the object on a plain dark background (pixels <= LEVEL): drop keypoints "
                         "on its outline (default auto: detected from the photos' borders)")
-    q.add_argument("--distances", type=_positive_floats, default=None, metavar="D1,D2,...",
+    q.add_argument("--distances", type=_positive_floats, default=cl.DEFAULT_DISTANCES_M, metavar="D1,D2,...",
                    help="virtual distances in m, nearest first (the photos stand for D1; default "
-                        "1,1.5,2.2,3.3,5)")
-    q.add_argument("--virtual-blur", type=_nonneg_floats, default=(6.0,), metavar="PX[,PX...]",
+                        f"{','.join(f'{d:g}' for d in cl.DEFAULT_DISTANCES_M)})")
+    q.add_argument("--virtual-blur", type=_nonneg_floats, default=cl.DEFAULT_VIRTUAL_BLUR_PX, metavar="PX[,PX...]",
                    help="also keep descriptors of motion-blurred copies of the photos, blur lengths in photo "
-                        "pixels (default 6; 0: none)")
-    q.add_argument("--blur-directions", type=_positive_int, default=1,
-                   help="blur directions per length and view (default 1, turning by the golden angle)")
+                        f"pixels (default {','.join(f'{b:g}' for b in cl.DEFAULT_VIRTUAL_BLUR_PX)}; 0: none)")
+    q.add_argument("--blur-directions", type=_positive_int, default=cl.DEFAULT_BLUR_DIRECTIONS,
+                   help=f"blur directions per length and view (default {cl.DEFAULT_BLUR_DIRECTIONS}, turning by "
+                        "the golden angle)")
     q.set_defaults(func=cmd_cloud_build)
     q = csub.add_parser("info", help="describe a cloud file")
     _common(q, scenario=False)
@@ -575,13 +581,10 @@ def cmd_cloud_build(args: argparse.Namespace) -> int:
     from wsrn.vision._cloud import DEFAULT_SIZE_M, build_cloud, cloud_info
 
     views = [_read_image(p) for p in args.views]
-    from wsrn.vision._cloud import BUILD_DISTANCES_M
-
-    extra = {"distances": BUILD_DISTANCES_M if args.distances is None else args.distances}
     cloud = build_cloud(views, args.name, size_m=args.size or DEFAULT_SIZE_M, per_view=args.per_view,
                         budget_bytes=args.budget, selection=args.selection,
                         background_level=args.plain_background, virtual_blur_px=args.virtual_blur,
-                        virtual_blur_directions=args.blur_directions, **extra)
+                        virtual_blur_directions=args.blur_directions, distances=args.distances)
     out = args.out or Path(f"{args.name}.cloud")
     if out.is_dir():
         out = out / f"{args.name}.cloud"

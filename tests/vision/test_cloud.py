@@ -15,6 +15,7 @@ from wsrn.vision._cloud import (
     CLOUD_MAGIC,
     DEFAULT_BUDGET_BYTES,
     FLASH_LIMIT_BYTES,
+    PAPER_DISTANCES_M,
     CloudError,
     DescriptorCloud,
     build_cloud,
@@ -223,6 +224,11 @@ def _fake_extractor(n: int = 50, seed: int = 1, noise: float = 0.0):
     return extract, calls
 
 
+#: The paper's three distances and no virtual blur (the library's defaults are the 1–5 m
+#: ladder and 6 px of blur): the counting tests below are written for these.
+PAPER = dict(distances=PAPER_DISTANCES_M, virtual_blur_px=0.0)
+
+
 def _views(k: int, side: int = 160) -> list[np.ndarray]:
     rng = np.random.default_rng(0)
     return [rng.integers(0, 256, (side, side, 3), dtype=np.uint8) for _ in range(k)]
@@ -230,7 +236,7 @@ def _views(k: int, side: int = 160) -> list[np.ndarray]:
 
 def test_dedup_removes_near_duplicates() -> None:
     extract, _ = _fake_extractor(n=30, noise=2.0)  # every image yields (nearly) the same descriptors
-    c = build_cloud(_views(6), "dup", per_view=10, extract_fn=extract, similarity_threshold=80.0)
+    c = build_cloud(_views(6), "dup", per_view=10, extract_fn=extract, similarity_threshold=80.0, **PAPER)
     # 6 views x 3 distances x 10 picks, but only the distinct ones survive
     assert len(c) <= 30
     d = c.descriptors.astype(np.float64)
@@ -238,14 +244,15 @@ def test_dedup_removes_near_duplicates() -> None:
     np.fill_diagonal(dist, np.inf)
     assert dist.min() >= 80.0
     no_dedup = build_cloud(
-        _views(6), "dup", per_view=10, extract_fn=_fake_extractor(n=30, noise=2.0)[0], similarity_threshold=0.0
+        _views(6), "dup", per_view=10, extract_fn=_fake_extractor(n=30, noise=2.0)[0], similarity_threshold=0.0,
+        **PAPER,
     )
     assert len(no_dedup) == 6 * 3 * 10
 
 
 def test_distances_and_skipping_small_scales() -> None:
     extract, calls = _fake_extractor()
-    c = build_cloud(_views(2, side=100), "s", extract_fn=extract, similarity_threshold=0.0)
+    c = build_cloud(_views(2, side=100), "s", extract_fn=extract, similarity_threshold=0.0, **PAPER)
     # 100 px: 1 m -> 100 px, 3 m -> 33 px, 5 m -> 20 px (< 32, skipped)
     assert calls["k"] == 4
     info = cloud_info(c)
@@ -256,7 +263,8 @@ def test_distances_and_skipping_small_scales() -> None:
 @pytest.mark.parametrize("budget", [1_000, 5_000, 20_000, DEFAULT_BUDGET_BYTES])
 def test_budget_respected(budget: int) -> None:
     extract, _ = _fake_extractor(n=200, seed=3, noise=40.0)
-    c = build_cloud(_views(18), "big", per_view=10, budget_bytes=budget, extract_fn=extract, similarity_threshold=0.0)
+    c = build_cloud(_views(18), "big", per_view=10, budget_bytes=budget, extract_fn=extract, similarity_threshold=0.0,
+                    **PAPER)
     size = len(c.to_bytes())
     assert size <= budget
     assert size + 139 > budget or len(c) == 18 * 3 * 10  # full: one more descriptor would not fit
@@ -282,7 +290,8 @@ def test_hard_flash_limit_and_bad_parameters() -> None:
 @pytest.mark.parametrize("selection", ["response", "spread", "distinctive"])
 def test_selections_pick_per_view(selection: str) -> None:
     extract, _ = _fake_extractor(n=40, noise=30.0)
-    c = build_cloud(_views(3), "s", per_view=5, selection=selection, extract_fn=extract, similarity_threshold=0.0)
+    c = build_cloud(_views(3), "s", per_view=5, selection=selection, extract_fn=extract, similarity_threshold=0.0,
+                    **PAPER)
     assert len(c) == 3 * 3 * 5
     assert np.bincount(c.view_index).tolist() == [15, 15, 15]
 
@@ -293,7 +302,7 @@ def test_single_view_with_real_sift() -> None:
     for _ in range(40):
         x, y, s = rng.integers(0, 120, 3)
         img[y : y + 8, x : x + 8] = rng.integers(60, 255)
-    c = build_cloud([img], "photo")
+    c = build_cloud([img], "photo", **PAPER)
     assert 0 < len(c) <= 20 and c.n_views == 1
     info = cloud_info(c)
     assert info["count"] == len(c) and info["bytes"] == len(c.to_bytes())
@@ -356,7 +365,8 @@ def test_plain_background_drops_outline_keypoints():
     # Every kept keypoint's support disc lies inside the textured square.
     assert np.all(kept[:, 0] - kept[:, 2] >= 49) and np.all(kept[:, 0] + kept[:, 2] <= 151)
     assert np.all(kept[:, 1] - kept[:, 2] >= 49) and np.all(kept[:, 1] + kept[:, 2] <= 151)
-    cloud = build_cloud([img], "sq", distances=(1.0,), per_view=50, background_level=55)
+    cloud = build_cloud([img], "sq", distances=(1.0,), per_view=50, background_level=55, selection="spread",
+                        virtual_blur_px=0.0)
     assert 0 < len(cloud.descriptors) <= keep.sum()
 
 
@@ -423,7 +433,8 @@ def test_clutter_selection() -> None:
         build_cloud(views, "x", selection="clutter", background_level=None)
     with pytest.raises(CloudError, match="clutter_trials"):
         build_cloud(views, "x", selection="clutter", background_level=55, clutter_trials=0)
-    kw = dict(distances=(1.0,), per_view=6, selection="clutter", background_level=55, clutter_trials=1)
+    kw = dict(distances=(1.0,), per_view=6, selection="clutter", background_level=55, clutter_trials=1,
+              virtual_blur_px=0.0)
     c = build_cloud(views, "x", **kw)
     assert np.bincount(c.view_index).tolist() == [6, 6]
     again = build_cloud(views, "x", **kw)
@@ -448,7 +459,8 @@ def test_virtual_blur_adds_blurred_copies() -> None:
         return extract(img)
 
     views = _views(2, side=100)
-    c = build_cloud(views, "b", per_view=5, extract_fn=recording, similarity_threshold=0.0, virtual_blur_px=7.0)
+    c = build_cloud(views, "b", per_view=5, extract_fn=recording, similarity_threshold=0.0, virtual_blur_px=7.0,
+                    distances=PAPER_DISTANCES_M)
     # per view: sharp 1 m, sharp 3 m, blurred 1 m, blurred 3 m (5 m is below 32 px)
     assert calls["k"] == 8
     assert cloud_info(c)["per_distance"] == {1.0: 20, 3.0: 20, 5.0: 0}
@@ -479,8 +491,50 @@ def test_plain_background_is_detected_and_recorded() -> None:
     img = _textured_object()
     assert detect_plain_background([img]) is not None
     assert detect_plain_background([cluttered_background((128, 128), s) for s in range(3)]) is None
-    c = build_cloud([img], "auto", distances=(1.0,), per_view=5, clutter_trials=1, clutter_scales=(1.0,))
-    assert c.build["selection"] == "clutter" and c.build["background_level"] == detect_plain_background([img])
+    c = build_cloud([img], "auto", distances=(1.0,), per_view=5, train_frames=2)
+    assert c.build["selection"] == "trained" and c.build["background_level"] == detect_plain_background([img])
     assert c.nbytes <= 70_000 and DescriptorCloud.from_bytes(c.to_bytes()).build == c.build
     plain = build_cloud([cluttered_background((128, 128), 4)], "p", distances=(1.0,), per_view=5)
     assert plain.build["selection"] == "spread" and plain.build["background_level"] is None
+
+
+def test_trained_selection() -> None:
+    img = _textured_object()
+    views = [img, np.ascontiguousarray(img[:, ::-1])]
+    with pytest.raises(CloudError, match="needs background_level"):
+        build_cloud(views, "x", selection="trained", background_level=None)
+    with pytest.raises(CloudError, match="train_frames"):
+        build_cloud(views, "x", selection="trained", background_level=55, train_frames=0)
+    kw = dict(distances=(1.0, 2.0), per_view=6, selection="trained", background_level=55, train_frames=2,
+              budget_bytes=3_000)
+    c = build_cloud(views, "x", **kw)
+    assert c.nbytes <= 3_000 and len(c) > 0 and set(np.unique(c.view_index)) <= {0, 1}
+    assert c.build["selection"] == "trained" and c.build["train_frames"] == 2
+    again = build_cloud(views, "x", **kw)  # seeded: reproducible
+    np.testing.assert_array_equal(c.descriptors, again.descriptors)
+    np.testing.assert_array_equal(c.keypoints, again.keypoints)
+    # the stored keypoints lie on the object in their (rescaled) photo
+    from wsrn.vision._synthetic import object_mask
+
+    fg = object_mask(img, 55)
+    d = np.asarray(c.distances)[c.distance_tag]
+    xy = np.rint(c.keypoints[:, :2] * (d[:, None] / d[0])).astype(int)
+    xy = np.clip(xy, 0, img.shape[0] - 1)
+    ok = np.where(c.view_index == 0, fg[xy[:, 1], xy[:, 0]], fg[xy[:, 1], img.shape[1] - 1 - xy[:, 0]])
+    assert ok.mean() > 0.9
+
+
+def test_library_defaults_are_the_cli_defaults() -> None:
+    import inspect
+
+    from wsrn.cli import build_parser
+    from wsrn.vision import _cloud as cl
+
+    args = build_parser().parse_args(["cloud", "build", "v.png", "--name", "n"])
+    sig = inspect.signature(build_cloud).parameters
+    assert tuple(sig["distances"].default) == tuple(args.distances) == cl.DEFAULT_DISTANCES_M == (1.0, 1.5, 2.2, 3.3, 5.0)
+    assert tuple(np.atleast_1d(sig["virtual_blur_px"].default)) == tuple(args.virtual_blur) == (6.0,)
+    assert sig["virtual_blur_directions"].default == args.blur_directions
+    assert sig["per_view"].default == args.per_view and sig["budget_bytes"].default == args.budget
+    assert sig["selection"].default == args.selection == "auto"
+    assert sig["background_level"].default == args.plain_background == "auto"

@@ -34,7 +34,9 @@ def _rotations(img: np.ndarray) -> list[np.ndarray]:
 @pytest.fixture(scope="module")
 def synth():
     objs = {f"syn{i}": _synthetic_object(100 + i) for i in range(3)}
-    clouds = [build_cloud(_rotations(im), name, per_view=40, budget_bytes=200_000) for name, im in objs.items()]
+    # the paper's three distances, no virtual blur (the counts below were measured so)
+    clouds = [build_cloud(_rotations(im), name, per_view=40, budget_bytes=200_000, distances=(1.0, 3.0, 5.0),
+                          virtual_blur_px=0.0) for name, im in objs.items()]
     return objs, clouds
 
 

@@ -24,6 +24,18 @@ What "informative" means (``selection``)
     the other descriptors of the same image (larger is better, ties broken by response).
     Repeated patterns (a label's repeated letters, a grid) give descriptors that match each
     other and hence make ambiguous matches; this keeps the unambiguous ones.
+``"trained"``
+    Trained on synthetic robot frames of the object itself (the default with a plain
+    background): candidates are every on-object descriptor of every (view, distance, blur)
+    image *and* the on-object descriptors of ``TRAIN_CANDIDATE_FRAMES`` synthetic robot
+    frames per view (the view shrunk to 0.5–1× its photo, turned a little, in synthetic
+    clutter, a quarter hidden, half motion-blurred 3–15 px; positions mapped back to the
+    photo). On ``train_frames`` further such frames per view (:func:`trained_wins`) a
+    candidate *wins* a frame keypoint when it lies at the right place (the recognizer's pose
+    tolerances) and is closer than the 0.8 ratio test allows against descriptors of synthetic
+    clutter (standing for the other objects). The cloud takes candidates greedily by the
+    wins they add to frames that have fewer than ``TRAIN_SATURATION`` won keypoints, then the
+    other winners by wins, then fills up as ``"spread"``. Seeded; only the object's own photos.
 ``"clutter"``
     Survival in the robot's conditions (:func:`clutter_survival`): the view's object (cut
     out with :func:`object_mask`, so ``background_level`` is required) is pasted into
@@ -104,6 +116,9 @@ __all__ = [
     "FLASH_LIMIT_BYTES",
     "DEFAULT_DISTANCES_M",
     "BUILD_DISTANCES_M",
+    "PAPER_DISTANCES_M",
+    "DEFAULT_VIRTUAL_BLUR_PX",
+    "DEFAULT_BLUR_DIRECTIONS",
     "FRAME_FEATURES",
     "RECOMMENDED_MIN_INLIERS",
     "DEFAULT_PER_VIEW",
@@ -118,6 +133,9 @@ __all__ = [
     "CLUTTER_TRIALS",
     "object_mask",
     "clutter_survival",
+    "trained_wins",
+    "TRAIN_FRAMES_PER_VIEW",
+    "TRAIN_SCALES",
     "CloudError",
     "DescriptorCloud",
     "ExtractFn",
@@ -136,11 +154,19 @@ DESCRIPTOR_LENGTH = 128
 DEFAULT_BUDGET_BYTES = 70_000
 #: The TmoteSky's external flash (1 MB) is the hard limit on a cloud.
 FLASH_LIMIT_BYTES = 1_048_576
-DEFAULT_DISTANCES_M = (1.0, 3.0, 5.0)
-#: ``wsrn cloud build``'s default virtual distances: the paper's 1–5 m with the close range
-#: filled in (a ×1.5 ladder), where the robot's first sight of a 64–128 px object falls
-#: (``bench.vision_robot``: top-1 0.20 against 0.09 with 1, 3, 5 m at 4 inliers).
-BUILD_DISTANCES_M = (1.0, 1.5, 2.2, 3.3, 5.0)
+#: The paper's virtual distances (SPEC §4).
+PAPER_DISTANCES_M = (1.0, 3.0, 5.0)
+#: :func:`build_cloud`'s (and so ``wsrn cloud build``'s) default virtual distances: the paper's
+#: 1–5 m with the close range filled in (a ×1.5 ladder), where the robot's first sight of a
+#: 64–128 px object falls (``bench.vision_robot``: top-1 0.20 against 0.09 with 1, 3, 5 m at 4
+#: inliers).
+DEFAULT_DISTANCES_M = (1.0, 1.5, 2.2, 3.3, 5.0)
+#: The earlier name of :data:`DEFAULT_DISTANCES_M`.
+BUILD_DISTANCES_M = DEFAULT_DISTANCES_M
+#: :func:`build_cloud`'s default virtual motion blur (photo pixels; ``bench.vision_robot``).
+DEFAULT_VIRTUAL_BLUR_PX = (6.0,)
+#: :func:`build_cloud`'s default number of blur directions per length and view.
+DEFAULT_BLUR_DIRECTIONS = 1
 DEFAULT_PER_VIEW = 10
 #: L2 distance between uint8 SIFT descriptors (norm ≈ 512) below which two are "the same";
 #: matches of one physical point across 5° of rotation are typically 100–250 apart.
@@ -150,7 +176,21 @@ DEFAULT_SIZE_M = (0.1, 0.1, 0.1)
 MIN_VIEW_SIDE_PX = 32
 #: Non-maximum-suppression radius of ``"spread"``, as a fraction of the image's shorter side.
 SPREAD_RADIUS_FRACTION = 0.08
-SELECTIONS = ("response", "distinctive", "spread", "clutter")
+SELECTIONS = ("response", "distinctive", "spread", "clutter", "trained")
+#: ``"trained"`` selection: synthetic robot frames made of each view.
+TRAIN_FRAMES_PER_VIEW = 8
+#: ``"trained"``: the object's size in those frames relative to its photo (log-uniform range).
+TRAIN_SCALES = (0.5, 1.0)
+#: ``"trained"``: fraction of the object's box hidden by clutter in those frames.
+TRAIN_OCCLUSION = 0.25
+#: ``"trained"``: motion blur (pixels) of the blurred half of those frames.
+TRAIN_BLUR_PX = (3.0, 15.0)
+#: ``"trained"``: synthetic clutter frames whose descriptors stand for the other objects'.
+TRAIN_NEGATIVE_FRAMES = 4
+#: ``"trained"``: synthetic robot frames per view whose object keypoints become candidates.
+TRAIN_CANDIDATE_FRAMES = 16
+#: ``"trained"``: covered keypoints after which a training frame stops counting.
+TRAIN_SATURATION = 6
 #: ``"clutter"`` selection: scales (relative to the image) at which a view is pasted into clutter.
 CLUTTER_SCALES = (1.0, 0.7, 0.5)
 #: ``"clutter"`` selection: random clutter frames per scale.
@@ -244,7 +284,7 @@ class DescriptorCloud:
     descriptors: np.ndarray
     view_index: np.ndarray
     distance_tag: np.ndarray
-    distances: tuple[float, ...] = DEFAULT_DISTANCES_M
+    distances: tuple[float, ...] = PAPER_DISTANCES_M
     n_views: int = 1
     keypoints: np.ndarray | None = None
     method: str = "sift"
@@ -725,6 +765,261 @@ def _select(
     raise CloudError(f"unknown selection {selection!r}: expected one of {SELECTIONS}")
 
 
+# --------------------------------------------------------------------------- trained selection
+
+
+def _training_frame(
+    photo: np.ndarray,
+    fg: np.ndarray,
+    g: np.random.Generator,
+    scales: tuple[float, float],
+    occlusion: float,
+    blur_px: tuple[float, float],
+    blur_share: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One synthetic robot frame of a photo: ``(frame, A, visible)``, ``A`` the 2x3 photo-to-frame
+    map, ``visible`` the object's unoccluded pixels.
+
+    The object (``fg``, its silhouette) is shrunk to a random scale in ``scales`` (log-uniform),
+    turned by up to ±15° in the image plane and squashed horizontally by up to 20 % (a small
+    out-of-plane turn), pasted into synthetic clutter (:func:`cluttered_background`) with a
+    margin of half its size, ``occlusion`` of its box covered by fresh clutter, and with
+    probability ``blur_share`` motion-blurred by a length in ``blur_px`` in a random direction.
+    """
+    import cv2
+
+    from wsrn.vision._features import apply_motion_blur
+
+    if photo.ndim == 2:
+        photo = cv2.cvtColor(photo, cv2.COLOR_GRAY2BGR)
+    elif photo.shape[2] == 4:
+        photo = cv2.cvtColor(photo, cv2.COLOR_BGRA2BGR)
+    h, w = photo.shape[:2]
+    s = float(np.exp(g.uniform(np.log(scales[0]), np.log(scales[1]))))
+    size = (max(1, round(w * s)), max(1, round(h * s)))
+    obj = cv2.resize(photo, size, interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
+    m = cv2.resize(fg.astype(np.float32), size, interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
+    sx, sy = size[0] / w, size[1] / h
+    pad = max(8, max(size) // 2)
+    fw, fh = size[0] + 2 * pad, size[1] + 2 * pad
+    rot = np.radians(g.uniform(-15.0, 15.0))
+    squash = float(g.uniform(0.8, 1.0))
+    c, sn = np.cos(rot), np.sin(rot)
+    lin = np.array([[c, -sn], [sn, c]]) @ np.diag([squash, 1.0])
+    centre = np.array([(size[0] - 1) / 2.0, (size[1] - 1) / 2.0])
+    t = np.array([(fw - 1) / 2.0, (fh - 1) / 2.0]) - lin @ centre
+    warp = np.hstack([lin, t[:, None]])
+    frame = cluttered_background((fh, fw), g)
+    wobj = cv2.warpAffine(obj, warp, (fw, fh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    wm = cv2.warpAffine(m, warp, (fw, fh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT) >= 0.5
+    frame[wm] = wobj[wm]
+    if occlusion > 0 and wm.any():
+        ys, xs = np.nonzero(wm)
+        x0, y0, x1, y1 = xs.min(), ys.min(), xs.max() + 1, ys.max() + 1
+        bw, bh = x1 - x0, y1 - y0
+        area = occlusion * bw * bh
+        aspect = float(g.uniform(0.5, 2.0))
+        ow = int(np.clip(round(np.sqrt(area * aspect)), 1, bw))
+        oh = int(np.clip(round(area / max(ow, 1)), 1, bh))
+        ox, oy = x0 + int(g.integers(0, bw - ow + 1)), y0 + int(g.integers(0, bh - oh + 1))
+        frame[oy : oy + oh, ox : ox + ow] = cluttered_background((oh, ow), g)
+        wm[oy : oy + oh, ox : ox + ow] = False
+    if g.uniform() < blur_share:
+        frame = apply_motion_blur(frame, float(g.uniform(*blur_px)), float(g.uniform(0.0, np.pi)))
+    # photo pixel -> resized pixel (pixel centres) -> frame
+    pre = np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5]])
+    a = np.vstack([warp, [0.0, 0.0, 1.0]]) @ np.vstack([pre, [0.0, 0.0, 1.0]])
+    return frame, a[:2], wm
+
+
+def _frame_candidates(
+    views: Sequence[np.ndarray],
+    level: int,
+    frame_extract: ExtractFn,
+    frames_per_view: int,
+    g: np.random.Generator,
+    margin: float = 1.0,
+) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray, float]]:
+    """Candidate descriptors taken from synthetic robot frames of each view.
+
+    The descriptors a robot computes on a small, blurred, partly hidden object differ from
+    the photo's; so frames like the robot's (:func:`_training_frame`) are made of each view
+    and their keypoints whose support lies on the visible object become candidates too, their
+    position, size and orientation mapped back into the photo's pixels.
+
+    Returns
+    -------
+    list of (view, kp (n, 4) x, y, size, angle in photo pixels, desc (n, 128), frame scale)
+    """
+    import cv2
+
+    out = []
+    for vi, photo in enumerate(views):
+        photo = np.asarray(photo)
+        fg = object_mask(photo, level)
+        for _ in range(int(frames_per_view)):
+            frame, a, vis = _training_frame(photo, fg, g, TRAIN_SCALES, TRAIN_OCCLUSION, TRAIN_BLUR_PX, 0.5)
+            fkp, fdesc = frame_extract(frame)
+            fkp = np.asarray(fkp, dtype=np.float32).reshape(-1, 5)
+            fdesc = np.asarray(fdesc, dtype=np.uint8).reshape(-1, DESCRIPTOR_LENGTH)
+            if not len(fkp):
+                continue
+            dist = cv2.distanceTransform(vis.astype(np.uint8), cv2.DIST_L2, 3)
+            x = np.clip(np.rint(fkp[:, 0]).astype(int), 0, vis.shape[1] - 1)
+            y = np.clip(np.rint(fkp[:, 1]).astype(int), 0, vis.shape[0] - 1)
+            keep = dist[y, x] >= margin * fkp[:, 2]
+            if not keep.any():
+                continue
+            fkp, fdesc = fkp[keep], fdesc[keep]
+            s = float(np.sqrt(abs(np.linalg.det(a[:, :2]))))
+            rot = float(np.degrees(np.arctan2(a[1, 0], a[0, 0])))
+            inv = np.linalg.inv(a[:, :2])
+            xy = (fkp[:, :2].astype(np.float64) - a[:, 2]) @ inv.T
+            kp4 = np.column_stack([xy, fkp[:, 2] / s, (fkp[:, 3] - rot) % 360.0]).astype(np.float64)
+            out.append((vi, kp4, fdesc, s))
+    return out
+
+
+def trained_wins(
+    views: Sequence[np.ndarray],
+    pool_view: np.ndarray,
+    pool_xy: np.ndarray,
+    pool_size: np.ndarray,
+    pool_angle: np.ndarray,
+    pool_desc: np.ndarray,
+    level: int,
+    frame_extract: ExtractFn,
+    frames_per_view: int = TRAIN_FRAMES_PER_VIEW,
+    scales: tuple[float, float] = TRAIN_SCALES,
+    occlusion: float = TRAIN_OCCLUSION,
+    blur_px: tuple[float, float] = TRAIN_BLUR_PX,
+    blur_share: float = 0.5,
+    negatives: np.ndarray | None = None,
+    ratio: float = 0.8,
+    rng: np.random.Generator | int | None = 0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Which candidate descriptors win correct matches in synthetic robot frames of their own views.
+
+    For every view, ``frames_per_view`` frames are made (:func:`_training_frame`: the object
+    shrunk to ``scales`` of its photo, turned a little, in synthetic clutter, ``occlusion`` of it
+    hidden, half of them motion-blurred) and their features extracted with ``frame_extract``
+    (what the robot will use). A candidate ``c`` of that view *wins* a frame keypoint ``f``
+    when ``f`` lies where ``c`` should be (within ``max(2.5, 6 s)`` pixels of its mapped
+    position, ``s`` the frame's scale; size within 0.6 octave, orientation within 30°: the
+    recognizer's pose tolerances) and ``d(f, c) < ratio * d(f, negatives)``: closer than the
+    ratio test allows against descriptors of other things (``negatives``: descriptors of
+    synthetic clutter standing for the other objects' clouds). Only a cloud's own views are
+    used; the frames are seeded (``rng``).
+
+    Returns
+    -------
+    frame_of_event, keypoint_of_event, candidate_of_event : numpy.ndarray
+        One entry per win: the training frame's index, the frame keypoint's index (unique
+        across frames), the candidate's index.
+    """
+    g = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    cand = np.asarray(pool_desc, dtype=np.float32)
+    csq = np.einsum("ij,ij->i", cand, cand)
+    neg = None if negatives is None or len(negatives) == 0 else np.asarray(negatives, dtype=np.float32)
+    nsq = None if neg is None else np.einsum("ij,ij->i", neg, neg)
+    ev_t: list[np.ndarray] = []
+    ev_f: list[np.ndarray] = []
+    ev_c: list[np.ndarray] = []
+    t = 0
+    f_off = 0
+    for vi, photo in enumerate(views):
+        photo = np.asarray(photo)
+        rows = np.flatnonzero(pool_view == vi)
+        fg = object_mask(photo, level)
+        for _ in range(int(frames_per_view)):
+            frame, a, _ = _training_frame(photo, fg, g, scales, occlusion, blur_px, blur_share)
+            fkp, fdesc = frame_extract(frame)
+            fkp = np.asarray(fkp, dtype=np.float32).reshape(-1, 5)
+            fd = np.asarray(fdesc, dtype=np.float32).reshape(-1, DESCRIPTOR_LENGTH)
+            nf = fkp.shape[0]
+            if nf and rows.size:
+                s = float(np.sqrt(abs(np.linalg.det(a[:, :2]))))
+                rot = float(np.degrees(np.arctan2(a[1, 0], a[0, 0])))
+                fsq = np.einsum("ij,ij->i", fd, fd)
+                if neg is not None:
+                    dn2 = np.maximum(fsq[:, None] + nsq[None, :] - 2.0 * (fd @ neg.T), 0.0).min(1)
+                else:
+                    dn2 = np.full(nf, np.inf)
+                dc2 = np.maximum(fsq[:, None] + csq[None, rows] - 2.0 * (fd @ cand[rows].T), 0.0)
+                ok = dc2 < (ratio * ratio) * dn2[:, None]
+                pxy = pool_xy[rows] @ a[:, :2].T + a[:, 2]
+                dxy = fkp[:, None, :2] - pxy[None, :, :]
+                tol = max(2.5, 6.0 * s)
+                ok &= np.einsum("ijk,ijk->ij", dxy, dxy) <= tol * tol
+                ls = np.log2(np.maximum(fkp[:, None, 2], 1e-3) / np.maximum(s * pool_size[rows][None, :], 1e-3))
+                ok &= np.abs(ls) < 0.6
+                dang = (fkp[:, None, 3] - pool_angle[rows][None, :] - rot + 180.0) % 360.0 - 180.0
+                ok &= np.abs(dang) < 30.0
+                fi, ci = np.nonzero(ok)
+                ev_t.append(np.full(fi.size, t, dtype=np.int64))
+                ev_f.append(fi.astype(np.int64) + f_off)
+                ev_c.append(rows[ci].astype(np.int64))
+            f_off += nf
+            t += 1
+    if not ev_t:
+        z = np.zeros(0, dtype=np.int64)
+        return z, z, z
+    return np.concatenate(ev_t), np.concatenate(ev_f), np.concatenate(ev_c)
+
+
+def _greedy_cover(
+    ev_t: np.ndarray, ev_f: np.ndarray, ev_c: np.ndarray, n_cand: int, saturation: int = TRAIN_SATURATION
+) -> list[int]:
+    """Candidates in greedy order of the correct matches they add to frames not yet saturated.
+
+    A frame keypoint counts once (the first chosen candidate that wins it covers it) and a
+    frame stops counting once ``saturation`` of its keypoints are covered: the recognizer
+    needs a few inliers in many frames, not many in a few. Stops when nothing adds any.
+    """
+    if ev_c.size == 0:
+        return []
+    _, f_idx = np.unique(ev_f, return_inverse=True)
+    t_of_f = np.zeros(int(f_idx.max()) + 1, dtype=np.int64)
+    t_of_f[f_idx] = ev_t
+    n_t = int(ev_t.max()) + 1
+    # events grouped by candidate
+    order = np.argsort(ev_c, kind="stable")
+    c_sorted, f_sorted = ev_c[order], f_idx[order]
+    starts = np.searchsorted(c_sorted, np.arange(n_cand + 1))
+    covered_f = np.zeros(t_of_f.size, dtype=bool)
+    covered_t = np.zeros(n_t, dtype=np.int64)
+    gain = np.bincount(ev_c, minlength=n_cand).astype(np.float64)
+    # lazy greedy: gains only shrink, so a stale gain is an upper bound
+    import heapq
+
+    heap = [(-gain[c], int(c)) for c in np.flatnonzero(gain > 0)]
+    heapq.heapify(heap)
+    out: list[int] = []
+    while heap:
+        neg_g, c = heapq.heappop(heap)
+        fs = f_sorted[starts[c] : starts[c + 1]]
+        fs = fs[~covered_f[fs]]
+        fs = fs[covered_t[t_of_f[fs]] < saturation]
+        g_now = float(fs.size)
+        if g_now <= 0:
+            continue
+        if heap and g_now < -heap[0][0]:
+            heapq.heappush(heap, (-g_now, c))
+            continue
+        out.append(c)
+        # a frame keypoint can be won by several candidates: cover it once; cap each frame
+        for f in fs:
+            t = t_of_f[f]
+            if covered_t[t] < saturation:
+                covered_f[f] = True
+                covered_t[t] += 1
+    # then the other winners, most wins first
+    rest = np.setdiff1d(np.flatnonzero(np.bincount(ev_c, minlength=n_cand) > 0), np.asarray(out, dtype=np.int64))
+    wins = np.bincount(ev_c, minlength=n_cand)
+    out.extend(int(c) for c in rest[np.argsort(-wins[rest], kind="stable")])
+    return out
+
+
 # --------------------------------------------------------------------------- builder
 
 
@@ -745,9 +1040,10 @@ def build_cloud(
     object_margin: float = 1.0,
     clutter_scales: Sequence[float] = CLUTTER_SCALES,
     clutter_trials: int = CLUTTER_TRIALS,
-    virtual_blur_px: float | Sequence[float] = 0.0,
-    virtual_blur_directions: int = 1,
+    virtual_blur_px: float | Sequence[float] = DEFAULT_VIRTUAL_BLUR_PX,
+    virtual_blur_directions: int = DEFAULT_BLUR_DIRECTIONS,
     seed: int = 0,
+    train_frames: int = TRAIN_FRAMES_PER_VIEW,
 ) -> DescriptorCloud:
     """Build an object's descriptor cloud from photos of it.
 
@@ -778,8 +1074,8 @@ def build_cloud(
         Serialized-size budget; at most :data:`FLASH_LIMIT_BYTES`.
     similarity_threshold : float
         L2 distance below which a descriptor duplicates one already kept (0 disables).
-    selection : {"auto", "response", "distinctive", "spread", "clutter"}
-        What "informative" means. ``"auto"`` (default): ``"clutter"`` when the photos have a
+    selection : {"auto", "response", "distinctive", "spread", "clutter", "trained"}
+        What "informative" means. ``"auto"`` (default): ``"trained"`` when the photos have a
         plain background (``background_level`` given or detected), else ``"spread"`` (the
         best measured of each kind, docs/BENCHMARKS.md "Vision"). ``"clutter"``: the keypoints that best survive a paste
         of the view into synthetic clutter at ``clutter_scales`` (:func:`clutter_survival`),
@@ -807,7 +1103,7 @@ def build_cloud(
         ``"clutter"`` selection: clutter frames per scale.
     virtual_blur_px : float or sequence of float
         Motion blur the robot's frames are expected to have, in photo pixels (one length or
-        several; default none here, 6 px in ``wsrn cloud build``). Like the
+        several; default :data:`DEFAULT_VIRTUAL_BLUR_PX`, 6 px; 0: none). Like the
         virtual distances, each (view, distance) image is then also used motion-blurred (a
         linear blur of this length whose direction turns by the golden angle from view to
         view, so that the cloud covers all directions), as a further image of the same view
@@ -816,7 +1112,10 @@ def build_cloud(
         blur-invariant), and a moving robot's frames show the blurred ones. At most 1 px
         (0 included) adds no copies: a blur within a pixel changes nothing.
     seed : int
-        ``"clutter"`` selection: seed of the synthetic clutter (the cloud is reproducible).
+        ``"clutter"`` / ``"trained"`` selection: seed of the synthetic clutter (the cloud is
+        reproducible).
+    train_frames : int
+        ``"trained"`` selection: scoring frames per view.
     min_side_px : int
         Smallest shorter side of a rescaled view that is still used.
 
@@ -838,14 +1137,14 @@ def build_cloud(
             raise CloudError(f"background_level must be an int, 'auto' or None, got {background_level!r}")
         background_level = detect_plain_background(views)
     if selection == "auto":
-        selection = "clutter" if background_level is not None else "spread"
+        selection = "trained" if background_level is not None else "spread"
     if selection not in SELECTIONS:
         raise CloudError(f"unknown selection {selection!r}: expected one of {SELECTIONS + ('auto',)}")
     if method not in METHODS:
         raise CloudError(f"unknown method {method!r}: expected one of {METHODS}")
-    if selection == "clutter" and background_level is None:
+    if selection in ("clutter", "trained") and background_level is None:
         raise CloudError(
-            "selection 'clutter' needs background_level (CLI: --plain-background): the object is cut out of its "
+            f"selection {selection!r} needs background_level (CLI: --plain-background): the object is cut out of its "
             "plain background to be pasted into clutter"
         )
     blurs = _blur_lengths(virtual_blur_px)
@@ -867,7 +1166,12 @@ def build_cloud(
     empty = cloud_nbytes(0, name_len, len(dist), keep_keypoints)
     if budget_bytes < empty:
         raise CloudError(f"budget {budget_bytes} bytes is below the {empty} bytes of an empty cloud")
+    if selection == "trained" and int(train_frames) < 1:
+        raise CloudError(f"train_frames must be >= 1, got {train_frames!r}")
     extract = extract_fn if extract_fn is not None else sift_extract
+    trained = selection == "trained"
+    # "trained": every candidate of every image, with its keypoint in the photo's own pixels
+    pool: list[tuple[int, int, np.ndarray, np.ndarray, float]] = []
 
     # Per (view, distance) image: the chosen descriptors, best first.
     ranked: list[tuple[int, int, int, np.ndarray, np.ndarray]] = []
@@ -908,7 +1212,9 @@ def build_cloud(
                     rng=np.random.default_rng((int(seed), vi, ti) if bi == 0 else (int(seed), vi, ti, bi)),
                     min_side_px=min_side_px,
                 )
-            idx = _select(kp, desc, per_view, selection, img.shape, survival)
+            if trained:
+                pool.append((vi, ti, kp, desc, factor))
+            idx = _select(kp, desc, per_view, "spread" if trained else selection, img.shape, survival)
             ranked.append((vi, ti, bi, kp[idx], desc[idx]))
 
     # Within one rank: every view at the nearest distance first, then every view at the next
@@ -922,6 +1228,60 @@ def build_cloud(
     kept_tags: list[int] = []
     kept_kp: list[np.ndarray] = []
     n = 0
+
+    def add(f: np.ndarray, vi: int, ti: int, kp4: np.ndarray) -> bool:
+        nonlocal n
+        if n and thr2 > 0:
+            diff = kept_desc[:n] - f
+            if float(np.min(np.einsum("ij,ij->i", diff, diff))) < thr2:
+                return False
+        kept_desc[n] = f
+        kept_views.append(vi)
+        kept_tags.append(ti)
+        kept_kp.append(kp4)
+        n += 1
+        return True
+
+    n_trained = 0
+    if trained:
+        # at most as many as the other selections' quotas allow (per_view per image)
+        capacity = min(capacity, int(per_view) * len(ranked))
+    if trained and pool:
+        g = np.random.default_rng((int(seed), 7919))
+        frame_extract = extract if extract_fn is not None else _frame_extract
+        # photo candidates: keypoint as stored (in the rescaled image) and in photo pixels
+        p_view = [np.full(len(p[2]), p[0], dtype=np.int64) for p in pool]
+        p_tag = [np.full(len(p[2]), p[1], dtype=np.int64) for p in pool]
+        p_kp = [np.asarray(p[2][:, :4], dtype=np.float64) for p in pool]
+        p_desc = [p[3] for p in pool]
+        p_photo = [np.column_stack([(p[2][:, :2] + 0.5) / p[4] - 0.5, p[2][:, 2] / p[4], p[2][:, 3]]) for p in pool]
+        # frame candidates: stored at the virtual distance nearest their frame scale
+        log_f = np.log(np.asarray([dist[0] / d for d in dist]))
+        for vi, kp4, desc, s_ in _frame_candidates(views, int(background_level), frame_extract,  # type: ignore[arg-type]
+                                                  TRAIN_CANDIDATE_FRAMES, g):
+            ti = int(np.argmin(np.abs(log_f - np.log(s_))))
+            fac = dist[0] / dist[ti]
+            p_view.append(np.full(len(kp4), vi, dtype=np.int64))
+            p_tag.append(np.full(len(kp4), ti, dtype=np.int64))
+            p_kp.append(np.column_stack([(kp4[:, :2] + 0.5) * fac - 0.5, kp4[:, 2] * fac, kp4[:, 3]]))
+            p_desc.append(desc)
+            p_photo.append(kp4)
+        p_view, p_tag = np.concatenate(p_view), np.concatenate(p_tag)
+        p_kp = np.concatenate(p_kp).astype(np.float32)
+        p_desc = np.concatenate(p_desc).reshape(-1, DESCRIPTOR_LENGTH)
+        p_photo = np.concatenate(p_photo)
+        neg_parts = [frame_extract(cluttered_background((240, 320), g))[1] for _ in range(TRAIN_NEGATIVE_FRAMES)]
+        negatives = np.concatenate([np.asarray(d, dtype=np.uint8).reshape(-1, DESCRIPTOR_LENGTH) for d in neg_parts])
+        ev_t, ev_f, ev_c = trained_wins(
+            [np.asarray(v) for v in views], p_view, p_photo[:, :2], p_photo[:, 2], p_photo[:, 3], p_desc,
+            int(background_level),  # type: ignore[arg-type]
+            frame_extract, frames_per_view=int(train_frames), negatives=negatives, rng=g,
+        )
+        for c in _greedy_cover(ev_t, ev_f, ev_c, p_desc.shape[0]):
+            if n >= capacity:
+                break
+            if add(p_desc[c].astype(np.float32), int(p_view[c]), int(p_tag[c]), p_kp[c]):
+                n_trained += 1
     max_rank = max((r[4].shape[0] for r in ranked), default=0)
     for rank in range(max_rank):
         if n >= capacity:
@@ -931,16 +1291,7 @@ def build_cloud(
                 break
             if rank >= desc.shape[0]:
                 continue
-            f = desc[rank].astype(np.float32)
-            if n and thr2 > 0:
-                diff = kept_desc[:n] - f
-                if float(np.min(np.einsum("ij,ij->i", diff, diff))) < thr2:
-                    continue
-            kept_desc[n] = f
-            kept_views.append(vi)
-            kept_tags.append(ti)
-            kept_kp.append(kp[rank, :4])
-            n += 1
+            add(desc[rank].astype(np.float32), vi, ti, kp[rank, :4])
     record = {
         "selection": selection,
         "background_level": None if background_level is None else int(background_level),
@@ -960,6 +1311,8 @@ def build_cloud(
     if selection == "clutter":
         record.update(clutter_scales=[float(v) for v in clutter_scales], clutter_trials=int(clutter_trials),
                       seed=int(seed))
+    if trained:
+        record.update(train_frames=int(train_frames), candidate_frames=int(TRAIN_CANDIDATE_FRAMES), seed=int(seed))
     rec_len = len(json.dumps(record, sort_keys=True, separators=(",", ":")).encode("utf-8"))
     while n and cloud_nbytes(n, name_len, len(dist), keep_keypoints, rec_len) > budget_bytes:
         n -= 1  # the record's bytes come out of the budget
@@ -978,6 +1331,14 @@ def build_cloud(
         keypoints=(np.asarray(kept_kp, dtype=np.float32).reshape(-1, 4) if keep_keypoints else None),
         method=method,
     )
+
+
+def _frame_extract(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The robot's frame features (:data:`FRAME_FEATURES`), as :class:`~wsrn.vision.Recognizer` extracts them."""
+    from wsrn.vision._features import extract
+
+    f = extract(image, "sift", **FRAME_FEATURES)
+    return f.keypoints, f.descriptors
 
 
 def _blur_lengths(virtual_blur_px: float | Sequence[float]) -> tuple[float, ...]:
