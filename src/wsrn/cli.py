@@ -112,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("cloud", help="the object's descriptor cloud (what its mote stores)")
     csub = p.add_subparsers(dest="cloud_command", metavar="ACTION")
-    from wsrn.vision import _cloud as cl  # the library's defaults are the command's
+    from wsrn import _cloud_defaults as cl  # the library's defaults are the command's
 
     q = csub.add_parser("build", help="build a cloud from photos of the object")
     _common(q, scenario=False)

@@ -99,6 +99,17 @@ from pathlib import Path
 
 import numpy as np
 
+from wsrn._cloud_defaults import (  # noqa: F401  (re-exported: the defaults' home)
+    DEFAULT_BUDGET_BYTES,
+    FLASH_LIMIT_BYTES,
+    PAPER_DISTANCES_M,
+    DEFAULT_DISTANCES_M,
+    BUILD_DISTANCES_M,
+    DEFAULT_VIRTUAL_BLUR_PX,
+    DEFAULT_BLUR_DIRECTIONS,
+    DEFAULT_PER_VIEW,
+    SELECTIONS,
+)
 from wsrn.config import atomic_write
 from wsrn.errors import WsrnError
 from wsrn.vision._synthetic import (
@@ -150,24 +161,6 @@ CLOUD_VERSION = 2
 #: Versions this reader knows (1: no build record).
 CLOUD_VERSIONS = (1, 2)
 DESCRIPTOR_LENGTH = 128
-#: The paper's footprint: about 540 descriptors of 128 bytes.
-DEFAULT_BUDGET_BYTES = 70_000
-#: The TmoteSky's external flash (1 MB) is the hard limit on a cloud.
-FLASH_LIMIT_BYTES = 1_048_576
-#: The paper's virtual distances (SPEC §4).
-PAPER_DISTANCES_M = (1.0, 3.0, 5.0)
-#: :func:`build_cloud`'s (and so ``wsrn cloud build``'s) default virtual distances: the paper's
-#: 1–5 m with the close range filled in (a ×1.5 ladder), where the robot's first sight of a
-#: 64–128 px object falls (``bench.vision_robot``: top-1 0.20 against 0.09 with 1, 3, 5 m at 4
-#: inliers).
-DEFAULT_DISTANCES_M = (1.0, 1.5, 2.2, 3.3, 5.0)
-#: The earlier name of :data:`DEFAULT_DISTANCES_M`.
-BUILD_DISTANCES_M = DEFAULT_DISTANCES_M
-#: :func:`build_cloud`'s default virtual motion blur (photo pixels; ``bench.vision_robot``).
-DEFAULT_VIRTUAL_BLUR_PX = (6.0,)
-#: :func:`build_cloud`'s default number of blur directions per length and view.
-DEFAULT_BLUR_DIRECTIONS = 1
-DEFAULT_PER_VIEW = 10
 #: L2 distance between uint8 SIFT descriptors (norm ≈ 512) below which two are "the same";
 #: matches of one physical point across 5° of rotation are typically 100–250 apart.
 DEFAULT_SIMILARITY_THRESHOLD = 80.0
@@ -176,7 +169,6 @@ DEFAULT_SIZE_M = (0.1, 0.1, 0.1)
 MIN_VIEW_SIDE_PX = 32
 #: Non-maximum-suppression radius of ``"spread"``, as a fraction of the image's shorter side.
 SPREAD_RADIUS_FRACTION = 0.08
-SELECTIONS = ("response", "distinctive", "spread", "clutter", "trained")
 #: ``"trained"`` selection: synthetic robot frames made of each view.
 TRAIN_FRAMES_PER_VIEW = 8
 #: ``"trained"``: the object's size in those frames relative to its photo (log-uniform range).
