@@ -149,7 +149,19 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p, scenario=False)
     p.add_argument("--cloud", type=Path, action="append", required=True, help="an object's cloud (repeatable)")
     p.add_argument("images", nargs="+", type=Path, metavar="IMAGE")
-    p.add_argument("--min-inliers", type=_positive_int, default=6, help="geometric inliers to decide (default 6)")
+    p.add_argument("--min-inliers", type=_positive_int, default=None,
+                   help="geometric inliers to decide (default: what the clouds' build records recommend, "
+                        "else 4; 6 with --sequence)")
+    p.add_argument("--method", choices=["sift", "mobif"], default=None,
+                   help="the frames' features (default: the clouds' method)")
+    p.add_argument("--contrast-threshold", type=_positive_float, default=None, metavar="T",
+                   help="SIFT contrast threshold of the frames (default: the clouds' build records', else 0.04)")
+    p.add_argument("--roi", type=_bbox, default=None, metavar="X0,Y0,X1,Y1",
+                   help="look only in this region of each image (where the radio map says the object is)")
+    p.add_argument("--upsample", type=_positive_float, default=None, metavar="F",
+                   help="upsample the image (or the --roi) by F before extracting features (small objects)")
+    p.add_argument("--expected-size", type=_positive_float, default=None, metavar="PX",
+                   help="the object's expected size in pixels: upsample so that it matches the clouds' views")
     p.add_argument("--sequence", action="store_true",
                    help="the IMAGEs are frames of one scene: accumulate their evidence and decide once "
                         "(adds \"sequence\" to the JSON)")
@@ -250,6 +262,16 @@ def _positive_int(text: str) -> int:
     v = _nonneg_int(text)
     if v < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
     return v
 
 
@@ -616,15 +638,23 @@ def cmd_recognize(args: argparse.Namespace) -> int:
             raise ConfigError("--false-alarm and --evidence-model need --sequence")
         from wsrn.vision._recognition import recognize_images
 
+        extra: dict[str, Any] = {"method": args.method}
+        if args.contrast_threshold is not None:
+            extra["feature_params"] = {"contrast_threshold": args.contrast_threshold}
         out = recognize_images([str(p) for p in args.images], [str(c) for c in args.cloud],
-                               min_inliers=args.min_inliers)
+                               min_inliers=args.min_inliers, roi=args.roi, upsample=args.upsample,
+                               expected_size_px=args.expected_size, **extra)
     else:
+        if any(v is not None for v in (args.method, args.contrast_threshold, args.roi, args.upsample,
+                                       args.expected_size)):
+            raise ConfigError("--method, --contrast-threshold, --roi, --upsample and --expected-size are "
+                              "per-image options: not with --sequence")
         from wsrn.vision._sequence import DEFAULT_FALSE_ALARM, recognize_sequence
 
         if args.false_alarm is not None and not 0.0 < args.false_alarm < 1.0:
             raise ConfigError(f"--false-alarm must be in (0, 1), got {args.false_alarm}")
         out = recognize_sequence([str(p) for p in args.images], [str(c) for c in args.cloud],
-                                 min_inliers=args.min_inliers,
+                                 min_inliers=6 if args.min_inliers is None else args.min_inliers,
                                  false_alarm=DEFAULT_FALSE_ALARM if args.false_alarm is None else args.false_alarm,
                                  model=args.evidence_model)
     if args.json:

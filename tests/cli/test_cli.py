@@ -305,6 +305,30 @@ def test_recognize_json_has_one_result_per_image_in_order(tmp_path, capsys):
             assert set(d) >= {"object", "score", "inliers", "bbox"} and len(d["bbox"]) == 4
 
 
+def test_recognize_defaults_come_from_the_clouds_and_the_region_options_work(tmp_path, capsys):
+    from tests.conftest import shared_dataset
+
+    coil = shared_dataset("coil")
+    clouds = []
+    for obj in (13, 39):
+        views = [str(coil / f"obj{obj}__{a}.png") for a in range(0, 360, 30)]
+        out = tmp_path / f"o{obj}.cloud"
+        assert main(["cloud", "build", "--name", f"obj{obj}", "--out", str(out), *views]) == 0
+        clouds += ["--cloud", str(out)]
+    capsys.readouterr()
+    img = str(coil / "obj39__15.png")
+    assert main(["recognize", *clouds, img, "--json"]) == 0  # min inliers, method, contrast: the clouds'
+    assert json.loads(capsys.readouterr().out)["results"][0]["best"] == "obj39"
+    assert main(["recognize", *clouds, img, "--roi", "0,0,128,128", "--upsample", "1.5",
+                 "--contrast-threshold", "0.02", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)["results"][0]
+    assert res["best"] == "obj39" and all(0 <= v <= 128 for v in res["detections"][0]["bbox"])  # frame pixels
+    assert main(["recognize", *clouds, "--sequence", img, "--roi", "0,0,64,64"]) == 2  # a usage error
+    assert "not with --sequence" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["recognize", *clouds, img, "--upsample", "-2"])
+
+
 def test_render_then_cloud_then_stereo_distance(tmp_path, capsys):
     """The simulated rig's pair, read back by the stereo tools, gives the rendered depth."""
     import cv2

@@ -1,6 +1,6 @@
 """Vision layer: local features (SIFT, MoBIF), descriptor clouds, recognition, stereo distance, the visual fix."""
 
-from wsrn.vision._blur import BlurWindows, analyse_blur, predicted_blur
+from wsrn.vision._blur import BlurWindows, EgoMotion, analyse_blur, predicted_blur
 from wsrn.vision._cloud import CloudError, DescriptorCloud, build_cloud, cloud_info
 from wsrn.vision._features import (
     METHODS,
@@ -55,6 +55,7 @@ __all__ = [
     "StereoResult",
     "VisionError",
     "VisualFix",
+    "EgoMotion",
     "analyse_blur",
     "accumulate_evidence",
     "apply_motion_blur",

@@ -806,6 +806,9 @@ def _read_image(path: str | Path) -> np.ndarray:
 def recognize_images(
     paths: Sequence[str | Path],
     clouds: Sequence[DescriptorCloud | str | Path],
+    roi: tuple[float, float, float, float] | None = None,
+    upsample: float | None = None,
+    expected_size_px: float | None = None,
     **params: object,
 ) -> dict:
     """Recognise objects in image files (what ``wsrn recognize --json`` prints).
@@ -818,8 +821,12 @@ def recognize_images(
         Image files, in output order.
     clouds : sequence of DescriptorCloud or path-like
         The clouds, or ``.cloud`` files to load.
+    roi, upsample, expected_size_px
+        Passed to :meth:`Recognizer.recognize` for every image (a region, its upsampling, or
+        the object's expected size in pixels).
     **params
-        Passed to :class:`Recognizer` (``ratio``, ``min_inliers``, ``method``, ``index``).
+        Passed to :class:`Recognizer` (``ratio``, ``min_inliers``, ``method``, ``index``,
+        ``feature_params``); what is not given comes from the clouds' build records.
 
     Returns
     -------
@@ -838,7 +845,7 @@ def recognize_images(
     rec = Recognizer(loaded, **params)  # type: ignore[arg-type]
     results = []
     for p in paths:
-        r = rec.recognize(_read_image(p))
+        r = rec.recognize(_read_image(p), roi=roi, upsample=upsample, expected_size_px=expected_size_px)
         results.append(
             {
                 "image": str(p),
