@@ -518,7 +518,8 @@ def cmd_map(args: argparse.Namespace) -> int:
 
         folder = args.out or Path("runs") / f"map-{label}-{args.algorithm}"
         folder.mkdir(parents=True, exist_ok=True)
-        atomic_write(folder / "map.json", json.dumps(out, indent=2) + "\n")
+        atomic_write(folder / "map.json", json.dumps(out, indent=2) + "\n")  # the seed's bytes: no wall clock
+        atomic_write(folder / "timing.json", json.dumps({"mapper_s": round(result.seconds, 4)}, indent=2) + "\n")
         if args.plot:
             from wsrn.report import plot_map
 

@@ -193,6 +193,12 @@ def test_ranging_fit_then_map_a_run(indoor_run, tmp_path, capsys):
     assert out["mean_error_m"] < 6.0  # RSSI mapping of a 10 m x 4 m room: metres, not tens of metres
     assert (tmp_path / "m" / "map.png").stat().st_size > 10_000
     assert (tmp_path / "m" / "map.svg").is_file()
+    # same inputs, same bytes: the wall clock goes to timing.json, not map.json; no dates in the plots
+    assert main(["map", "--algorithm", "mds", "--run", str(indoor_run[0]), "--ranging", str(model),
+                 "--out", str(tmp_path / "m2"), "--plot"]) == 0
+    for f in ("map.json", "map.svg", "map.png"):
+        assert (tmp_path / "m" / f).read_bytes() == (tmp_path / "m2" / f).read_bytes(), f
+    assert "seconds" not in out and json.loads((tmp_path / "m" / "timing.json").read_text())["mapper_s"] >= 0
 
 
 def test_map_errors_are_one_line(tmp_path, capsys):

@@ -65,7 +65,6 @@ class MapResult:
                 for i, oid in enumerate(self.object_ids)
             ],
             "robot_path": [[_num(v) for v in p] for p in self.robot_path],
-            "seconds": self.seconds,
         }
         if self.info:
             out["info"] = self.info
