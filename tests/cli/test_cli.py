@@ -290,7 +290,8 @@ def test_stereo_distance_on_a_middlebury_scene(tmp_path, capsys):
     assert "calib.txt" in capsys.readouterr().err
 
 
-def test_recognize_json_has_one_result_per_image_in_order(tmp_path, capsys):
+def _coil_clouds(tmp_path, capsys) -> tuple:
+    """COIL objects 13 and 39, their clouds built by `wsrn cloud build` with its defaults."""
     from tests.conftest import shared_dataset
 
     coil = shared_dataset("coil")
@@ -301,6 +302,11 @@ def test_recognize_json_has_one_result_per_image_in_order(tmp_path, capsys):
         assert main(["cloud", "build", "--name", f"obj{obj}", "--out", str(out), *views]) == 0
         clouds += ["--cloud", str(out)]
     capsys.readouterr()
+    return coil, clouds
+
+
+def test_recognize_json_has_one_result_per_image_in_order(tmp_path, capsys):
+    coil, clouds = _coil_clouds(tmp_path, capsys)
     imgs = [str(coil / "obj39__15.png"), str(coil / "obj13__45.png")]
     assert main(["recognize", *clouds, *imgs, "--min-inliers", "3", "--json"]) == 0
     res = json.loads(capsys.readouterr().out)["results"]
@@ -312,16 +318,7 @@ def test_recognize_json_has_one_result_per_image_in_order(tmp_path, capsys):
 
 
 def test_recognize_defaults_come_from_the_clouds_and_the_region_options_work(tmp_path, capsys):
-    from tests.conftest import shared_dataset
-
-    coil = shared_dataset("coil")
-    clouds = []
-    for obj in (13, 39):
-        views = [str(coil / f"obj{obj}__{a}.png") for a in range(0, 360, 30)]
-        out = tmp_path / f"o{obj}.cloud"
-        assert main(["cloud", "build", "--name", f"obj{obj}", "--out", str(out), *views]) == 0
-        clouds += ["--cloud", str(out)]
-    capsys.readouterr()
+    coil, clouds = _coil_clouds(tmp_path, capsys)
     img = str(coil / "obj39__15.png")
     assert main(["recognize", *clouds, img, "--json"]) == 0  # min inliers, method, contrast: the clouds'
     assert json.loads(capsys.readouterr().out)["results"][0]["best"] == "obj39"

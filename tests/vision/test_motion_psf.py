@@ -12,19 +12,12 @@ from wsrn.vision._features import VisionError, apply_motion_blur, extract
 from wsrn.vision._fix import object_fix
 from wsrn.vision._recognition import Recognizer
 from wsrn.vision._stereo import StereoCalibration
+from tests.vision.test_recognition import _rotations
 from wsrn.vision._synthetic import cluttered_background, paste_object
 
 
 def _object(seed: int) -> np.ndarray:
     return np.maximum(cluttered_background((128, 128), seed), 70).astype(np.uint8)
-
-
-def _rotations(img: np.ndarray) -> list[np.ndarray]:
-    out = []
-    for ang in (-10.0, 0.0, 10.0):
-        m = cv2.getRotationMatrix2D((64.0, 64.0), ang, 1.0)
-        out.append(cv2.warpAffine(img, m, (128, 128), borderValue=(70, 70, 70)))
-    return out
 
 
 @pytest.fixture(scope="module")

@@ -669,14 +669,6 @@ class SequenceRecognizer:
 # --------------------------------------------------------------------------- CLI
 
 
-def _read_frame(path: str | Path) -> np.ndarray:
-    p = Path(path)
-    img = cv2.imread(str(p), cv2.IMREAD_COLOR) if p.is_file() else None
-    if img is None or img.size == 0:
-        raise VisionError(f"{path}: cannot read the image (missing, unreadable or not an image)")
-    return img
-
-
 def recognize_sequence(
     paths: Sequence[str | Path],
     clouds: Sequence[DescriptorCloud | str | Path],
@@ -718,7 +710,9 @@ def recognize_sequence(
     paths = list(paths)
     if not paths:
         raise VisionError("a sequence needs at least one image")
-    frames = [_read_frame(p) for p in paths]
+    from wsrn.vision._recognition import _read_image
+
+    frames = [_read_image(p) for p in paths]
     loaded = [c if isinstance(c, DescriptorCloud) else DescriptorCloud.load(c) for c in clouds]
     seq = SequenceRecognizer.from_clouds(loaded, model, false_alarm=false_alarm)
     dec = seq.recognize(frames)
