@@ -2,17 +2,16 @@
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 import pytest
 
+from tests.vision.test_recognition import _rotations
 from wsrn.vision._blur import NOMINAL_DEPTH_M, EgoMotion, predicted_blur
 from wsrn.vision._cloud import build_cloud
 from wsrn.vision._features import VisionError, apply_motion_blur, extract
 from wsrn.vision._fix import object_fix
 from wsrn.vision._recognition import Recognizer
 from wsrn.vision._stereo import StereoCalibration
-from tests.vision.test_recognition import _rotations
 from wsrn.vision._synthetic import cluttered_background, paste_object
 
 
