@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 
 from bench._common import OUT_DIR as OUT  # noqa: E402
 from bench._common import save, table  # noqa: E402
-from wsrn.vision import Recognizer, apply_motion_blur, build_cloud, extract  # noqa: E402
+from wsrn.vision import Recognizer, apply_motion_blur, build_cloud  # noqa: E402
 from wsrn.vision._synthetic import paste_object  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"

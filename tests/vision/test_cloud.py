@@ -532,7 +532,8 @@ def test_library_defaults_are_the_cli_defaults() -> None:
 
     args = build_parser().parse_args(["cloud", "build", "v.png", "--name", "n"])
     sig = inspect.signature(build_cloud).parameters
-    assert tuple(sig["distances"].default) == tuple(args.distances) == cl.DEFAULT_DISTANCES_M == (1.0, 1.5, 2.2, 3.3, 5.0)
+    assert tuple(sig["distances"].default) == tuple(args.distances) == cl.DEFAULT_DISTANCES_M
+    assert cl.DEFAULT_DISTANCES_M == (1.0, 1.5, 2.2, 3.3, 5.0)
     assert tuple(np.atleast_1d(sig["virtual_blur_px"].default)) == tuple(args.virtual_blur) == (6.0,)
     assert sig["virtual_blur_directions"].default == args.blur_directions
     assert sig["per_view"].default == args.per_view and sig["budget_bytes"].default == args.budget

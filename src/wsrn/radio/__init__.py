@@ -24,15 +24,15 @@ from wsrn.radio._frames import (
 from wsrn.radio._pcap import (
     LINKTYPE_IEEE802_15_4_TAP,
     LINKTYPE_IEEE802_15_4_WITHFCS,
-    TapInfo,
-    mpdus,
-    split_tap,
-    tap_header,
     PCAP_MAGIC_NS,
     PCAP_MAGIC_US,
     PCAP_SNAPLEN_BYTES,
     PcapWriter,
+    TapInfo,
+    mpdus,
     read_pcap,
+    split_tap,
+    tap_header,
 )
 
 __all__ = [

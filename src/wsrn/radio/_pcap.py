@@ -9,7 +9,8 @@ u16`` (the whole header's bytes, TLVs included), then TLVs of ``type u16, length
 value, unpadded) and the value padded with zeros to a multiple of 4 bytes. wsrn writes the
 TLVs FCS type (0: one byte, 1 = 16-bit CRC), channel assignment (3: channel u16, page u8) and,
 when given, RSS (1: float32 dBm) and LQI (10: u8); :func:`split_tap` reads them back (unknown
-types are kept as raw bytes). Wireshark shows them as ``wpan-tap.*`` fields. :func:`read_pcap` reads classic pcap files of
+types are kept as raw bytes). Wireshark shows them as ``wpan-tap.*`` fields.
+:func:`read_pcap` reads classic pcap files of
 either timestamp resolution (µs magic 0xA1B2C3D4, ns magic 0xA1B23C4D) and either byte
 order. pcapng is not supported.
 

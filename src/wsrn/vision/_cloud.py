@@ -100,14 +100,14 @@ from pathlib import Path
 import numpy as np
 
 from wsrn._cloud_defaults import (  # noqa: F401  (re-exported: the defaults' home)
+    BUILD_DISTANCES_M,
+    DEFAULT_BLUR_DIRECTIONS,
     DEFAULT_BUDGET_BYTES,
+    DEFAULT_DISTANCES_M,
+    DEFAULT_PER_VIEW,
+    DEFAULT_VIRTUAL_BLUR_PX,
     FLASH_LIMIT_BYTES,
     PAPER_DISTANCES_M,
-    DEFAULT_DISTANCES_M,
-    BUILD_DISTANCES_M,
-    DEFAULT_VIRTUAL_BLUR_PX,
-    DEFAULT_BLUR_DIRECTIONS,
-    DEFAULT_PER_VIEW,
     SELECTIONS,
 )
 from wsrn.config import atomic_write
@@ -216,7 +216,8 @@ class CloudError(WsrnError, ValueError):
     """
 
 
-def cloud_nbytes(count: int, name_len: int, n_distances: int, keypoints: bool = True, record_len: int | None = None) -> int:
+def cloud_nbytes(count: int, name_len: int, n_distances: int, keypoints: bool = True,
+                 record_len: int | None = None) -> int:
     """Serialized size in bytes of a cloud with the given counts.
 
     Parameters
