@@ -746,10 +746,16 @@ def cmd_table1(args: argparse.Namespace) -> int:
     show = sys.stderr.isatty()
     rows, raw = _with_progress(show, "table1: runs", lambda cb: run_table1(
         seeds, scenarios, ("single", "multi"), mappers, workers=args.workers, progress=cb))
+    # the wall clock stays out of table1.json (same seeds, same bytes): each mapper's seconds go to timing.json
+    timing = []
+    for rec in raw["per_seed"]:
+        secs = {k.split(":")[0]: rec.pop(k) for k in [k for k in rec if k.endswith(":seconds")]}
+        timing.append({"scenario": rec["scenario"], "mode": rec["mode"], "seed": rec["seed"], "mapper_s": secs})
     data = {"rows": [r.as_dict() for r in rows], **raw, "seeds": list(seeds)}
     out = args.out or Path("runs") / "table1"
     out.mkdir(parents=True, exist_ok=True)
     atomic_write(out / "table1.json", json.dumps(data, indent=2) + "\n")
+    atomic_write(out / "timing.json", json.dumps({"per_seed": timing}, indent=2) + "\n")
     atomic_write(out / "table1.md", format_table1(rows) + "\n")
     from wsrn.experiments._table1 import plot_per_object_errors
 

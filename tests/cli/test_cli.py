@@ -376,3 +376,22 @@ def test_render_rejects_bad_arguments(tmp_path, capsys):
     assert "X,Y,HEADING" in capsys.readouterr().err
     assert main(["render", "--coil", str(tmp_path), "--pose", "1,2,0"]) == 1
     assert "no views" in capsys.readouterr().err
+
+
+def test_table1_same_seeds_same_bytes_and_the_wall_clock_apart(tmp_path, capsys):
+    outs = []
+    for name in ("a", "b"):
+        args = ["experiment", "table1", "--seeds", "1", "--scenarios", "indoor", "--mappers", "mds",
+                "--workers", "1", "--out", str(tmp_path / name)]
+        assert main(args) == 0
+        outs.append(tmp_path / name)
+    capsys.readouterr()
+    files = sorted(p.name for p in outs[0].iterdir())
+    assert {"table1.json", "table1.md", "timing.json"} <= set(files) and any(f.endswith(".svg") for f in files)
+    for f in files:
+        if f != "timing.json":
+            assert (outs[0] / f).read_bytes() == (outs[1] / f).read_bytes(), f
+    data = json.loads((outs[0] / "table1.json").read_text())
+    assert not any(k.endswith(":seconds") for rec in data["per_seed"] for k in rec)
+    timing = json.loads((outs[0] / "timing.json").read_text())["per_seed"]
+    assert [(t["mode"], sorted(t["mapper_s"])) for t in timing] == [("single", ["mds"]), ("multi", ["mds"])]
