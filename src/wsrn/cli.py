@@ -784,6 +784,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     except BrokenPipeError:
         return 0
+    except KeyboardInterrupt:
+        # one line, not a traceback; a run folder being written is left as it was (its hidden
+        # temporary folder is removed by the next run into the same place)
+        print("wsrn: interrupted", file=sys.stderr)
+        return 130
+    except OSError as exc:  # an output path that cannot be written (a file where a folder goes, no permission)
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"wsrn: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -395,3 +395,20 @@ def test_table1_same_seeds_same_bytes_and_the_wall_clock_apart(tmp_path, capsys)
     assert not any(k.endswith(":seconds") for rec in data["per_seed"] for k in rec)
     timing = json.loads((outs[0] / "timing.json").read_text())["per_seed"]
     assert [(t["mode"], sorted(t["mapper_s"])) for t in timing] == [("single", ["mds"]), ("multi", ["mds"])]
+
+
+def test_unwritable_out_and_ctrl_c_are_one_line(tmp_path, capsys, monkeypatch):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    assert main(["run", "--scenario", "indoor", "--until", "discover", "--out", str(blocker / "run")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("wsrn: error:") and "a-file" in err and len(err.splitlines()) == 1
+
+    import wsrn.cli as cli
+
+    def interrupted(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "cmd_scenarios", interrupted)
+    assert main(["scenarios"]) == 130
+    assert capsys.readouterr().err.strip() == "wsrn: interrupted"
