@@ -35,6 +35,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from bench._common import save, table  # noqa: E402
+from bench.vision import kernel_linear_psf  # noqa: E402
 from wsrn.vision import (  # noqa: E402
     Recognizer,
     _blur,  # noqa: E402
@@ -83,18 +84,6 @@ def _convolve(grey: np.ndarray, kernel: np.ndarray) -> np.ndarray:
 
     out = convolve2d(grey.astype(np.float64), kernel, mode="same", boundary="symm")
     return np.clip(np.rint(out), 0, 255).astype(np.uint8)
-
-
-def kernel_linear_psf(kernel: np.ndarray) -> tuple[float, float]:
-    """The linear PSF with the kernel's second moments (``L = sqrt(12 λmax)``, main axis)."""
-    ys, xs = np.mgrid[0 : kernel.shape[0], 0 : kernel.shape[1]].astype(np.float64)
-    w = kernel / kernel.sum()
-    mx, my = (xs * w).sum(), (ys * w).sum()
-    cov = np.array([[((xs - mx) ** 2 * w).sum(), ((xs - mx) * (ys - my) * w).sum()],
-                    [((xs - mx) * (ys - my) * w).sum(), ((ys - my) ** 2 * w).sum()]])
-    vals, vecs = np.linalg.eigh(cov)
-    v = vecs[:, int(np.argmax(vals))]
-    return float(np.sqrt(12.0 * vals.max())), float(np.arctan2(v[1], v[0]) % np.pi)
 
 
 def _angle_err_deg(a: float, b: float) -> float:
