@@ -32,7 +32,7 @@ import numpy as np  # noqa: E402
 from bench._common import OUT_DIR as OUT  # noqa: E402
 from bench._common import save, table  # noqa: E402
 from wsrn.vision import Recognizer, apply_motion_blur, build_cloud  # noqa: E402
-from wsrn.vision._synthetic import paste_object  # noqa: E402
+from wsrn.vision._synthetic import occluder_box, paste_object  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 KNOWN = (5, 7, 9, 13, 14, 18, 24, 26, 39, 43)
@@ -95,13 +95,7 @@ def robot_frame(img: np.ndarray, rng: np.random.Generator, size_px: float, blur_
     if info is not None:
         info.append((size / img.shape[1], xy, blur_px))
     if occlusion > 0:
-        bw, bh = bbox[2] - bbox[0], bbox[3] - bbox[1]
-        area = occlusion * bw * bh
-        aspect = float(rng.uniform(0.5, 2.0))
-        ow = int(np.clip(round(np.sqrt(area * aspect)), 1, bw))
-        oh = int(np.clip(round(area / max(ow, 1)), 1, bh))
-        ox = bbox[0] + int(rng.integers(0, bw - ow + 1))
-        oy = bbox[1] + int(rng.integers(0, bh - oh + 1))
+        ox, oy, ow, oh = occluder_box(bbox, occlusion, rng)
         frame[oy : oy + oh, ox : ox + ow] = real_clutter((oh, ow), rng)
     if blur_px is not None:
         theta = float(rng.uniform(0, np.pi))
@@ -319,14 +313,20 @@ def blurred_half(clouds, known_frames, known_psfs, absent_frames, absent_psfs, s
     return rows
 
 
-def main_motion(quick: bool = False) -> dict:
-    """``--only motion``: the blurred half alone (same frames as :func:`main`)."""
-    t0 = time.perf_counter()
+def _test_frames(quick: bool) -> tuple[list, list, list, list]:
+    """The known and absent objects' robot frames and their PSFs: ``(kf, kp, af, ap)``."""
     angles = TEST_ANGLES[:: TEST_STEP * (2 if quick else 1)]
     kp: list = []
     ap: list = []
     kf = robot_frames(KNOWN, angles, 1, psfs=kp)
     af = robot_frames(ABSENT, angles, 101, psfs=ap)
+    return kf, kp, af, ap
+
+
+def main_motion(quick: bool = False) -> dict:
+    """``--only motion``: the blurred half alone (same frames as :func:`main`)."""
+    t0 = time.perf_counter()
+    kf, kp, af, ap = _test_frames(quick)
     rows = blurred_half(_clouds(), kf, kp, af, ap)
     print(table(rows, list(rows[0])))
     res = {"blurred_half": rows, "wall_s": time.perf_counter() - t0}
@@ -340,10 +340,7 @@ def main(quick: bool = False) -> dict:
         return {}
     t0 = time.perf_counter()
     angles = TEST_ANGLES[:: TEST_STEP * (2 if quick else 1)]
-    kp: list = []
-    ap: list = []
-    kf = robot_frames(KNOWN, angles, 1, psfs=kp)
-    af = robot_frames(ABSENT, angles, 101, psfs=ap)
+    kf, kp, af, ap = _test_frames(quick)
     clouds = _clouds()
     rec = Recognizer(clouds)
     res = {"frames_known": len(kf), "frames_absent": len(af), "cloud_kB": max(c.nbytes for c in clouds) / 1e3,

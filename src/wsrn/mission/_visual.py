@@ -320,7 +320,7 @@ class VisualPhase:
 
     # ------------------------------------------------------------------ phases
     def _viewpoints(self, target_xy: np.ndarray, cov: np.ndarray | None = None
-                    ) -> list[tuple[np.ndarray, np.ndarray]]:
+                    ) -> list[tuple[np.ndarray, np.ndarray | None]]:
         """Up to MAX_VIEWPOINTS viewpoints that together see most of where the target may be.
 
         Where it may be: a fixed grid of points over the radio posterior (its covariance floored
@@ -330,9 +330,9 @@ class VisualPhase:
         SEARCH_NEAR_M and SEARCH_RANGE_M in line of sight (any bearing: the scan turns), and is
         blind to the weight closer than SEARCH_NEAR_M. Chosen greedily: the largest newly seen
         weight less the blind weight, per (metre driven + SEARCH_VIEW_COST_M), the
-        first from where the robot is, each next from the last. Returns ``(xy, path)`` pairs,
-        the path planned from the robot's position for the first (the others are planned when
-        the robot gets there). Empty where no reachable viewpoint sees the estimate itself.
+        first from where the robot is, each next from the last. Returns ``(xy, path)`` pairs:
+        the path planned from the robot's position for the first, None for the others (planned
+        from wherever the robot stands when it goes there). Empty where no reachable viewpoint sees the estimate itself.
         """
         from wsrn.mission._planner import distance_map, plan_path
 
@@ -355,7 +355,8 @@ class VisualPhase:
         if not cands or not len(pts):
             return []
         cands_a = np.array(cands)
-        reach = np.isfinite(grid.sample(distance_map(grid, here), cands_a))
+        from_here = grid.sample(distance_map(grid, here), cands_a)  # path lengths from the robot
+        reach = np.isfinite(from_here)
         if not any(r and grid.line_of_sight(q, target_xy, ignore_goal=True) for q, r in zip(cands_a, reach)):
             return []  # no reachable viewpoint sees the estimate: unreachable (behind a wall)
         seen = np.zeros((len(cands), len(pts)), bool)
@@ -366,10 +367,10 @@ class VisualPhase:
             for j in np.flatnonzero((d >= SEARCH_NEAR_M) & (d <= SEARCH_RANGE_M)):
                 seen[i, j] = grid.line_of_sight(q, pts[j], ignore_goal=True)
         covered = np.zeros(len(pts), bool)
-        out: list[tuple[np.ndarray, np.ndarray]] = []
+        out: list[tuple[np.ndarray, np.ndarray | None]] = []
         start = here
         for _ in range(MAX_VIEWPOINTS):
-            lengths = grid.sample(distance_map(grid, start), cands_a)
+            lengths = from_here if not out else grid.sample(distance_map(grid, start), cands_a)
             gain = (seen & ~covered).astype(float) @ w - blind
             score = np.where(np.isfinite(lengths), gain / (np.nan_to_num(lengths, posinf=0.0) + SEARCH_VIEW_COST_M),
                              -1.0)
@@ -377,7 +378,7 @@ class VisualPhase:
             if score[k] <= 0.0:
                 break
             goal = cands_a[k]
-            out.append((goal, plan_path(grid, here, goal) if not out else np.array([start, goal])))
+            out.append((goal, plan_path(grid, here, goal) if not out else None))
             covered |= seen[k]
             start = goal
         return out

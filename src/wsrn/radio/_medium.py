@@ -384,6 +384,14 @@ class Medium:
         self.collisions = 0
         self.missed_half_duplex = 0  # frames a radio missed because it was transmitting itself
         self.observers: list[Callable[[_Signal], None]] = []
+        self._sniffer_at: tuple[int, Radio | None] | None = None  # (radios seen, the sniffer's radio)
+
+    def _sniffer_radio(self) -> Radio | None:
+        """The radio the capture's RSS is measured at (looked up once per set of radios)."""
+        if self._sniffer_at is None or self._sniffer_at[0] != len(self.radios):
+            at = next((r for r in self.radios if r.name == self.sniffer), None)
+            self._sniffer_at = (len(self.radios), at)
+        return self._sniffer_at[1]
 
     def _attach(self, radio: Radio) -> int:
         self.radios.append(radio)
@@ -440,7 +448,7 @@ class Medium:
         self.frames_on_air += 1
         if self.pcap is not None:
             if getattr(self.pcap, "linktype", None) == LINKTYPE_IEEE802_15_4_TAP:
-                at = next((r for r in self.radios if r.name == self.sniffer), None)
+                at = self._sniffer_radio()
                 rss = None if at is None or at is sender else float(rx[at.index])
                 self.pcap.write(now, mpdu, channel=int(ch), rss_dbm=rss)
             else:

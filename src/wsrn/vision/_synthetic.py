@@ -257,12 +257,19 @@ def paste_object(
     bbox = (int(fx0 + xs.min()), int(fy0 + ys.min()), int(fx0 + xs.max() + 1), int(fy0 + ys.max() + 1))
     if occlusion > 0:
         g = _rng(rng)
-        bw, bh = bbox[2] - bbox[0], bbox[3] - bbox[1]
-        area = occlusion * bw * bh
-        aspect = float(g.uniform(0.5, 2.0))
-        ow = int(np.clip(round(np.sqrt(area * aspect)), 1, bw))
-        oh = int(np.clip(round(area / max(ow, 1)), 1, bh))
-        ox = bbox[0] + int(g.integers(0, bw - ow + 1))
-        oy = bbox[1] + int(g.integers(0, bh - oh + 1))
+        ox, oy, ow, oh = occluder_box(bbox, occlusion, g)
         frame[oy : oy + oh, ox : ox + ow] = cluttered_background((oh, ow), g)
     return frame, bbox
+
+
+def occluder_box(bbox: tuple[int, int, int, int], occlusion: float, rng: np.random.Generator
+                 ) -> tuple[int, int, int, int]:
+    """``(x, y, w, h)`` of a random box covering about ``occlusion`` of ``bbox`` (aspect 0.5-2)."""
+    bw, bh = bbox[2] - bbox[0], bbox[3] - bbox[1]
+    area = occlusion * bw * bh
+    aspect = float(rng.uniform(0.5, 2.0))
+    ow = int(np.clip(round(np.sqrt(area * aspect)), 1, bw))
+    oh = int(np.clip(round(area / max(ow, 1)), 1, bh))
+    ox = bbox[0] + int(rng.integers(0, bw - ow + 1))
+    oy = bbox[1] + int(rng.integers(0, bh - oh + 1))
+    return ox, oy, ow, oh
