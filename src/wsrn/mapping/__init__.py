@@ -1,6 +1,7 @@
 """Mapping: RSSI ranging (eq. 1-2), observations, and the mappers (EKF, PF, MDS, factor graph)."""
 
 from wsrn.mapping._base import MAPPER_MODULES, MAPPERS, Mapper, MapResult, make_mapper, mapper_names, register
+from wsrn.mapping._g2o import g2o_text, write_g2o
 from wsrn.mapping._observations import (
     GroundTruth,
     MappingError,
@@ -38,11 +39,13 @@ __all__ = [
     "RobotRanges",
     "channel_average",
     "fit_path_loss",
+    "g2o_text",
     "integrate_odometry",
     "make_mapper",
     "poses_at",
     "register",
     "rssi_to_distance",
+    "write_g2o",
 ]
 
 #: Exported lazily: the online map imports gtsam, which ``import wsrn.mapping`` must not pay for.
