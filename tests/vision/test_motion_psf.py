@@ -38,13 +38,20 @@ def _inliers(r, name: str) -> int:
 
 def test_predicted_psf_recognises_where_the_blind_path_fails(synth):
     objs, clouds = synth
-    rec = Recognizer(clouds)  # SIFT clouds, SIFT recognizer
-    blind = Recognizer(clouds, method="mobif")
+    rec = Recognizer(clouds)  # SIFT clouds, SIFT recognizer (the clouds' 3 significant inliers)
+    count4 = Recognizer(clouds, min_inliers=4)  # the inlier count alone, as before the NFA
+    blind = Recognizer(clouds, method="mobif", min_inliers=4)
     frame, _ = paste_object(cluttered_background((240, 320), 5), objs["syn2"], 1.0, (100, 50))
     blurred = apply_motion_blur(frame, 20.0, 0.0)  # 20 px horizontal: the robot turning
-    assert rec.recognize(blurred).best is None  # SIFT misses it
+    assert count4.recognize(blurred).best is None  # SIFT misses it at 4 inliers
     assert blind.recognize(blurred).best is None  # so does the blind MoBIF
-    assert rec.recognize(blurred, motion=_turning(20.0)).best == "syn2"
+    # the significant 3-inlier rule finds it on SIFT alone (measured: 3, log NFA -2.7); the
+    # predicted PSF gives it more inliers, enough for the 4-inlier rule too
+    plain = rec.recognize(blurred).detections
+    assert [d.object for d in plain] in ([], ["syn2"])
+    pred = rec.recognize(blurred, motion=_turning(20.0))
+    assert pred.best == "syn2" and pred.detections[0].inliers > max([d.inliers for d in plain], default=0)
+    assert count4.recognize(blurred, motion=_turning(20.0)).best == "syn2"
     # a pair PSF with odometry-sized errors (10 % length, 3 degrees) too
     assert rec.recognize(blurred, psf=(22.0, np.deg2rad(3.0))).best == "syn2"
 
@@ -128,7 +135,7 @@ def test_motion_parameter_validation(synth):
 def test_object_fix_with_motion(synth):
     """A shifted stereo pair blurred by the turn: object_fix with motion= recognises it."""
     objs, clouds = synth
-    rec = Recognizer(clouds)
+    rec = Recognizer(clouds, min_inliers=4)  # the count alone: plain SIFT misses the blurred pair
     h, w, f, b = 240, 320, 2000.0, 0.12
     k = np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1.0]])
     calib = StereoCalibration(k, k.copy(), b, w, h, 0.0)

@@ -395,3 +395,51 @@ def test_roi_and_upsample_map_back_to_the_frame(synth):
                 {"expected_size_px": -1}):
         with pytest.raises(VisionError):
             rec.recognize(frame, **bad)
+
+
+# --------------------------------------------------------------------------- significance (NFA)
+
+
+def test_log_nfa_orders_fits_by_significance():
+    from wsrn.vision._recognition import log_nfa
+
+    small, large = (240, 320), (778, 1032)
+    # two points fit any hypothesis: the NFA is then just the number of tests
+    assert log_nfa(2, 5, 1.0, small, 120) == pytest.approx(np.log10(120 * 10))
+    assert log_nfa(1, 5, 1.0, small, 120) == float("inf")
+    # each further inlier is much less likely by chance ...
+    v = [log_nfa(k, 8, 0.5, small, 120) for k in (2, 3, 4, 5)]
+    assert all(b < a - 2 for a, b in zip(v, v[1:]))
+    # ... 3 inliers among few correspondences in a small frame are significant (NFA < 1), not
+    # among many, and a coarser fit (larger tolerance) is less significant
+    assert log_nfa(3, 5, 0.5, small, 120) < 0.0 < log_nfa(3, 40, 0.5, small, 120)
+    assert log_nfa(3, 8, 2.0, small, 120) > log_nfa(3, 8, 0.5, small, 120)
+    assert log_nfa(3, 8, 1.0, large, 120) < log_nfa(3, 8, 1.0, small, 120)
+    # the direct binomial sum for 3 of 6 (4 trials, at least 1 agreeing)
+    p = (np.pi * 6.0**2 / (240 * 320)) * (1.2 / np.log2(4.0 / 0.15)) * (60 / 360)
+    assert log_nfa(3, 6, 1.0, small, 10) == pytest.approx(np.log10(10 * 15 * (1 - (1 - p) ** 4)), rel=1e-6)
+
+
+def test_cloud_records_three_inliers_with_significance_and_recognizer_adopts_them(synth):
+    objs, clouds = synth
+    assert clouds[0].build["min_inliers"] == 3 and clouds[0].build["max_log_nfa"] == -1.0
+    rec = Recognizer(clouds)
+    assert rec.min_inliers == 3 and rec.max_log_nfa == -1.0
+    # a caller's own inlier count is the whole decision unless they also ask for significance
+    assert Recognizer(clouds, min_inliers=4).max_log_nfa is None
+    assert Recognizer(clouds, min_inliers=4, max_log_nfa=-3).max_log_nfa == -3.0
+    assert Recognizer(clouds, max_log_nfa=None).max_log_nfa is None
+    for bad in ("strict", float("nan"), [1]):
+        with pytest.raises(VisionError):
+            Recognizer(clouds, max_log_nfa=bad)
+    frame, _ = paste_object(cluttered_background((240, 320), 5), objs["syn2"], 0.8, (120, 70))
+    f = extract(frame, **rec.feature_params)
+    d = rec.recognize_features(f, frame.shape).detections[0]
+    assert d.object == "syn2" and d.log_nfa is not None and d.log_nfa < -5
+    # the significance filter removes what the count alone lets through, and only that
+    loose = Recognizer(clouds, min_inliers=2, max_log_nfa=None).recognize_features(f, frame.shape).detections
+    strict = Recognizer(clouds, min_inliers=2, max_log_nfa=0.0).recognize_features(f, frame.shape).detections
+    assert [x for x in loose if x.log_nfa <= 0.0] == strict
+    assert all(x.log_nfa > 0.0 for x in loose if x.inliers == 2)
+    # RANSAC verification has no NFA: never filtered by it
+    assert all(x.log_nfa is None for x in Recognizer(clouds, verification="ransac").recognize(frame).detections)

@@ -16,7 +16,7 @@ from wsrn.vision._features import (
     save_features,
 )
 from wsrn.vision._fix import VisualFix, object_fix
-from wsrn.vision._recognition import Detection, Recognition, Recognizer, recognize_images
+from wsrn.vision._recognition import Detection, Recognition, Recognizer, log_nfa, recognize_images
 from wsrn.vision._sequence import (
     EvidenceModel,
     SequenceDecision,
@@ -68,6 +68,7 @@ __all__ = [
     "frame_sharpness",
     "load_calibration",
     "load_features",
+    "log_nfa",
     "match_descriptors",
     "motion_blur_kernel",
     "object_fix",

@@ -83,7 +83,8 @@ the angle is in degrees, as OpenCV reports it.
 
 The build record (``DescriptorCloud.build``) says how the cloud was built: selection,
 background level, virtual blur, per-view quota, the photos' SIFT contrast threshold, and what
-the robot should do with its frames to match it (``frame_features``, ``min_inliers``), which
+the robot should do with its frames to match it (``frame_features``, ``min_inliers``,
+``max_log_nfa``), which
 :class:`~wsrn.vision.Recognizer` adopts when it is not told otherwise. A cloud without a
 record is written as version 1, byte for byte as before.
 """
@@ -132,6 +133,7 @@ __all__ = [
     "DEFAULT_BLUR_DIRECTIONS",
     "FRAME_FEATURES",
     "RECOMMENDED_MIN_INLIERS",
+    "RECOMMENDED_MAX_LOG_NFA",
     "DEFAULT_PER_VIEW",
     "DEFAULT_SIMILARITY_THRESHOLD",
     "DEFAULT_SIZE_M",
@@ -195,8 +197,15 @@ PHOTO_FEATURES = {"contrast_threshold": 0.04}
 #: than OpenCV's 0.04 keeps the low-contrast extrema of a small or blurred object
 #: (docs/BENCHMARKS.md "Vision").
 FRAME_FEATURES = {"contrast_threshold": 0.02}
-#: Inliers a recognizer should ask for with these clouds (recorded; docs/BENCHMARKS.md "Vision").
-RECOMMENDED_MIN_INLIERS = 4
+#: Inliers a recognizer should ask for with these clouds (recorded; docs/BENCHMARKS.md "Vision"),
+#: together with :data:`RECOMMENDED_MAX_LOG_NFA`: 3 pose-consistent inliers are a detection when
+#: they are significant in their frame. Held-out rendered frames (``bench.render_threshold``'s,
+#: 40 known + 40 unknown): top-1 / false 0.725 / 0.00 with 4 inliers, 0.775 / 0.125 with 3,
+#: 0.80 / 0.05 with 3 and NFA ≤ 1, **0.80 / 0.00 with 3 and NFA ≤ 0.1**; ``bench.vision_robot``'s
+#: development set: 0.26 / 0.00, 0.35 / 0.01, 0.35 / 0.00, 0.32 / 0.00.
+RECOMMENDED_MIN_INLIERS = 3
+#: The significance recorded with it (:func:`~wsrn.vision.log_nfa` ≤ this: NFA ≤ 0.1).
+RECOMMENDED_MAX_LOG_NFA = -1.0
 
 _FIXED_HEADER = struct.Struct("<7sBBBHIHHBB3f")  # 34 bytes
 _CRC = struct.Struct("<I")
@@ -1296,6 +1305,7 @@ def build_cloud(
         "photo_features": dict(PHOTO_FEATURES) if extract_fn is None else "custom",
         "frame_features": dict(FRAME_FEATURES),
         "min_inliers": int(RECOMMENDED_MIN_INLIERS),
+        "max_log_nfa": float(RECOMMENDED_MAX_LOG_NFA),
         # the object size (pixels) the virtual distances are centred on: the photos' shorter
         # side at the geometric mean of the nearest and farthest distance
         "view_px": round(float(np.median([min(np.asarray(v).shape[:2]) for v in views]))

@@ -34,7 +34,10 @@ partly occluded and motion-blurred. The pipeline of :class:`Recognizer`:
    keypoints a spatial-consistency check is used instead: the inliers are the largest set
    of the object's matched frame keypoints within ``CLUSTER_RADIUS_FRACTION`` of the
    frame's shorter side of one of them.
-4. **Decision.** An object is detected when its inlier count reaches ``min_inliers``;
+4. **Decision.** An object is detected when its inlier count reaches ``min_inliers`` and,
+   with ``max_log_nfa`` set (what the clouds of :func:`~wsrn.vision.build_cloud` ask for:
+   3 inliers, NFA ≤ 0.1), the fit is significant: :func:`log_nfa`, the expected number of
+   such fits in this frame by chance, at most ``10 ** max_log_nfa``;
    ``score`` is the inlier count (a float, so that a normalised score could replace it
    without changing the interface). Detections are sorted by score (then name), ``best``
    is the first one's object, or ``None``.
@@ -49,6 +52,7 @@ The synthetic test scenes (clutter, pasted objects) are in :mod:`wsrn.vision._sy
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -66,6 +70,8 @@ __all__ = [
     "ANGLE_TOLERANCE_DEG",
     "SCALE_TOLERANCE_OCTAVES",
     "fit_similarity_consistent",
+    "log_nfa",
+    "DEFAULT_MAX_LOG_NFA",
     "K_NEIGHBOURS",
     "RANSAC_THRESHOLD_PX",
     "SCALE_RANGE",
@@ -104,6 +110,10 @@ CLUSTER_RADIUS_FRACTION = 0.2
 #: Decision threshold when neither the caller nor the clouds' build records give one: the
 #: best measured with the pose verification (``bench.render_threshold``, ``bench.vision_robot``).
 DEFAULT_MIN_INLIERS = 4
+#: The significance :func:`~wsrn.vision.build_cloud` records (``max_log_nfa``, with 3 inliers):
+#: a detection's :func:`log_nfa` must not exceed it (NFA ≤ 0.1; measured in ``_cloud``'s
+#: ``RECOMMENDED_MIN_INLIERS``).
+DEFAULT_MAX_LOG_NFA = -1.0
 #: ``recognize(..., upsample=...)``: the largest upsampling factor of a frame (region).
 MAX_UPSAMPLE = 4.0
 #: ``recognize(..., expected_size_px=...)``: the region is upsampled so that the object is
@@ -247,6 +257,66 @@ def fit_similarity_consistent(
     return m, inl
 
 
+def log_nfa(inliers: int, n_group: int, scale: float, shape: tuple[int, int], n_groups: int,
+            threshold_px: float = RANSAC_THRESHOLD_PX, min_threshold_px: float = MIN_THRESHOLD_PX,
+            angle_tol_deg: float = ANGLE_TOLERANCE_DEG, scale_tol_oct: float = SCALE_TOLERANCE_OCTAVES,
+            scale_range: tuple[float, float] = SCALE_RANGE) -> float:
+    """``log10`` of the number of false alarms (a-contrario) of a pose fit with ``inliers``.
+
+    The background model: the correspondences of a wrong object are independent and land
+    anywhere in the frame, at any scale in ``scale_range`` and any orientation. One of them
+    then agrees with a given similarity (:func:`fit_similarity_consistent`'s tolerances:
+    position within ``max(min_threshold_px, threshold_px * scale)``, size within
+    ``scale_tol_oct``, orientation within ``angle_tol_deg``) with probability ``p``, the
+    product of the three fractions. The fit was the best of ``n_groups`` (object, view)
+    groups times ``n_group (n_group - 1) / 2`` two-point hypotheses, and the two points of a
+    hypothesis fit it by construction, so::
+
+        NFA = n_groups * C(n_group, 2) * P[Binomial(n_group - 2, p) >= inliers - 2]
+
+    An NFA below 1 (``log10`` below 0) means fewer than one such fit is expected by chance:
+    3 inliers among a handful of correspondences in a small frame are significant, 3 among
+    dozens in a large cluttered frame are not. ``+inf`` with fewer than 2 inliers.
+
+    Parameters
+    ----------
+    inliers : int
+        The fit's inliers (distinct frame positions).
+    n_group : int
+        Distinct frame positions among the correspondences the fit was chosen from.
+    scale : float
+        The fit's scale (frame pixels per cloud-photo pixel).
+    shape : tuple of int
+        The frame's ``(H, W)``.
+    n_groups : int
+        (object, view) groups verified per frame (all clouds' views).
+
+    Returns
+    -------
+    float
+    """
+    k, n = int(inliers), max(int(n_group), int(inliers))
+    if k < 2:
+        return float("inf")
+    area = float(shape[0]) * float(shape[1])
+    thr = max(float(min_threshold_px), float(threshold_px) * float(scale))
+    p_pos = min(1.0, np.pi * thr * thr / max(area, 1.0))
+    p_scale = min(1.0, 2.0 * scale_tol_oct / np.log2(scale_range[1] / scale_range[0]))
+    p_angle = min(1.0, 2.0 * angle_tol_deg / 360.0)
+    p = min(1.0 - 1e-12, max(1e-300, p_pos * p_scale * p_angle))
+    tests = max(1.0, float(n_groups) * n * (n - 1) / 2.0)
+    m, need = n - 2, k - 2
+    if need <= 0:
+        return float(np.log10(tests))
+    # log P[Bin(m, p) >= need], summed in log space
+    i = np.arange(need, m + 1, dtype=np.float64)
+    lg = np.vectorize(math.lgamma)
+    terms = lg(m + 1.0) - lg(i + 1.0) - lg(m - i + 1.0) + i * np.log(p) + (m - i) * np.log1p(-p)
+    top = float(terms.max())
+    tail = top + float(np.log(np.exp(terms - top).sum()))
+    return float(np.log10(tests) + tail / np.log(10.0))
+
+
 @dataclass(frozen=True)
 class Detection:
     """One recognised object in a frame.
@@ -265,6 +335,10 @@ class Detection:
         ``(x, y)`` mean of the inlier frame keypoints.
     matches : int
         Frame descriptors that passed the ratio test for this object (votes).
+    log_nfa : float or None
+        ``log10`` of the number of false alarms of the pose fit (:func:`log_nfa`: how many
+        fits this good the frame's correspondences would give by chance; below 0 it is
+        significant); ``None`` without the pose verification.
     """
 
     object: str
@@ -273,6 +347,7 @@ class Detection:
     bbox: tuple[float, float, float, float]
     centroid: tuple[float, float]
     matches: int
+    log_nfa: float | None = None
 
 
 @dataclass(frozen=True)
@@ -326,8 +401,12 @@ class Recognizer:
         0.04 drops). Checked here: an unknown parameter raises :class:`VisionError`. Default:
         what the clouds' build records ask for (``frame_features``; the lowest contrast
         threshold among them), else the extractor's defaults (clouds without a record).
-
-    Raises
+    max_log_nfa : float, "auto" or None
+        Significance of a detection besides its inlier count: its :func:`log_nfa` (pose
+        verification) must not exceed this. ``"auto"`` (default): what the clouds' build
+        records ask for (``max_log_nfa``, the strictest of them) when ``min_inliers`` is not
+        given either (the two are chosen together: 3 inliers and NFA ≤ 0.1 for a cloud of
+        :func:`~wsrn.vision.build_cloud`), else ``None``; ``None``: the inlier count alone.
     ------
     VisionError
         Bad parameters.
@@ -345,6 +424,7 @@ class Recognizer:
         pool_views: bool = True,
         verification: str = "pose",
         feature_params: dict | None = None,
+        max_log_nfa: float | str | None = "auto",
     ) -> None:
         clouds = list(clouds)
         records = [c.build for c in clouds if isinstance(getattr(c, "build", None), dict) and c.build]
@@ -353,6 +433,19 @@ class Recognizer:
             if len(methods) > 1:
                 raise VisionError(f"the clouds were built with different methods {methods}: pass method=")
             method = methods[0]
+        if isinstance(max_log_nfa, str):
+            if max_log_nfa != "auto":
+                raise VisionError(f"max_log_nfa must be a number, 'auto' or None, got {max_log_nfa!r}")
+            # the records' significance goes with the records' inlier count, not with the caller's
+            nfa = [float(r["max_log_nfa"]) for r in records if isinstance(r.get("max_log_nfa"), (int, float))]
+            max_log_nfa = min(nfa) if nfa and min_inliers is None else None
+        elif max_log_nfa is not None:
+            try:
+                max_log_nfa = float(max_log_nfa)
+            except (TypeError, ValueError):
+                raise VisionError(f"max_log_nfa must be a number, 'auto' or None, got {max_log_nfa!r}") from None
+            if not np.isfinite(max_log_nfa):
+                raise VisionError(f"max_log_nfa must be finite, got {max_log_nfa!r}")
         if min_inliers is None:
             recs = [int(r["min_inliers"]) for r in records if isinstance(r.get("min_inliers"), int)]
             min_inliers = max(recs) if recs else DEFAULT_MIN_INLIERS
@@ -384,6 +477,9 @@ class Recognizer:
         self.pool_views = bool(pool_views)
         self.verification = verification
         self.feature_params = params
+        #: A detection's :func:`log_nfa` must not exceed this (``None``: inlier count only).
+        self.max_log_nfa = max_log_nfa
+        self._n_groups = max(1, sum(max(1, int(c.n_views)) for c in clouds))
         px = [float(r["view_px"]) for r in records if isinstance(r.get("view_px"), (int, float))]
         #: The object size (frame pixels) the clouds' virtual distances are centred on.
         self.target_size_px = float(np.median(px)) if px else TARGET_SIZE_PX
@@ -491,12 +587,14 @@ class Recognizer:
 
     def _verify_geometric(
         self, o: int, fkp: np.ndarray, pf: np.ndarray, pc: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray | None, int]:
-        """Best (object, view) similarity fit: inlier frame rows, the 2x3 transform, the view."""
+    ) -> tuple[np.ndarray, np.ndarray | None, int, int]:
+        """Best (object, view) similarity fit: inlier frame rows, the 2x3 transform, the view,
+        and the number of distinct frame positions among that view group's correspondences."""
         fxy = fkp[:, :2].astype(np.float64)
         best_rows = np.zeros(0, dtype=np.int64)
         best_m: np.ndarray | None = None
         best_v = -1
+        best_n = 0
         views = self._view[pc]
         n_views = max(1, int(self.clouds[o].n_views))
         for v in np.unique(views):
@@ -509,6 +607,7 @@ class Recognizer:
             _, first = np.unique(np.round(fxy[f_rows], 1), axis=0, return_index=True)
             if first.size < max(_MIN_GROUP, best_rows.size + 1):
                 continue
+            n_group = int(first.size)
             if self.verification == "pose":
                 m, mask = fit_similarity_consistent(
                     self._xy[c_rows],
@@ -542,8 +641,8 @@ class Recognizer:
             _, first = np.unique(np.round(fxy[inl], 1), axis=0, return_index=True)
             inl = inl[np.sort(first)]
             if inl.size > best_rows.size:
-                best_rows, best_m, best_v = inl, m, int(v)
-        return best_rows, best_m, best_v
+                best_rows, best_m, best_v, best_n = inl, m, int(v), n_group
+        return best_rows, best_m, best_v, best_n
 
     @staticmethod
     def _verify_spatial(fxy: np.ndarray, rows: np.ndarray, radius: float) -> np.ndarray:
@@ -751,11 +850,17 @@ class Recognizer:
             sel = pobj == o
             m = None
             v = -1
+            lnfa = None
             if self._has_kp[o]:
-                inl, m, v = self._verify_geometric(int(o), feats.keypoints, pf[sel], pc[sel])
+                inl, m, v, n_group = self._verify_geometric(int(o), feats.keypoints, pf[sel], pc[sel])
+                if m is not None and self.verification == "pose":
+                    lnfa = log_nfa(int(inl.size), n_group, float(np.hypot(m[0, 0], m[1, 0])), (h, w),
+                                   self._n_groups)
             else:
                 inl = self._verify_spatial(fxy, pf[sel], CLUSTER_RADIUS_FRACTION * min(h, w))
             if inl.size < self.min_inliers:
+                continue
+            if self.max_log_nfa is not None and lnfa is not None and lnfa > self.max_log_nfa:
                 continue
             pts = fxy[inl]
             lo, hi = pts.min(0), pts.max(0)
@@ -776,6 +881,7 @@ class Recognizer:
                     bbox=(float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])),
                     centroid=(float(c[0]), float(c[1])),
                     matches=int(votes[o]),
+                    log_nfa=None if lnfa is None else float(lnfa),
                 )
             )
         dets.sort(key=lambda d: (-d.score, -d.matches, d.object))
