@@ -202,8 +202,8 @@ class OnlineMapParams:
                 if not isinstance(v, bool):
                     raise MappingError(f"online.{f.name}: expected a bool, got {v!r}")
                 continue
-            if f.name in ("max_grid_cells", "init_min_stations", "extra_updates", "gain_samples", "seed", "db_iterations",
-                          "polish_max_variables", "polish_iterations", "cov_refresh_every"):
+            if f.name in ("max_grid_cells", "init_min_stations", "extra_updates", "gain_samples", "seed",
+                          "db_iterations", "polish_max_variables", "polish_iterations", "cov_refresh_every"):
                 if not isinstance(v, (int, np.integer)) or isinstance(v, bool):
                     raise MappingError(f"online.{f.name}: expected an int, got {v!r}")
                 low = {"max_grid_cells": 100, "init_min_stations": 1, "gain_samples": 1,

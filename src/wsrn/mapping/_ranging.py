@@ -318,7 +318,7 @@ def _fit_floor(d: np.ndarray, p: np.ndarray, d0_m: float, start: np.ndarray, lab
     for _ in range(2):
         w = np.exp(-(log_sig[0] + log_sig[1] * lx))
 
-        def resid(t: np.ndarray) -> np.ndarray:
+        def resid(t: np.ndarray, w: np.ndarray = w) -> np.ndarray:
             m, off = unpack(t)
             return (m.rssi(d) + off[inv] - p) * w
 
@@ -326,7 +326,7 @@ def _fit_floor(d: np.ndarray, p: np.ndarray, d0_m: float, start: np.ndarray, lab
         m, off = unpack(t)
         r = p - m.rssi(d) - off[inv]
 
-        def nll(ab: np.ndarray) -> float:
+        def nll(ab: np.ndarray, r: np.ndarray = r) -> float:
             ls = ab[0] + ab[1] * lx
             return float(np.sum(ls + 0.5 * r * r * np.exp(-2.0 * ls)))
 
