@@ -302,7 +302,7 @@ def test_delayed_isam2_without_bias():
 
 def test_unmodelled_bias_hurts():
     obs, gt = loop_observations(bias_m=1.5)
-    assert FactorGraphMapper().locate(obs).errors(gt).max() > 0.5
+    assert FactorGraphMapper(bias="none", scale="none").locate(obs).errors(gt).max() > 0.5
 
 
 @pytest.mark.parametrize("bias", ["none", "shared"])

@@ -69,6 +69,8 @@ Truth", CMU Robotics Institute, 2009 (the Plaza data).
 
 from __future__ import annotations
 
+import copy
+import math
 import time
 from dataclasses import dataclass, replace
 from functools import partial
@@ -95,7 +97,10 @@ __all__ = [
     "SOLVERS",
     "BIAS_MODES",
     "SCALE_MODES",
+    "RANGE_ERROR_MODELS",
+    "CRITERIA",
     "ROBUST_LOSSES",
+    "huber_log_normaliser",
 ]
 
 X = symbol_shorthand.X  # keyframe poses
@@ -110,8 +115,18 @@ ODOMETRY_COV_FLOOR = np.diag([1e-6, 1e-6, 1e-8])
 HUBER_K = 1.345
 TUKEY_K = 4.685
 SOLVERS = ("batch", "isam2")
-BIAS_MODES = ("none", "shared", "per-object")
-SCALE_MODES = ("none", "shared")
+BIAS_MODES = ("auto", "none", "shared", "per-object")
+SCALE_MODES = ("auto", "none", "shared")
+#: The systematic range-error models ``bias="auto"`` / ``scale="auto"`` choose from: (bias, scale) -> name.
+RANGE_ERROR_MODELS = {
+    ("none", "none"): "none",
+    ("shared", "none"): "offset",
+    ("per-object", "none"): "offset-per-object",
+    ("none", "shared"): "scale",
+    ("shared", "shared"): "offset+scale",
+    ("per-object", "shared"): "offset-per-object+scale",
+}
+CRITERIA = ("bic", "aic")
 ROBUST_LOSSES = ("huber", "tukey", "none")
 RANGE_NOISES = ("auto", "gaussian", "lognormal", "rssi")
 #: iSAM2: read the current pose estimate back every this many updates (for the next prediction).
@@ -386,6 +401,13 @@ def coarse_range_search(
     return np.asarray(best_xy, float).copy(), best_b, best_c
 
 
+def huber_log_normaliser(k: float) -> float:
+    """``ln Z`` of the Huber density ``exp(-rho_k(u)) / Z`` (unit scale)."""
+    from scipy.stats import norm
+
+    return float(math.log(math.sqrt(2.0 * math.pi) * (2.0 * norm.cdf(k) - 1.0) + 2.0 * math.exp(-0.5 * k * k) / k))
+
+
 # --------------------------------------------------------------------------- custom factor
 
 
@@ -444,12 +466,25 @@ class FactorGraphMapper(Mapper):
     ----------
     solver : {"batch", "isam2"}
         Levenberg-Marquardt over the whole graph, or iSAM2 fed keyframe by keyframe.
-    bias : {"none", "shared", "per-object"}
+    bias : {"auto", "none", "shared", "per-object"}
         Estimate a constant range offset ``b``: none, one for all objects, or one per object
-        (robot-object ranges only).
-    scale : {"none", "shared"}
+        (robot-object ranges only). ``"auto"`` (the default): chosen from the data, see
+        ``criterion``.
+    scale : {"auto", "none", "shared"}
         Also estimate a range scale error ``s``, the model becoming
-        ``r = (1 + s) ||t - l|| + b`` (batch only; see Notes).
+        ``r = (1 + s) ||t - l|| + b`` (batch only; see Notes). ``"auto"`` (the default):
+        chosen from the data (with isam2: ``"none"``).
+    criterion : {"bic", "aic"}
+        How ``"auto"`` chooses the systematic error model (:data:`RANGE_ERROR_MODELS`, the
+        candidates being those the fixed one of ``bias`` / ``scale`` allows): every candidate
+        is solved and scored by an information criterion on the graph's residuals,
+        ``2 NLL + k ln N`` (BIC) or ``2 NLL + 2 k`` (AIC), ``k`` the offsets and scale
+        estimated, ``N`` the robot-object ranges. ``NLL`` is the negative log-likelihood at
+        the solution: the odometry factors' cost plus the ranges' under the Huber density
+        (whatever ``robust``) with its scale, a common factor on every range's sigma,
+        fitted by maximum likelihood. The lowest wins; ``info["range_error_model"]`` has the
+        table. Only for ranges without RSSI (time of flight): RSSI ranges are calibrated by
+        their path-loss model, and ``"auto"`` means ``"none"`` for them.
     range_scale : float
         A known range scale error ``s`` (a calibration), used as is with ``scale="none"``
         (either solver) and as the search's starting point with ``scale="shared"``.
@@ -527,8 +562,8 @@ class FactorGraphMapper(Mapper):
     def __init__(
         self,
         solver: str = "batch",
-        bias: str = "none",
-        scale: str = "none",
+        bias: str = "auto",
+        scale: str = "auto",
         range_scale: float = 0.0,
         robust: str = "huber",
         robust_k: float | None = None,
@@ -555,15 +590,17 @@ class FactorGraphMapper(Mapper):
         rssi_iterations: int = 6,
         height_offset_m: float = 0.4,
         rssi_prior_sigma_m: float = 3.0,
+        criterion: str = "bic",
     ) -> None:
         for pname, value, choices in (("solver", solver, SOLVERS), ("bias", bias, BIAS_MODES),
                                       ("scale", scale, SCALE_MODES), ("robust", robust, ROBUST_LOSSES),
-                                      ("init", init, _INITS), ("bias_factor", bias_factor, _BIAS_FACTORS)):
+                                      ("init", init, _INITS), ("bias_factor", bias_factor, _BIAS_FACTORS),
+                                      ("criterion", criterion, CRITERIA)):
             if value not in choices:
                 raise MappingError(f"graph.{pname}: expected one of {choices}, got {value!r}")
         if init == "delayed" and solver != "isam2":
             raise MappingError("graph.init: 'delayed' needs solver='isam2' (the batch solver has no time order)")
-        if scale != "none" and solver != "batch":
+        if scale == "shared" and solver != "batch":
             raise MappingError("graph.scale: estimating a range scale needs solver='batch' (it is searched by "
                                "repeated solves); use bias= with isam2")
         for pname, value in (("keyframe_m", keyframe_m), ("keyframe_rad", keyframe_rad),
@@ -625,6 +662,8 @@ class FactorGraphMapper(Mapper):
         if not (np.isfinite(rssi_prior_sigma_m) and rssi_prior_sigma_m > 0):
             raise MappingError(f"graph.rssi_prior_sigma_m: must be > 0, got {rssi_prior_sigma_m!r}")
         self.rssi_prior_sigma_m = float(rssi_prior_sigma_m)
+        self.criterion = criterion
+        self._shared: dict[str, Any] | None = None  # work shared by the candidates of one "auto" selection
 
     # ------------------------------------------------------------------ noise and factors
 
@@ -725,20 +764,119 @@ class FactorGraphMapper(Mapper):
 
     # ------------------------------------------------------------------ locate
 
-    def _locate(self, obs: Observations) -> MapResult:
-        res = self._locate_gaussian(obs)
+    def _noise_mode(self, obs: Observations) -> str:
         mode = self.range_noise
-        has_rssi = bool(np.all(np.isfinite(obs.ranges.rssi_dbm)))
         if mode == "auto":
-            if obs.rssi_model is not None and has_rssi and self.solver == "batch":
+            if obs.rssi_model is not None and bool(np.all(np.isfinite(obs.ranges.rssi_dbm))) \
+                    and self.solver == "batch":
                 mode = "rssi"
             else:
                 mode = "lognormal" if np.any(np.isfinite(obs.ranges.rssi_dbm)) else "gaussian"
+        return mode
+
+    def _candidates(self) -> list[tuple[str, str]]:
+        """The (bias, scale) models ``"auto"`` chooses among, simplest first."""
+        out = []
+        for b, sc in RANGE_ERROR_MODELS:
+            if self.bias not in ("auto", b) or self.scale not in ("auto", sc):
+                continue
+            if sc == "shared" and self.solver != "batch":
+                continue
+            out.append((b, sc))
+        return out
+
+    def _with_model(self, bias: str, scale: str) -> FactorGraphMapper:
+        m = copy.copy(self)
+        m.bias, m.scale = bias, scale
+        return m
+
+    def _locate(self, obs: Observations) -> MapResult:
+        mode = self._noise_mode(obs)
+        if self.bias == "auto" or self.scale == "auto":
+            if mode == "gaussian" and len(obs.ranges):
+                return self._locate_selected(obs)
+            fixed = self._with_model("none" if self.bias == "auto" else self.bias,
+                                     "none" if self.scale == "auto" else self.scale)
+            res = fixed._locate(obs)
+            (res.info or {}).setdefault("range_error_model", {
+                "selected": RANGE_ERROR_MODELS[(fixed.bias, fixed.scale)], "bias": fixed.bias, "scale": fixed.scale,
+                "reason": "RSSI ranges: their path-loss model is their calibration" if mode != "gaussian"
+                else "no robot-object ranges"})
+            return res
+        res = self._locate_gaussian(obs)
         if mode == "gaussian":
             return res
         if mode == "rssi":
             return self._locate_rssi(obs, self._locate_lognormal(obs, res))
         return self._locate_lognormal(obs, res)
+
+    def _locate_selected(self, obs: Observations) -> MapResult:
+        """Solve every candidate error model, keep the one with the lowest information criterion."""
+        t0 = time.perf_counter()
+        rows: list[dict[str, Any]] = []
+        best: tuple[float, FactorGraphMapper, dict[str, Any]] | None = None
+        shared: dict[str, Any] = {}
+        for b, sc in self._candidates():
+            m = self._with_model(b, sc)
+            m._shared = shared
+            sol = m._solve_gaussian(obs)
+            m._shared = None
+            row = m._criterion(sol)
+            rows.append(row)
+            if best is None or row[self.criterion] < best[0]:
+                best = (row[self.criterion], m, sol)
+        assert best is not None
+        _, m, sol = best
+        res = m._finish(sol)
+        info = res.info if res.info is not None else {}
+        chosen = next(r for r in rows if r["model"] == RANGE_ERROR_MODELS[(m.bias, m.scale)])
+        info["range_error_model"] = {
+            "selected": chosen["model"], "bias": m.bias, "scale": m.scale, "criterion": self.criterion,
+            "offset_m": info.get("bias_m"), "scale_value": float(sol["scale"]) if m.scale == "shared" else 0.0,
+            "sigma_m": chosen["sigma_m"], "n_ranges": chosen["n_ranges"], "candidates": rows,
+            "seconds": time.perf_counter() - t0,
+        }
+        res.info = info
+        return res
+
+    def _criterion(self, sol: dict[str, Any]) -> dict[str, Any]:
+        """NLL, BIC and AIC of one solved candidate (see ``criterion`` in the class docstring)."""
+        from scipy.optimize import minimize_scalar
+
+        p, values, scale = sol["p"], sol["values"], float(sol["scale"])
+        rr, chain = p.obs.ranges, p.chain
+        d = self._range_geometry(p, values)
+        bias = np.zeros(len(rr))
+        keys = [key for key in self._bias_keys(p) if values.exists(key)]
+        if keys:
+            bkey = np.array([self._bias_key(int(j)) for j in rr.object_index])
+            for key in keys:
+                bias[bkey == key] = values.atDouble(key)
+        ok = np.isfinite(d)
+        e = (rr.range_m - (1.0 + scale) * (d + bias))[ok]
+        sig = rr.sigma_m[ok]
+        k = self.robust_k if self.robust == "huber" else HUBER_K
+        log_z = huber_log_normaliser(k)
+
+        def nll(log_c: float) -> float:
+            u = np.abs(e) / (sig * math.exp(log_c))
+            rho = np.where(u <= k, 0.5 * u * u, k * u - 0.5 * k * k)
+            return float(np.sum(np.log(sig)) + len(e) * (log_c + log_z) + np.sum(rho))
+
+        fit = minimize_scalar(nll, bounds=(-12.0, 8.0), method="bounded", options={"xatol": 1e-6})
+        odo = 0.0
+        for j in range(len(chain) - 1):
+            if values.exists(X(j)) and values.exists(X(j + 1)):
+                odo += float(self._between(chain, j).error(values))
+        total = float(fit.fun) + odo
+        n_par = len(keys) + (1 if self.scale == "shared" else 0)
+        n = int(ok.sum())
+        return {"model": RANGE_ERROR_MODELS[(self.bias, self.scale)], "bias": self.bias, "scale": self.scale,
+                "n_params": n_par, "n_ranges": n, "nll": total, "nll_odometry": odo,
+                "sigma_m": float(np.median(sig) * math.exp(fit.x)),
+                "bic": 2.0 * total + n_par * math.log(max(n, 1)), "aic": 2.0 * total + 2.0 * n_par,
+                "scale_value": scale if self.scale == "shared" else 0.0,
+                "offset_m": [float((1.0 + scale) * values.atDouble(key)) for key in keys]}
 
     def _locate_rssi(self, obs: Observations, res: MapResult) -> MapResult:
         """The dB-domain likelihood (eq. 1'), solved by re-linearisation from ``res``.
@@ -817,8 +955,17 @@ class FactorGraphMapper(Mapper):
 
     def _locate_gaussian(self, obs: Observations, warm: np.ndarray | None = None,
                          prior_xy: np.ndarray | None = None) -> MapResult:
+        return self._finish(self._solve_gaussian(obs, warm, prior_xy))
+
+    def _solve_gaussian(self, obs: Observations, warm: np.ndarray | None = None,
+                        prior_xy: np.ndarray | None = None) -> dict[str, Any]:
         t_start = time.perf_counter()
-        chain = build_keyframes(obs, self.keyframe_m, self.keyframe_rad)
+        shared = self._shared
+        chain = shared.get("chain") if shared is not None else None
+        if chain is None:
+            chain = build_keyframes(obs, self.keyframe_m, self.keyframe_rad)
+            if shared is not None:
+                shared["chain"] = chain
         n = obs.n_objects
         p = _Problem(obs, chain, np.bincount(obs.ranges.object_index, minlength=n) > 0, np.full((n, 2), np.nan),
                      prior_xy, self.rssi_prior_sigma_m)
@@ -827,7 +974,13 @@ class FactorGraphMapper(Mapper):
             values, graph, scale, info, marg = self._solve_batch(p, warm)
         else:
             values, graph, scale, info, marg = self._solve_isam2(p)
-        t_solve = time.perf_counter()
+        return {"p": p, "values": values, "graph": graph, "scale": scale, "info": info, "marg": marg,
+                "t": (t_start, t_kf, time.perf_counter())}
+
+    def _finish(self, sol: dict[str, Any]) -> MapResult:
+        p, values, graph, scale, info, marg = (sol[k] for k in ("p", "values", "graph", "scale", "info", "marg"))
+        t_start, t_kf, t_solve = sol["t"]
+        obs, chain, n = p.obs, p.chain, p.obs.n_objects
         placed = np.array([values.exists(L(j)) for j in range(n)])
         positions = np.full((n, 2), np.nan)
         covs = np.full((n, 2, 2), np.nan)
@@ -957,8 +1110,13 @@ class FactorGraphMapper(Mapper):
             p.guess[:] = np.where(p.has_ranges[:, None], warm, np.nan)
             self._place_by_object_ranges(p)
             b_grid = np.zeros(p.obs.n_objects)
+        elif self._shared is not None and "guess" in self._shared and not (use_bias and self.init_profile_bias):
+            p.guess[:] = self._shared["guess"]
+            b_grid = np.zeros(p.obs.n_objects)
         else:
             b_grid = self._global_guesses(p, use_bias and self.init_profile_bias)
+            if self._shared is not None and not (use_bias and self.init_profile_bias):
+                self._shared["guess"] = p.guess.copy()
         t_init = time.perf_counter()
         initial = gtsam.Values()
         for k in range(len(p.chain)):
@@ -967,8 +1125,14 @@ class FactorGraphMapper(Mapper):
             initial.insert(L(j), p.guess[j])
         iterations: list[int] = []
         s0 = self.range_scale
+        stage1 = self._shared.get("stage1") if self._shared is not None and warm is None else None
         if (use_bias or with_scale) and self.two_stage:
-            initial, it = self._lm(self._build_graph(p, False, {}, s0), initial)
+            if stage1 is not None:  # the same first stage as another candidate's
+                initial, it = gtsam.Values(stage1[0]), stage1[1]
+            else:
+                initial, it = self._lm(self._build_graph(p, False, {}, s0), initial)
+                if self._shared is not None and warm is None:
+                    self._shared["stage1"] = (gtsam.Values(initial), it)
             iterations.append(it)
         b0: dict[int, float] = {}  # offsets in metres, the variables hold b / (1 + s)
         if use_bias:
@@ -984,7 +1148,12 @@ class FactorGraphMapper(Mapper):
         info: dict[str, Any] = {"iterations": iterations, "seconds_init": t_init - t0, "scale": s0}
         if not with_scale:
             graph = self._build_graph(p, use_bias, b0, s0)
-            values, it = self._lm(graph, initial)
+            if not use_bias and stage1 is not None:  # this solve is the shared first stage
+                values, it = gtsam.Values(stage1[0]), stage1[1]
+            else:
+                values, it = self._lm(graph, initial)
+                if not use_bias and self._shared is not None and warm is None:
+                    self._shared["stage1"] = (gtsam.Values(values), it)
             iterations.append(it)
             return values, graph, s0, info, None
         values, graph, scale, sinfo = self._profile_scale(p, initial, use_bias, b0, iterations)
