@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/wsrn run --scenario indoor --seed 1
+	$(BIN)/wsrn run --scenario indoor --seed 1 --force   # replaces its own runs/indoor-1/
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"

@@ -8,6 +8,7 @@ so that a command that needs a file an earlier one makes finds it. The only chan
 
 from __future__ import annotations
 
+import os
 import re
 import shlex
 import subprocess
@@ -46,13 +47,14 @@ def test_the_using_it_block_runs_as_written(tmp_path):
     assert len(commands) >= 8 and any("--config examples/" in c for c in commands)
     home = tmp_path / "wsrn"
     home.mkdir()
+    env = {**os.environ, "WSRN_CACHE_DIR": str(tmp_path / "cache")}  # an implicit calibration's cache
     (home / "examples").symlink_to(ROOT / "examples")
     if SHARED_DATA.is_dir():
         (tmp_path / "shared").mkdir()
         (tmp_path / "shared" / "data").symlink_to(SHARED_DATA)
     # `make demo` comes first in the quick start: its run folder, radio phases only (small input)
     demo = subprocess.run([sys.executable, "-m", "wsrn.cli", "run", "--until", "map", "--out", "runs/indoor-1"],
-                          cwd=home, capture_output=True, text=True, timeout=600)
+                          cwd=home, env=env, capture_output=True, text=True, timeout=600)
     assert demo.returncode == 0, demo.stderr
     for cmd in commands:
         if "../shared/data" in cmd and not SHARED_DATA.is_dir():
@@ -61,10 +63,10 @@ def test_the_using_it_block_runs_as_written(tmp_path):
             if cmd.startswith(said):
                 cmd = small + cmd[len(said):]
         r = subprocess.run([sys.executable, "-m", "wsrn.cli", *shlex.split(cmd)], cwd=home,
-                           capture_output=True, text=True, timeout=600)
+                           env=env, capture_output=True, text=True, timeout=600)
         assert r.returncode == 0, f"wsrn {cmd}\n{r.stderr[-2000:]}"
     for made in ("runs/path/summary.json", "runs/mug/summary.json", "runs/example/summary.json", "ranging.json",
-                 "runs/map1/map.json", "runs/map1/map.png", "scen/warehouse.toml"):
+                 "runs/map1/map.json", "runs/map1/map.png", "runs/map1/map.g2o", "scen/warehouse.toml"):
         assert (home / made).is_file(), made
 
 

@@ -1,8 +1,12 @@
 """The ``wsrn`` command line: a thin layer over the library.
 
-Every command takes ``--seed``, ``--out DIR`` (default ``runs/<scenario>-<seed>/``), ``--json``
-(machine-readable result on stdout) and ``--config FILE.toml``. Known errors
-(:class:`wsrn.errors.WsrnError`) become one line on stderr and exit status 1; heavy imports
+One convention for every command (README, "Command-line conventions"; the code in
+:mod:`wsrn._cli_io`): each command has only the options it uses; ``--out`` is a folder for a
+command that writes several files and a file for one that writes one; nothing is written into
+an input's folder; an existing output is replaced only with ``--force``; every path problem is
+one line before any work starts; ``--config`` is one TOML schema for every command that reads
+one; ``--quiet`` everywhere; progress on stderr. Exit status: 0 ok, 1 error (a path, a data
+file, a failure), 2 usage (the command line or its config), 130 interrupted. Heavy imports
 happen inside the command that needs them, so ``wsrn --help`` is instant.
 """
 
@@ -13,10 +17,25 @@ import json
 import math
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from wsrn._cli_io import (
+    EXIT_ERROR,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_USAGE,
+    FolderCommit,
+    Progress,
+    fmt_m,
+    fmt_num,
+    input_file,
+    input_folder,
+    output_file,
+    output_folder,
+    read_config,
+)
 from wsrn.errors import ConfigError, WsrnError
 
 __all__ = ["main", "build_parser"]
@@ -32,38 +51,64 @@ def _nonneg_int(text: str) -> int:
     return v
 
 
-def _common(p: argparse.ArgumentParser, scenario: bool = True) -> None:
-    p.add_argument("--seed", type=_nonneg_int, default=1, help="random seed (default 1); same seed, same bytes")
-    p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<scenario>-<seed>/)")
+# -- the shared options, each with the help of the command that takes it --------------------------
+def _seed(p: argparse.ArgumentParser, what: str = "random seed (default 1); same seed, same bytes",
+          default: int | None = 1) -> None:
+    p.add_argument("--seed", type=_nonneg_int, default=default, help=what)
+
+
+def _out(p: argparse.ArgumentParser, kind: str, what: str) -> None:
+    """``--out``: ``kind`` "folder" (several files) or "file" (one); ``what``: its contents and default."""
+    p.add_argument("--out", type=str, default=None, metavar="DIR" if kind == "folder" else "FILE",
+                   help=f"output {kind}: {what}; an existing one is refused unless --force")
+    p.add_argument("--force", action="store_true", help="replace an existing output")
+
+
+def _json(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the machine-readable result on stdout")
-    p.add_argument("--config", type=Path, default=None, help="TOML file overriding the run configuration")
-    if scenario:
-        p.add_argument(
-            "--scenario",
-            default=None,
-            help="built-in scenario name (see `wsrn scenarios`) or a scenario .toml file (default indoor)",
-        )
+
+
+def _quiet(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bars or notes on stderr (errors still)")
+
+
+def _config(p: argparse.ArgumentParser, tables: str) -> None:
+    p.add_argument("--config", type=Path, default=None, metavar="FILE.toml",
+                   help=f"wsrn's TOML config (one schema for every command: README, \"Configuration\"); "
+                        f"this command reads {tables}; options given on the command line win")
+
+
+def _scenario(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default=None,
+                   help="built-in scenario name (see `wsrn scenarios`) or a scenario .toml file "
+                        "(default: the config's, else indoor)")
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="wsrn",
         description="Wireless sensor and robot networks: discover, map and recognise smart objects "
-        "(Bardella et al. 2012).",
+        "(Bardella et al. 2012). Exit status: 0 ok, 1 error, 2 usage, 130 interrupted.",
     )
     from wsrn import __version__
 
     parser.add_argument("--version", action="version", version=f"wsrn {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    p = sub.add_parser("scenarios", help="list the built-in scenarios")
-    _common(p, scenario=False)
-    p.add_argument("--save", metavar="NAME", default=None,
-                   help="write built-in scenario NAME as TOML into --out (default .)")
+    p = sub.add_parser("scenarios", help="list the built-in scenarios, or save one as TOML")
+    p.add_argument("--save", metavar="NAME", default=None, help="write built-in scenario NAME as an editable TOML")
+    _out(p, "file", "with --save, the scenario TOML (default NAME.toml in the current folder)")
+    _json(p)
+    _quiet(p)
     p.set_defaults(func=cmd_scenarios)
 
     p = sub.add_parser("run", help="run the autonomous mission on a scenario: discover, map, recognise, approach")
-    _common(p)
+    _seed(p)
+    _out(p, "folder", "the run folder (default runs/<scenario>-<seed>/)")
+    _json(p)
+    _quiet(p)
+    _config(p, "scenario and every table but [mapper]")
+    _scenario(p)
     p.add_argument("--explore", choices=["information", "path"], default=None,
                    help="how the robot chooses its harvesting stations: by expected information gain per metre "
                         "(default) or the scenario's fixed path (the paper's behaviour)")
@@ -76,21 +121,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--coil", type=Path, default=None,
                    help="dress the objects with COIL-100 photographs from this folder (default: built-in looks)")
     p.add_argument("--no-report", action="store_true", help="skip report.html and mission.mcap")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("ranging", help="RSSI ranging model (eq. 1-2)")
     rsub = p.add_subparsers(dest="ranging_command", metavar="ACTION")
     q = rsub.add_parser("fit", help="fit P0, eta and per-object offsets on runs with known ground truth")
-    _common(q, scenario=False)
     q.add_argument("runs", nargs="+", type=Path, metavar="RUN_DIR", help="run folders written by `wsrn run`")
     q.add_argument("--channels", type=_channel_list, default=None, help="use only these channels, e.g. 26 or 11,16")
+    _out(q, "file", "the ranging model JSON (default ranging.json)")
+    _json(q)
+    _quiet(q)
     q.set_defaults(func=cmd_ranging_fit)
 
     from wsrn.registry import MAPPER_MODULES
 
     p = sub.add_parser("map", help="map the objects from odometry and ranges")
-    _common(p, scenario=False)
     p.add_argument("--algorithm", "-a", choices=list(MAPPER_MODULES), default="graph")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--run", type=Path, help="a run folder written by `wsrn run`")
@@ -99,15 +144,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ranges", type=Path, help="ranges CSV (time_s, sender_id, beacon_id, range_m), with --odometry")
     p.add_argument("--ranging", type=Path, default=None,
                    help="ranging model JSON from `wsrn ranging fit` (--run; default: calibrate on a separate "
-                        "simulated run of the same scenario, seed + 100000)")
+                        "simulated run of the same scenario, seed + 100000, announced and cached: README)")
     p.add_argument("--channels", type=_channel_list, default=None, help="use only these channels (--run)")
-    p.add_argument("--plot", action="store_true", help="also write map.png/map.svg (Fig. 5a style) into --out")
+    p.add_argument("--plot", action="store_true", help="also write map.png and map.svg (Fig. 5a style) into --out")
+    p.add_argument("--g2o", action="store_true",
+                   help="also write the factor graph as map.g2o into --out (docs/mapping.md, \"g2o export\")")
+    _seed(p, "seed of the randomised mappers, ekf and pf (default: their own, 0); refused for the others",
+          default=None)
+    _out(p, "folder", "map.json and timing.json, with --plot map.png and map.svg, with --g2o map.g2o "
+                      "(default: print only; with --plot or --g2o runs/map-<input>-<algorithm>/)")
+    _json(p)
+    _quiet(p)
+    _config(p, "[mapper.NAME], the mappers' hyperparameters")
     p.set_defaults(func=cmd_map)
 
     p = sub.add_parser("features", help="extract local features (SIFT or MoBIF) from an image")
-    _common(p, scenario=False)
     p.add_argument("image", type=Path, metavar="IMAGE")
     p.add_argument("--method", choices=["sift", "mobif"], default="sift")
+    _out(p, "file", "the features .npz (default <IMAGE name>.<method>.npz in the current folder, never "
+                    "beside the image)")
+    _json(p)
+    _quiet(p)
     p.set_defaults(func=cmd_features)
 
     p = sub.add_parser("cloud", help="the object's descriptor cloud (what its mote stores)")
@@ -115,7 +172,6 @@ def build_parser() -> argparse.ArgumentParser:
     from wsrn import _cloud_defaults as cl  # the library's defaults are the command's
 
     q = csub.add_parser("build", help="build a cloud from photos of the object")
-    _common(q, scenario=False)
     q.add_argument("views", nargs="+", type=Path, metavar="VIEW.png")
     q.add_argument("--name", required=True, help="the object's name (stored in the cloud)")
     q.add_argument("--size", type=_size_triplet, default=None, help="object size in m, w,d,h")
@@ -139,14 +195,17 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--blur-directions", type=_positive_int, default=cl.DEFAULT_BLUR_DIRECTIONS,
                    help=f"blur directions per length and view (default {cl.DEFAULT_BLUR_DIRECTIONS}, turning by "
                         "the golden angle)")
+    _out(q, "file", "the cloud (default <name>.cloud in the current folder)")
+    _json(q)
+    _quiet(q)
     q.set_defaults(func=cmd_cloud_build)
     q = csub.add_parser("info", help="describe a cloud file")
-    _common(q, scenario=False)
     q.add_argument("cloud", type=Path, metavar="OBJ.cloud")
+    _json(q)
+    _quiet(q)
     q.set_defaults(func=cmd_cloud_info)
 
-    p = sub.add_parser("recognize", help="recognise objects (by their descriptor clouds) in images")
-    _common(p, scenario=False)
+    p = sub.add_parser("recognize", help="recognise objects (by their descriptor clouds) in images (stdout only)")
     p.add_argument("--cloud", type=Path, action="append", required=True, help="an object's cloud (repeatable)")
     p.add_argument("images", nargs="+", type=Path, metavar="IMAGE")
     p.add_argument("--min-inliers", type=_positive_int, default=None,
@@ -169,10 +228,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --sequence: stated false-alarm rate of the decision (default 0.02)")
     p.add_argument("--evidence-model", type=Path, default=None, metavar="MODEL.json",
                    help="with --sequence: evidence model (default: the built-in COIL robot-case model)")
+    _json(p)
+    _quiet(p)
     p.set_defaults(func=cmd_recognize)
 
-    p = sub.add_parser("stereo-distance", help="distance of a recognised object from a rectified stereo pair (eq. 8)")
-    _common(p, scenario=False)
+    p = sub.add_parser("stereo-distance", help="distance of a recognised object from a rectified stereo pair (eq. 8; "
+                       "stdout only)")
     p.add_argument("--left", type=Path, required=True)
     p.add_argument("--right", type=Path, required=True)
     p.add_argument("--calib", type=Path, required=True, help="Middlebury calib.txt or the project's TOML")
@@ -183,25 +244,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--region", type=_bbox, default=None, metavar="X0,Y0,X1,Y1",
                    help="the object's box in the rectified left image (for a rectified pair, as `wsrn recognize` "
                         "gives it): measure inside it")
+    _json(p)
+    _quiet(p)
     p.set_defaults(func=cmd_stereo_distance)
 
-    p = sub.add_parser("render", help="render the robot's stereo pair of a scenario, with ground truth "
-                       "(default --out runs/render-<scenario>-<seed>/)")
-    _common(p)
+    p = sub.add_parser("render", help="render the robot's stereo pair of a scenario, with ground truth")
+    _seed(p)
+    _out(p, "folder", "left.png, right.png, calib.toml, the truth maps and truth.json "
+                      "(default runs/render-<scenario>-<seed>/)")
+    _json(p)
+    _quiet(p)
+    _config(p, "scenario and [camera] (width, height, f_px, baseline_m, height_m, forward_m, light, "
+               "coil_dir, textures)")
+    _scenario(p)
     p.add_argument("--pose", type=_pose, required=True, metavar="X,Y,HEADING",
                    help="robot pose at mid-exposure (m, m, rad)")
-    p.add_argument("--coil", type=Path, required=True, help="folder of COIL-100 views (obj<N>__<A>.png)")
+    p.add_argument("--coil", type=Path, default=None,
+                   help="folder of COIL-100 views (obj<N>__<A>.png); needed here or as [camera] coil_dir")
     p.add_argument("--objects", default="5,7,9,13,14",
                    help="COIL ids dressing the scenario's objects in order (cycled; default 5,7,9,13,14)")
     p.add_argument("--object-height", type=float, default=0.25, help="objects' height in metres (default 0.25)")
-    p.add_argument("--light", type=float, default=1.0, help="light level, 1 = a lit room (default 1)")
+    p.add_argument("--light", type=float, default=None, help="light level, 1 = a lit room (default 1)")
     p.add_argument("--speed", type=float, default=0.0, help="robot speed during the exposure (m/s)")
     p.add_argument("--turn", type=float, default=0.0, help="robot turn rate during the exposure (rad/s)")
     p.add_argument("--shake", type=Path, default=None, help="camera-shake kernel CSV (e.g. Levin et al.'s)")
-    p.add_argument("--size", type=_size_pair, default=(1032, 778), metavar="WxH", help="image size (default 1032x778)")
-    p.add_argument("--f-px", type=float, default=1000.0, help="focal length in pixels (default 1000)")
-    p.add_argument("--baseline", type=float, default=0.12, help="stereo baseline in metres (default 0.12)")
-    p.add_argument("--textures", choices=("auto", "photo", "synthetic"), default="auto",
+    p.add_argument("--size", type=_size_pair, default=None, metavar="WxH", help="image size (default 1032x778)")
+    p.add_argument("--f-px", type=float, default=None, help="focal length in pixels (default 1000)")
+    p.add_argument("--baseline", type=float, default=None, help="stereo baseline in metres (default 0.12)")
+    p.add_argument("--textures", choices=("auto", "photo", "synthetic"), default=None,
                    help="the room's surfaces: real photographs as materials (from $WSRN_DATA or ../shared/data) "
                         "or synthetic clutter; auto (default): photo when the photographs are there")
     p.set_defaults(func=cmd_render)
@@ -209,12 +279,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("experiment", help="the paper's experiments")
     esub = p.add_subparsers(dest="experiment", metavar="NAME")
     q = esub.add_parser("table1", help="Table 1: mean localisation error per mapper, single vs multichannel")
-    _common(q, scenario=False)
+    _seed(q, "the first seed (default 1): seeds SEED .. SEED+SEEDS-1")
     q.add_argument("--seeds", type=_positive_int, default=30, help="number of seeds per case (default 30)")
     q.add_argument("--mappers", default="ekf,pf,mds,mds-internode,graph",
                    help="comma-separated mappers (default all five)")
     q.add_argument("--scenarios", default="indoor,outdoor")
     q.add_argument("--workers", type=_positive_int, default=2, help="worker processes (default 2)")
+    _out(q, "folder", "table1.json, table1.md, timing.json and the per-object error plots (default runs/table1/)")
+    _json(q)
+    _quiet(q)
     q.set_defaults(func=cmd_table1)
     return parser
 
@@ -287,63 +360,54 @@ def _channel_list(text: str) -> tuple[int, ...]:
 
 
 # -- commands -------------------------------------------------------------------------------------
+# -- commands -------------------------------------------------------------------------------------
+def _usage(msg: str) -> ConfigError:
+    """A usage error (exit status 2): options that do not go together."""
+    return ConfigError(msg)
+
+
+def _scenario_file(name: str | None) -> list[Path]:
+    """A scenario given as a .toml path is an input (checked like any other)."""
+    if name and name.endswith(".toml"):
+        return [input_file(Path(name), "scenario file")]
+    return []
+
+
 def cmd_scenarios(args: argparse.Namespace) -> int:
     from wsrn.world import BUILTIN_SCENARIOS, save_scenario
 
-    if args.save:
-        from wsrn.world import builtin_scenario
-
-        sc = builtin_scenario(args.save)
-        out = args.out or Path(".")
-        out.mkdir(parents=True, exist_ok=True)
-        path = out / f"{sc.name}.toml"
-        save_scenario(sc, path)
+    if args.save is None:
+        if args.out is not None or args.force:
+            raise _usage("--out and --force go with --save NAME (the list goes to stdout)")
+        rows = {name: make().summary_line() for name, make in BUILTIN_SCENARIOS.items()}
         if args.json:
-            print(json.dumps({"saved": str(path)}))
+            print(json.dumps({"scenarios": [{"name": k, "description": v} for k, v in rows.items()]}, indent=2))
         else:
-            print(f"wrote {path}")
-        return 0
-    rows = {name: make().summary_line() for name, make in BUILTIN_SCENARIOS.items()}
+            width = max(map(len, rows))
+            for name, line in rows.items():
+                print(f"{name:<{width}}  {line}")
+        return EXIT_OK
+    if args.save not in BUILTIN_SCENARIOS:
+        raise _usage(f"--save: unknown scenario {args.save!r} (built-in: {', '.join(BUILTIN_SCENARIOS)})")
+    path = output_file(args.out or Path(f"{args.save}.toml"), args.force)
+    sc = BUILTIN_SCENARIOS[args.save]()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_scenario(sc, path)
     if args.json:
-        print(json.dumps({"scenarios": [{"name": k, "description": v} for k, v in rows.items()]}, indent=2))
+        print(json.dumps({"saved": str(path)}))
     else:
-        width = max(map(len, rows))
-        for name, line in rows.items():
-            print(f"{name:<{width}}  {line}")
-    return 0
+        print(f"wrote {path}")
+    return EXIT_OK
 
 
-def _with_progress(enabled: bool, total_label: str, fn: Callable[[Callable[[int, int], None]], Any]) -> Any:
-    """Run ``fn(progress_callback)`` under a rich progress bar (on stderr) when enabled."""
-    if not enabled:
-        return fn(lambda done, total: None)
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    console = Console(stderr=True)
-    with Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=console,
-        transient=True,
-    ) as bar:
-        task = bar.add_task(total_label, total=None)
-
-        def cb(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
-
-        return fn(cb)
-
-
-def _load_config(args: argparse.Namespace) -> Any:
+def _run_config(args: argparse.Namespace, data: dict[str, Any]) -> Any:
+    """The mission's RunConfig: the config file's run tables, then the command line's options."""
     from dataclasses import replace
 
-    from wsrn.mission import load_run_config
+    from wsrn.mission import RunConfig
 
-    cfg = load_run_config(args.config)
-    if getattr(args, "scenario", None):
+    cfg = RunConfig().with_overrides({k: v for k, v in data.items() if k != "mapper"})
+    if args.scenario:
         cfg = replace(cfg, scenario=args.scenario)
     mission = {k: getattr(args, k) for k in ("explore", "stations", "until", "target")
                if getattr(args, k, None) is not None}
@@ -352,37 +416,50 @@ def _load_config(args: argparse.Namespace) -> Any:
             cfg = replace(cfg, mission=replace(cfg.mission, **mission))
         except ValueError as exc:
             raise ConfigError(f"mission: {exc}") from None
-    if getattr(args, "coil", None) is not None:
-        if not args.coil.is_dir():
-            raise ConfigError(f"--coil {args.coil}: no such directory")
+    if args.coil is not None:
         cfg = replace(cfg, camera=replace(cfg.camera, coil_dir=str(args.coil)))
     cfg.resolve_scenario()
     return cfg
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from wsrn.mission import run_mission_to_dir
+    from wsrn.mission import CALIBRATION_SEEDS, run_mission_to_dir
 
-    cfg = _load_config(args)
+    inputs = _scenario_file(args.scenario)
+    if args.coil is not None:
+        inputs.append(input_folder(args.coil, "folder"))
+    data = read_config(args.config, "run", args.quiet)
+    cfg = _run_config(args, data)
+    inputs += _scenario_file(cfg.scenario) + ([args.config] if args.config else [])
     name = Path(cfg.scenario).stem if cfg.scenario.endswith(".toml") else cfg.scenario
-    out = args.out or Path("runs") / f"{name}-{args.seed}"
+    out = output_folder(args.out or Path("runs") / f"{name}-{args.seed}", args.force, inputs)
     t0 = time.perf_counter()
-    show = not args.quiet and not args.json
+    seeds = [s for s in CALIBRATION_SEEDS if s != args.seed]
+    seeds += [max(CALIBRATION_SEEDS) + 1] * (len(seeds) < len(CALIBRATION_SEEDS))  # as calibration_model does
+    with Progress(f"run {name} seed {args.seed}", enabled=not args.quiet) as bar:
+        bar.note(f"wsrn: run: calibrating the robot's ranging model first, on {len(CALIBRATION_SEEDS)} separate "
+                 f"simulated runs of the fixed path (seeds {', '.join(map(str, seeds))}, never the mission's; "
+                 "docs/design.md, \"The mission\")")
+        bar.update(what="calibrating")
 
-    def progress(msg: str) -> None:
-        if show:
-            print(f"  [{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
+        def progress(msg: str) -> None:
+            if msg.startswith("station ") and "/" in msg:
+                k, n = msg.split()[1].split("/")
+                bar.update(int(k) - 1, int(n), msg)
+            else:
+                bar.update(what=msg)
 
-    result, summary = run_mission_to_dir(cfg, args.seed, out, progress=progress, report=not args.no_report)
+        result, summary = run_mission_to_dir(cfg, args.seed, out, progress=progress, report=not args.no_report)
     wall = time.perf_counter() - t0
     if args.json:
         print(json.dumps(summary, indent=2))
-        return 0
+        return EXIT_OK
     d = summary["discovery"]
     losses = summary["losses"]
     m = summary["mission"]
+    n_st = len(summary["stations"])
     print(f"scenario {summary['scenario']} seed {args.seed}: {summary['sim_time_s']:.1f} s simulated in {wall:.1f} s "
-          f"({m['explore']} policy, {len(summary['stations'])} stations, until {m['until']})")
+          f"({m['explore']} policy, {n_st} station{'s' * (n_st != 1)}, until {m['until']})")
     print(f"  objects synchronised: {d['objects_synchronised']}/{len(summary['objects'])}"
           + (f" (all by {d['all_synchronised_at_s']:.2f} s)" if d["all_synchronised_at_s"] is not None else ""))
     print(f"  harvest: {summary['rounds']} rounds at {len(summary['harvest'])} stations, "
@@ -393,42 +470,40 @@ def cmd_run(args: argparse.Namespace) -> int:
     def cm(v: float | None) -> str:
         return "-" if v is None else f"{100 * v:.1f} cm"
 
-    def mm(v: float | None) -> str:
-        return "-" if v is None else f"{v:.2f} m"
-
     for o in summary["objects"]:
         why = f" ({o['reason']})" if o.get("reason") else ""
-        print(f"  {o['name']:<12} {o['outcome']:<15} map {mm(o.get('map_error_m')):>7}  "
-              f"fused {mm(o.get('fused_error_m')):>7}  approach {cm(o.get('approach_error_m')):>8}{why}")
+        print(f"  {o['name']:<12} {o['outcome']:<15} map {fmt_m(o.get('map_error_m')):>7}  "
+              f"fused {fmt_m(o.get('fused_error_m')):>7}  approach {cm(o.get('approach_error_m')):>8}{why}")
     files = sorted(p.name for p in Path(out).iterdir())
     print(f"  outputs in {out}/: {' '.join(files)}")
     if "report.html" in files:
         print(f"  report: {Path(out) / 'report.html'}")
-    return 0
+    return EXIT_OK
 
 
 def cmd_ranging_fit(args: argparse.Namespace) -> int:
     from wsrn.config import atomic_write
     from wsrn.mapping._from_run import calibrate, load_run
 
-    model = calibrate([load_run(r) for r in args.runs], channels=args.channels)
-    data = {"ranging_model": model.to_dict(), "runs": [str(r) for r in args.runs],
+    runs = [input_folder(r, "run folder") for r in args.runs]
+    out = output_file(args.out or Path("ranging.json"), args.force, runs)
+    model = calibrate([load_run(r) for r in runs], channels=args.channels)
+    data = {"ranging_model": model.to_dict(), "runs": [str(r) for r in runs],
             "channels": list(args.channels) if args.channels else None}
-    out = args.out or Path("ranging.json")
-    if out.suffix != ".json":
-        out.mkdir(parents=True, exist_ok=True)
-        out = out / "ranging.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write(out, json.dumps(data, indent=2) + "\n")
     if args.json:
         print(json.dumps(data, indent=2))
     else:
+        n_off = len(model.offsets_db or {})
         print(f"P0 = {model.p0_dbm:.2f} dBm at {model.d0_m:g} m, eta = {model.eta:.3f}, "
               f"sigma = {model.sigma_db:.2f} dB "
-              f"({model.n} station-object means, {len(model.offsets_db or {})} per-object offsets) -> {out}")
-    return 0
+              f"({model.n} station-object means, {n_off} per-object offset{'s' * (n_off != 1)}) -> {out}")
+    return EXIT_OK
 
 
 def _ranging_for_run(args: argparse.Namespace, run_dir: Path) -> Any:
+    """The ranging model for ``map --run``: ``--ranging``'s, else calibrated (announced, and cached on disk)."""
     from wsrn.errors import DataFileError
     from wsrn.mapping import PathLossModel
 
@@ -440,48 +515,94 @@ def _ranging_for_run(args: argparse.Namespace, run_dir: Path) -> Any:
         return PathLossModel.from_dict(data.get("ranging_model", data), str(args.ranging))
     # Calibration data with known distances: a separate run of the same world.
     import tempfile
+    from dataclasses import replace
 
+    from wsrn import __version__
+    from wsrn._cli_io import cache_dir, config_hash
+    from wsrn.config import atomic_write
     from wsrn.mapping._from_run import calibrate, load_run
     from wsrn.mission import load_run_config, run_radio_to_dir
 
-    cfg = load_run_config(run_dir / "config.toml") if (run_dir / "config.toml").is_file() else None
-    if cfg is None:
+    if not (run_dir / "config.toml").is_file():
         raise DataFileError(f"{run_dir}: no config.toml to calibrate from; give --ranging MODEL.json")
-    if (run_dir / "scenario.toml").is_file():
-        from dataclasses import replace
+    cfg = load_run_config(run_dir / "config.toml")
+    scen = run_dir / "scenario.toml"
+    if scen.is_file():
+        cfg = replace(cfg, scenario=str(scen))
+    try:
+        seed = int(json.loads((run_dir / "summary.json").read_text()).get("seed", 0)) + 100_000
+    except (OSError, ValueError) as exc:
+        raise DataFileError(f"{run_dir / 'summary.json'}: cannot read the run's seed ({exc})") from None
+    from wsrn.config import dump_toml
 
-        cfg = replace(cfg, scenario=str(run_dir / "scenario.toml"))
-    seed = json.loads((run_dir / "summary.json").read_text()).get("seed", 0) + 100_000
-    with tempfile.TemporaryDirectory() as tmp:
-        run_radio_to_dir(cfg, seed, Path(tmp) / "cal")
-        return calibrate([load_run(Path(tmp) / "cal")], channels=args.channels)
+    key = config_hash(__version__, dump_toml(cfg.resolve_scenario()), dump_toml(replace(cfg, scenario="")), str(seed),
+                      ",".join(map(str, args.channels or ())))
+    cached = cache_dir() / f"calibration-{key}.json"
+    note = Progress("", enabled=not args.quiet)
+    if cached.is_file():
+        try:
+            model = PathLossModel.from_dict(json.loads(cached.read_text()), str(cached))
+            note.note(f"wsrn: map: no --ranging: the calibration of this run's scenario and config (seed {seed}) "
+                      f"from the cache, {cached}")
+            return model
+        except (OSError, ValueError, WsrnError):
+            pass  # a damaged entry: calibrate again and replace it
+    note.note(f"wsrn: map: no --ranging: calibrating on a separate simulated run of this run's scenario and config "
+              f"(seed {seed}), cached as {cached}")
+    with tempfile.TemporaryDirectory() as tmp, Progress("calibration run", enabled=not args.quiet) as bar:
+        run_radio_to_dir(cfg, seed, Path(tmp) / "cal", progress=lambda done, total: bar.update(done, total))
+        model = calibrate([load_run(Path(tmp) / "cal")], channels=args.channels)
+    try:
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(cached, json.dumps(model.to_dict(), indent=2) + "\n")
+    except OSError as exc:
+        note.note(f"wsrn: map: could not cache the calibration in {cached} ({exc.strerror or exc})")
+    return model
 
 
-def _mapper_params(args: argparse.Namespace) -> dict[str, Any]:
-    """Hyperparameters from ``--config``: the table ``[mapper.NAME]`` (e.g. ``[mapper.graph]``)."""
-    if args.config is None:
-        return {}
+def _mapper_params(args: argparse.Namespace, data: dict[str, Any]) -> dict[str, Any]:
+    """The mapper's hyperparameters: ``[mapper.NAME]`` of --config (checked by read_config), then --seed."""
     import inspect
 
-    from wsrn.config import load_toml
     from wsrn.mapping._base import MAPPERS, make_mapper
 
-    data = load_toml(args.config)
-    unknown = set(data) - {"mapper"}
-    if unknown:
-        raise ConfigError(f"{args.config}: unknown table {sorted(unknown)[0]!r} (known: mapper)")
     params = dict(data.get("mapper", {}).get(args.algorithm, {}))
-    make_mapper(args.algorithm)  # registers it
-    sig = inspect.signature(MAPPERS[args.algorithm].__init__)
-    for key in params:
-        if key not in sig.parameters or key == "self":
-            known = ", ".join(p for p in sig.parameters if p != "self")
-            raise ConfigError(f"{args.config}: mapper.{args.algorithm}.{key}: unknown parameter (known: {known})")
+    if args.seed is not None:
+        make_mapper(args.algorithm)  # registers it
+        if "seed" not in inspect.signature(MAPPERS[args.algorithm].__init__).parameters:
+            raise _usage(f"--seed: the {args.algorithm} mapper is deterministic (ekf and pf take a seed)")
+        params["seed"] = args.seed
     return params
 
 
 def cmd_map(args: argparse.Namespace) -> int:
     from wsrn.mapping import make_mapper
+
+    # every input and option checked before any work
+    if args.ranges is not None and args.odometry is None:
+        raise _usage("--ranges goes with --odometry")
+    if args.odometry is not None and args.ranges is None:
+        raise _usage("--odometry needs --ranges")
+    if args.run is None and (args.ranging is not None or args.channels is not None):
+        raise _usage("--ranging and --channels go with --run")
+    inputs: list[Path] = []
+    if args.run is not None:
+        inputs.append(input_folder(args.run, "run folder"))
+        label = args.run.resolve().name
+    elif args.plaza is not None:
+        inputs.append(input_folder(args.plaza, "folder"))
+        label = "plaza"
+    else:
+        inputs += [input_file(args.odometry), input_file(args.ranges)]
+        label = args.odometry.stem
+    if args.ranging is not None:
+        inputs.append(input_file(args.ranging))
+    data = read_config(args.config, "map", args.quiet)
+    params = _mapper_params(args, data)
+    folder = None
+    if args.out is not None or args.plot or args.g2o:
+        folder = output_folder(args.out or Path("runs") / f"map-{label}-{args.algorithm}", args.force,
+                               inputs + ([args.config] if args.config else []))
 
     truth = None
     if args.run is not None:
@@ -490,21 +611,18 @@ def cmd_map(args: argparse.Namespace) -> int:
         run = load_run(args.run)
         obs = observations_from_run(run, _ranging_for_run(args, args.run), channels=args.channels)
         truth = run.ground_truth()
-        label = args.run.name
     elif args.plaza is not None:
         from wsrn.mapping._plaza import load_plaza
 
         obs, truth = load_plaza(args.plaza)
-        label = "plaza"
     else:
-        if args.ranges is None:
-            raise ConfigError("--odometry needs --ranges")
         from wsrn.mapping._plaza import load_csv_logs
 
         obs = load_csv_logs(args.odometry, args.ranges)
-        label = args.odometry.stem
-    mapper = make_mapper(args.algorithm, **_mapper_params(args))
-    result = mapper.locate(obs)
+    mapper = make_mapper(args.algorithm, **params)
+    with Progress(f"map ({args.algorithm})", enabled=not args.quiet) as bar:
+        bar.update(what="locating the objects")
+        result = mapper.locate(obs)
     out = result.to_json(truth)
     if truth is not None and args.plaza is not None:
         from wsrn.mapping._plaza import align_rigid_2d
@@ -513,32 +631,37 @@ def cmd_map(args: argparse.Namespace) -> int:
         import numpy as np
 
         out["mean_error_aligned_m"] = float(np.mean(np.linalg.norm(aligned - truth.object_xy, axis=1)))
-    if args.out is not None or args.plot:
+    if folder is not None:
         from wsrn.config import atomic_write
 
-        folder = args.out or Path("runs") / f"map-{label}-{args.algorithm}"
-        folder.mkdir(parents=True, exist_ok=True)
-        atomic_write(folder / "map.json", json.dumps(out, indent=2) + "\n")  # the seed's bytes: no wall clock
-        atomic_write(folder / "timing.json", json.dumps({"mapper_s": round(result.seconds, 4)}, indent=2) + "\n")
-        if args.plot:
-            from wsrn.report import plot_map
+        with FolderCommit(folder) as tmp:
+            atomic_write(tmp / "map.json", json.dumps(out, indent=2) + "\n")  # the seed's bytes: no wall clock
+            atomic_write(tmp / "timing.json", json.dumps({"mapper_s": round(result.seconds, 4)}, indent=2) + "\n")
+            if args.plot:
+                from wsrn.report import plot_map
 
-            plot_map(result, truth, obs, folder / "map.png")
-            plot_map(result, truth, obs, folder / "map.svg")
+                plot_map(result, truth, obs, tmp / "map.png")
+                plot_map(result, truth, obs, tmp / "map.svg")
+            if args.g2o:
+                from wsrn.mapping import write_g2o
+
+                write_g2o(tmp / "map.g2o", obs, result)
     if args.json:
         print(json.dumps(out, indent=2))
     else:
-        print(f"{args.algorithm}: {len(result.object_ids)} objects in {result.seconds:.2f} s")
+        n = len(result.object_ids)
+        print(f"{args.algorithm}: {n} object{'s' * (n != 1)} in {result.seconds:.2f} s"
+              + (f"; written to {folder}/" if folder is not None else ""))
         for o in out["objects"]:
             err = f"  error {o['error_m']:.2f} m" if o.get("error_m") is not None else ""
             x, y = o["x"], o["y"]
-            pos = f"({x:7.2f}, {y:7.2f})" if x is not None else "(not placed)"
+            pos = f"({x:7.2f}, {y:7.2f}) m" if x is not None else "(not placed)"
             print(f"  {o['id']}  {pos}{err}")
-        if "mean_error_m" in out:
+        if out.get("mean_error_m") is not None:
             print(f"  mean error {out['mean_error_m']:.2f} m")
         if "mean_error_aligned_m" in out:
             print(f"  mean error after rigid alignment {out['mean_error_aligned_m']:.2f} m")
-    return 0
+    return EXIT_OK
 
 
 def _read_image(path: Path) -> Any:
@@ -546,8 +669,7 @@ def _read_image(path: Path) -> Any:
 
     from wsrn.errors import DataFileError
 
-    if not path.is_file():
-        raise DataFileError(f"{path}: no such image")
+    input_file(path, "image")
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if img is None:
         raise DataFileError(f"{path}: not an image OpenCV can read")
@@ -557,15 +679,19 @@ def _read_image(path: Path) -> Any:
 def cmd_features(args: argparse.Namespace) -> int:
     from wsrn.vision import extract, save_features
 
-    feats = extract(_read_image(args.image), method=args.method)
-    out = args.out or args.image.with_suffix(f".{args.method}.npz")
+    img = input_file(args.image, "image")
+    out = output_file(args.out or Path(f"{img.stem}.{args.method}.npz"), args.force, [img])
+    with Progress(f"features ({args.method})", enabled=not args.quiet) as bar:
+        bar.update(what=str(img))
+        feats = extract(_read_image(img), method=args.method)
+    out.parent.mkdir(parents=True, exist_ok=True)
     save_features(out, feats)
-    info = {"image": str(args.image), "method": args.method, "features": int(len(feats.keypoints)), "out": str(out)}
+    info = {"image": str(img), "method": args.method, "features": int(len(feats.keypoints)), "out": str(out)}
     if args.json:
         print(json.dumps(info, indent=2))
     else:
-        print(f"{args.image}: {info['features']} {args.method} features -> {out}")
-    return 0
+        print(f"{img}: {info['features']} {args.method} features -> {out}")
+    return EXIT_OK
 
 
 def _background_level(text: str) -> int | str | None:
@@ -603,14 +729,16 @@ def _nonneg_floats(text: str) -> tuple[float, ...]:
 def cmd_cloud_build(args: argparse.Namespace) -> int:
     from wsrn.vision._cloud import DEFAULT_SIZE_M, build_cloud, cloud_info
 
-    views = [_read_image(p) for p in args.views]
-    cloud = build_cloud(views, args.name, size_m=args.size or DEFAULT_SIZE_M, per_view=args.per_view,
-                        budget_bytes=args.budget, selection=args.selection,
-                        background_level=args.plain_background, virtual_blur_px=args.virtual_blur,
-                        virtual_blur_directions=args.blur_directions, distances=args.distances)
-    out = args.out or Path(f"{args.name}.cloud")
-    if out.is_dir():
-        out = out / f"{args.name}.cloud"
+    paths = [input_file(p, "image") for p in args.views]
+    out = output_file(args.out or Path(f"{args.name}.cloud"), args.force, paths)
+    views = [_read_image(p) for p in paths]
+    with Progress(f"cloud build {args.name}", enabled=not args.quiet) as bar:
+        bar.update(what=f"{len(views)} view{'s' * (len(views) != 1)}")
+        cloud = build_cloud(views, args.name, size_m=args.size or DEFAULT_SIZE_M, per_view=args.per_view,
+                            budget_bytes=args.budget, selection=args.selection,
+                            background_level=args.plain_background, virtual_blur_px=args.virtual_blur,
+                            virtual_blur_directions=args.blur_directions, distances=args.distances)
+    out.parent.mkdir(parents=True, exist_ok=True)
     cloud.save(out)
     info = {"path": str(out), **cloud_info(cloud)}
     if args.json:
@@ -618,33 +746,70 @@ def cmd_cloud_build(args: argparse.Namespace) -> int:
     else:
         print(f"{out}: {info['count']} descriptors from {info['views_used']}/{info['views']} views, "
               f"{info['bytes']} bytes, checksum {info['checksum']}")
-    return 0
+    return EXIT_OK
+
+
+def _cloud_text(info: dict[str, Any]) -> list[str]:
+    """``wsrn cloud info`` for people: names and units, numbers as written."""
+    w, d, h = info["size_m"]
+    lines = [
+        f"{'name':>12}: {info['name']}",
+        f"{'size':>12}: {fmt_num(w)} x {fmt_num(d)} x {fmt_num(h)} m (w x d x h)",
+        f"{'method':>12}: {info['method']}",
+        f"{'version':>12}: {info['version']}",
+        f"{'descriptors':>12}: {info['count']} ({info['bytes']} bytes)",
+        f"{'views':>12}: {info['views_used']} of {info['views']} contribute",
+        f"{'distances':>12}: " + ", ".join(f"{fmt_num(k)} m: {v}" for k, v in info["per_distance"].items()),
+        f"{'keypoints':>12}: {'stored' if info['keypoints'] else 'not stored'}",
+        f"{'checksum':>12}: {info['checksum']}",
+    ]
+    for k, v in (info.get("build") or {}).items():
+        lines.append(f"{'build ' + k if len(k) < 7 else k:>12}: {fmt_num(v)}")
+    return lines
 
 
 def cmd_cloud_info(args: argparse.Namespace) -> int:
     from wsrn.vision._cloud import DescriptorCloud, cloud_info
 
-    info = {"path": str(args.cloud), **cloud_info(DescriptorCloud.load(args.cloud))}
+    path = input_file(args.cloud, "cloud file")
+    info = {"path": str(path), **cloud_info(DescriptorCloud.load(path))}
     if args.json:
         print(json.dumps(info, indent=2))
     else:
-        for k, v in info.items():
-            print(f"{k:>12}: {v}")
-    return 0
+        print(f"{'path':>12}: {path}")
+        print("\n".join(_cloud_text(info)))
+    return EXIT_OK
+
+
+def _box(b: Sequence[float]) -> str:
+    x0, y0, x1, y1 = b
+    return f"box ({x0:.0f}, {y0:.0f})-({x1:.0f}, {y1:.0f}) px"
 
 
 def cmd_recognize(args: argparse.Namespace) -> int:
+    clouds = [input_file(c, "cloud file") for c in args.cloud]
+    images = [input_file(p, "image") for p in args.images]
+    if args.evidence_model is not None:
+        input_file(args.evidence_model)
     if not args.sequence:
         if args.false_alarm is not None or args.evidence_model is not None:
             raise ConfigError("--false-alarm and --evidence-model need --sequence")
+        from wsrn.vision._cloud import DescriptorCloud
         from wsrn.vision._recognition import recognize_images
 
         extra: dict[str, Any] = {"method": args.method}
         if args.contrast_threshold is not None:
             extra["feature_params"] = {"contrast_threshold": args.contrast_threshold}
-        out = recognize_images([str(p) for p in args.images], [str(c) for c in args.cloud],
-                               min_inliers=args.min_inliers, roi=args.roi, upsample=args.upsample,
-                               expected_size_px=args.expected_size, **extra)
+        loaded = [DescriptorCloud.load(c) for c in clouds]
+        results = []
+        with Progress("recognize", enabled=not args.quiet, total=len(images)) as bar:
+            for k, p in enumerate(images):
+                bar.update(k, what=str(p))
+                results += recognize_images([str(p)], loaded, min_inliers=args.min_inliers, roi=args.roi,
+                                            upsample=args.upsample, expected_size_px=args.expected_size,
+                                            **extra)["results"]
+            bar.update(len(images))
+        out: dict[str, Any] = {"results": results}
     else:
         if any(v is not None for v in (args.method, args.contrast_threshold, args.roi, args.upsample,
                                        args.expected_size)):
@@ -654,43 +819,86 @@ def cmd_recognize(args: argparse.Namespace) -> int:
 
         if args.false_alarm is not None and not 0.0 < args.false_alarm < 1.0:
             raise ConfigError(f"--false-alarm must be in (0, 1), got {args.false_alarm}")
-        out = recognize_sequence([str(p) for p in args.images], [str(c) for c in args.cloud],
-                                 min_inliers=6 if args.min_inliers is None else args.min_inliers,
-                                 false_alarm=DEFAULT_FALSE_ALARM if args.false_alarm is None else args.false_alarm,
-                                 model=args.evidence_model)
+        with Progress("recognize --sequence", enabled=not args.quiet) as bar:
+            bar.update(what=f"{len(images)} frames")
+            out = recognize_sequence([str(p) for p in images], [str(c) for c in clouds],
+                                     min_inliers=6 if args.min_inliers is None else args.min_inliers,
+                                     false_alarm=DEFAULT_FALSE_ALARM if args.false_alarm is None else args.false_alarm,
+                                     model=args.evidence_model)
     if args.json:
         print(json.dumps(out, indent=2))
     else:
         for r in out["results"]:
-            dets = ", ".join(f"{d['object']} ({d['inliers']} inliers)" for d in r["detections"]) or "nothing"
-            print(f"{r['image']}: best {r['best']}; {dets}")
+            dets = "; ".join(f"{d['object']}: {d['inliers']} inliers, {_box(d['bbox'])}" for d in r["detections"])
+            print(f"{r['image']}: " + (f"recognised {r['best']} ({dets})" if r["best"] else
+                                       (f"nothing decided ({dets})" if dets else "nothing recognised")))
         if "sequence" in out:
             q = out["sequence"]
-            print(f"sequence of {len(out['results'])} frames ({q['frames_used']} used): best {q['best']}; "
-                  f"evidence {q['score']:.2f} (threshold {q['threshold']:.2f}, false-alarm rate {q['false_alarm']})")
-    return 0
+            best = q["best"] if q["best"] else "nothing recognised"
+            print(f"sequence of {len(out['results'])} frames ({q['frames_used']} used): {best}; "
+                  f"evidence {q['score']:.2f} (threshold {q['threshold']:.2f}, "
+                  f"false-alarm rate {fmt_num(q['false_alarm'])})")
+    return EXIT_OK
 
 
 def cmd_stereo_distance(args: argparse.Namespace) -> int:
     from wsrn.vision._cloud import DescriptorCloud
     from wsrn.vision._stereo import load_calibration, stereo_distance_json, stereo_object_distance
 
+    for p, what in ((args.left, "image"), (args.right, "image"), (args.calib, "calibration file"),
+                    (args.cloud, "cloud file")):
+        input_file(p, what)
     calib = load_calibration(args.calib)
     cloud = DescriptorCloud.load(args.cloud)
-    res = stereo_object_distance(_read_image(args.left), _read_image(args.right), calib, cloud, method=args.method,
-                                 spatial=args.spatial, region=args.region)
+    with Progress("stereo-distance", enabled=not args.quiet) as bar:
+        bar.update(what="matching")
+        res = stereo_object_distance(_read_image(args.left), _read_image(args.right), calib, cloud,
+                                     method=args.method, spatial=args.spatial, region=args.region)
     out = stereo_distance_json(res)
     if args.json:
         print(json.dumps(out, indent=2))
     else:
         f = out["features"]
-        dist = f"{out['distance_m']:.3f} m" if out["distance_m"] is not None else "-"
-        print(f"recognised: {out['recognised']}  distance: {dist}  features: both {f['both']}, "
-              f"left only {f['left_only']}, right only {f['right_only']}, background {f['background']}")
-    return 0
+        head = f"{cloud.name}: recognised at {out['distance_m']:.2f} m" if out["recognised"] and \
+            out["distance_m"] is not None else f"{cloud.name}: not recognised"
+        print(f"{head}; features: in both images {f['both']}, left only {f['left_only']}, "
+              f"right only {f['right_only']}, background {f['background']}")
+    return EXIT_OK
+
+
+def _render_settings(args: argparse.Namespace, data: dict[str, Any]) -> dict[str, Any]:
+    """The rig, light and textures: the command line, else [camera] of --config, else render's defaults."""
+    cam = data.get("camera", {})
+    pick = {
+        "width": args.size[0] if args.size else cam.get("width", 1032),
+        "height": args.size[1] if args.size else cam.get("height", 778),
+        "f_px": args.f_px if args.f_px is not None else cam.get("f_px", 1000.0),
+        "baseline_m": args.baseline if args.baseline is not None else cam.get("baseline_m", 0.12),
+        "light": args.light if args.light is not None else cam.get("light", 1.0),
+        "textures": args.textures or cam.get("textures", "auto"),
+        "coil": args.coil if args.coil is not None else (Path(cam["coil_dir"]) if cam.get("coil_dir") else None),
+        "scenario": args.scenario or data.get("scenario", "indoor"),
+    }
+    pick["rig_extra"] = {k: cam[k] for k in ("height_m", "forward_m") if k in cam}
+    return pick
 
 
 def cmd_render(args: argparse.Namespace) -> int:
+    try:
+        ids = [int(v) for v in args.objects.split(",") if v.strip()]
+    except ValueError:
+        raise ConfigError(f"--objects: expected comma-separated COIL ids, got {args.objects!r}") from None
+    if not ids:
+        raise ConfigError("--objects: at least one COIL id is needed")
+    data = read_config(args.config, "render", args.quiet)
+    s = _render_settings(args, data)
+    if s["coil"] is None:
+        raise _usage("render needs the COIL-100 views: --coil DIR (or [camera] coil_dir in --config)")
+    inputs = [input_folder(s["coil"], "folder"), *_scenario_file(s["scenario"])]
+    if args.shake is not None:
+        inputs.append(input_file(args.shake))
+    if args.config is not None:
+        inputs.append(args.config)
     from wsrn.camera import (
         Lighting,
         Motion,
@@ -703,25 +911,23 @@ def cmd_render(args: argparse.Namespace) -> int:
     )
     from wsrn.world import resolve_scenario
 
-    try:
-        ids = [int(v) for v in args.objects.split(",") if v.strip()]
-    except ValueError:
-        raise ConfigError(f"--objects: expected comma-separated COIL ids, got {args.objects!r}") from None
-    if not ids:
-        raise ConfigError("--objects: at least one COIL id is needed")
-    if args.config is not None:
-        raise ConfigError("render: --config is not used by this command (set the camera and light with its options)")
-    scenario = resolve_scenario(args.scenario or "indoor")
-    apps = [load_coil_appearance(args.coil, i, args.object_height) for i in ids]
-    scene = Scene.from_scenario(scenario, apps, seed=args.seed, textures=args.textures)
-    rig = StereoRig(width=args.size[0], height=args.size[1], f_px=args.f_px, baseline_m=args.baseline)
+    scenario = resolve_scenario(s["scenario"])
+    out = output_folder(args.out or Path("runs") / f"render-{scenario.name}-{args.seed}", args.force, inputs)
+    rig = StereoRig(width=s["width"], height=s["height"], f_px=s["f_px"], baseline_m=s["baseline_m"],
+                    **s["rig_extra"])
     kernel = None if args.shake is None else load_blur_kernel(args.shake)
-    frame = render_stereo(scene, rig, args.pose, Lighting(level=args.light),
-                          Motion(v_m_s=args.speed, omega_rad_s=args.turn, shake_kernel=kernel), rng=args.seed)
-    out = args.out or Path("runs") / f"render-{scenario.name}-{args.seed}"
+    with Progress(f"render {scenario.name}", enabled=not args.quiet) as bar:
+        bar.update(what="loading the objects' views")
+        apps = [load_coil_appearance(s["coil"], i, args.object_height) for i in ids]
+        scene = Scene.from_scenario(scenario, apps, seed=args.seed, textures=s["textures"])
+        bar.update(what=f"ray-casting {s['width']}x{s['height']} x 2")
+        frame = render_stereo(scene, rig, args.pose, Lighting(level=s["light"]),
+                              Motion(v_m_s=args.speed, omega_rad_s=args.turn, shake_kernel=kernel), rng=args.seed)
     meta = {"scenario": scenario.name, "pose": list(args.pose), "seed": args.seed, "coil_ids": ids,
             "textures": scene.textures}
-    files = save_frame(frame, rig, out, meta)
+    with FolderCommit(out) as tmp:
+        files = save_frame(frame, rig, tmp, meta)
+    files = [out / f.name for f in files]
     if args.json:
         print(json.dumps({**frame.truth_dict(), "out": str(out), "files": [f.name for f in files]}, indent=2))
     else:
@@ -729,12 +935,12 @@ def cmd_render(args: argparse.Namespace) -> int:
                          for o in frame.objects) or "no object"
         print(f"{out}: {len(files)} files; exposure {1000 * frame.exposure_s:.0f} ms, "
               f"{frame.subframes} sub-frames; {seen}")
-    return 0
+    return EXIT_OK
 
 
 def cmd_table1(args: argparse.Namespace) -> int:
     from wsrn.config import atomic_write
-    from wsrn.experiments._table1 import format_table1, run_table1
+    from wsrn.experiments._table1 import format_table1, plot_per_object_errors, run_table1
     from wsrn.registry import MAPPER_MODULES
 
     mappers = [m.strip() for m in args.mappers.split(",") if m.strip()]
@@ -742,57 +948,63 @@ def cmd_table1(args: argparse.Namespace) -> int:
         if m not in MAPPER_MODULES:
             raise ConfigError(f"--mappers: unknown mapper {m!r} (known: {', '.join(MAPPER_MODULES)})")
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
+    from wsrn.world import BUILTIN_SCENARIOS
+
+    for s in scenarios:
+        if s not in BUILTIN_SCENARIOS:
+            raise ConfigError(f"--scenarios: unknown scenario {s!r} (built-in: {', '.join(BUILTIN_SCENARIOS)})")
+    out = output_folder(args.out or Path("runs") / "table1", args.force)
     seeds = range(args.seed, args.seed + args.seeds)
-    show = sys.stderr.isatty()
-    rows, raw = _with_progress(show, "table1: runs", lambda cb: run_table1(
-        seeds, scenarios, ("single", "multi"), mappers, workers=args.workers, progress=cb))
+    with Progress("table1: runs", enabled=not args.quiet) as bar:
+        rows, raw = run_table1(seeds, scenarios, ("single", "multi"), mappers, workers=args.workers,
+                               progress=lambda done, total: bar.update(done, total))
     # the wall clock stays out of table1.json (same seeds, same bytes): each mapper's seconds go to timing.json
     timing = []
     for rec in raw["per_seed"]:
         secs = {k.split(":")[0]: rec.pop(k) for k in [k for k in rec if k.endswith(":seconds")]}
         timing.append({"scenario": rec["scenario"], "mode": rec["mode"], "seed": rec["seed"], "mapper_s": secs})
     data = {"rows": [r.as_dict() for r in rows], **raw, "seeds": list(seeds)}
-    out = args.out or Path("runs") / "table1"
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write(out / "table1.json", json.dumps(data, indent=2) + "\n")
-    atomic_write(out / "timing.json", json.dumps({"per_seed": timing}, indent=2) + "\n")
-    atomic_write(out / "table1.md", format_table1(rows) + "\n")
-    from wsrn.experiments._table1 import plot_per_object_errors
-
-    plot_per_object_errors(raw, out, mappers)
+    with FolderCommit(out) as tmp:
+        atomic_write(tmp / "table1.json", json.dumps(data, indent=2) + "\n")
+        atomic_write(tmp / "timing.json", json.dumps({"per_seed": timing}, indent=2) + "\n")
+        atomic_write(tmp / "table1.md", format_table1(rows) + "\n")
+        plot_per_object_errors(raw, tmp, mappers)
     if args.json:
         print(json.dumps({"rows": data["rows"]}, indent=2))
     else:
         print(format_table1(rows))
-        print(f"(mean over {len(seeds)} seeds, 95 % confidence intervals; written to {out}/)")
-    return 0
+        n = len(seeds)
+        ci = ", 95 % confidence intervals" if n > 1 else " (one seed: no confidence interval)"
+        print(f"(mean over {n} seed{'s' * (n != 1)}{ci}; written to {out}/)")
+    return EXIT_OK
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command; the exit status: 0 ok, 1 error, 2 usage, 130 interrupted (README)."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(argv)  # a usage error exits 2 with argparse's message
     if not getattr(args, "func", None):
         parser.print_help()
-        return 2
+        return EXIT_USAGE
     try:
         return int(args.func(args))
     except ConfigError as exc:
         print(f"wsrn: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     except WsrnError as exc:
         print(f"wsrn: error: {exc}", file=sys.stderr)
-        return 1
+        return EXIT_ERROR
     except BrokenPipeError:
-        return 0
+        return EXIT_OK
     except KeyboardInterrupt:
         # one line, not a traceback; a run folder being written is left as it was (its hidden
         # temporary folder is removed by the next run into the same place)
         print("wsrn: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except OSError as exc:  # an output path that cannot be written (a file where a folder goes, no permission)
         where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
         print(f"wsrn: error: {where}{exc.strerror or exc}", file=sys.stderr)
-        return 1
+        return EXIT_ERROR
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,7 +1,8 @@
 """One root exception and one subclass per layer.
 
-The CLI turns any :class:`WsrnError` into one clear line on stderr and exit status 1;
-anything else is a bug and keeps its traceback.
+The CLI turns any :class:`WsrnError` into one clear line on stderr and exit status 1 (2 for a
+:class:`ConfigError`: the command line or its config is wrong); anything else is a bug and keeps
+its traceback.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ __all__ = [
     "ProtocolError",
     "DataFileError",
     "PlanningError",
+    "PathError",
 ]
 
 
@@ -57,3 +59,10 @@ class DataFileError(WsrnError, ValueError):
 
 class PlanningError(WsrnError):
     """No path on the floor plan: the goal is not on free floor, or it cannot be reached."""
+
+
+class PathError(WsrnError):
+    """An input that is missing or unreadable, or an output that exists or cannot be written.
+
+    The message starts with the path: ``runs/x: exists; pass --force to replace it``.
+    """

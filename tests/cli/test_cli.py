@@ -46,7 +46,7 @@ def test_scenarios_lists_builtins(capsys):
 
 
 def test_scenarios_save_then_run_from_the_file(tmp_path, capsys):
-    assert main(["scenarios", "--save", "outdoor", "--out", str(tmp_path)]) == 0
+    assert main(["scenarios", "--save", "outdoor", "--out", str(tmp_path / "outdoor.toml")]) == 0
     capsys.readouterr()
     cfg = tmp_path / "c.toml"
     cfg.write_text(FAST.replace('"indoor"', f'"{tmp_path / "outdoor.toml"}"'))
@@ -203,7 +203,7 @@ def test_ranging_fit_then_map_a_run(indoor_run, tmp_path, capsys):
 
 def test_map_errors_are_one_line(tmp_path, capsys):
     assert main(["map", "--run", str(tmp_path / "missing")]) == 1
-    assert "not a run folder" in capsys.readouterr().err
+    assert capsys.readouterr().err.strip() == f"wsrn: error: {tmp_path / 'missing'}: no such run folder"
     bad = tmp_path / "bad.json"
     bad.write_text("{}")
     (tmp_path / "r").mkdir()
@@ -245,7 +245,8 @@ def _texture(path):
     return path
 
 
-def test_features_cloud_build_and_info(tmp_path, capsys):
+def test_features_cloud_build_and_info(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
     img = _texture(tmp_path / "v.png")
     assert main(["features", str(img), "--out", str(tmp_path / "f.npz"), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
@@ -370,11 +371,13 @@ def test_render_then_cloud_then_stereo_distance(tmp_path, capsys):
     assert res["recognised"] and res["distance_m"] == pytest.approx(obj["surface_depth_m"], rel=0.03)
 
 
-def test_render_rejects_bad_arguments(tmp_path, capsys):
+def test_render_rejects_bad_arguments(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "coil").mkdir()
     with pytest.raises(SystemExit):
-        main(["render", "--coil", str(tmp_path), "--pose", "1,2"])
+        main(["render", "--coil", "coil", "--pose", "1,2"])
     assert "X,Y,HEADING" in capsys.readouterr().err
-    assert main(["render", "--coil", str(tmp_path), "--pose", "1,2,0"]) == 1
+    assert main(["render", "--coil", "coil", "--pose", "1,2,0"]) == 1
     assert "no views" in capsys.readouterr().err
 
 
@@ -385,7 +388,8 @@ def test_table1_same_seeds_same_bytes_and_the_wall_clock_apart(tmp_path, capsys)
                 "--workers", "1", "--out", str(tmp_path / name)]
         assert main(args) == 0
         outs.append(tmp_path / name)
-    capsys.readouterr()
+    printed = capsys.readouterr().out
+    assert "nan" not in printed and "1 seeds" not in printed and "(mean over 1 seed (one seed: no confidence" in printed
     files = sorted(p.name for p in outs[0].iterdir())
     assert {"table1.json", "table1.md", "timing.json"} <= set(files) and any(f.endswith(".svg") for f in files)
     for f in files:

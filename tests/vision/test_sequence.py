@@ -279,8 +279,8 @@ def test_cli_without_sequence_is_unchanged(cli_files, capsys):
     [
         (["--false-alarm", "0.1"], 2, "need --sequence"),
         (["--sequence", "--false-alarm", "1.5"], 2, "--false-alarm must be in (0, 1)"),
-        (["--sequence", "--evidence-model", "/nonexistent/m.json"], 1, "cannot read the evidence model"),
-        (["--sequence", "/nonexistent/frame.png"], 1, "cannot read the image"),
+        (["--sequence", "--evidence-model", "/nonexistent/m.json"], 1, "m.json: no such file"),
+        (["--sequence", "/nonexistent/frame.png"], 1, "frame.png: no such image"),
     ],
 )
 def test_cli_sequence_errors_are_one_line(cli_files, capsys, extra, rc, message):

@@ -186,7 +186,8 @@ def format_table1(rows: list[Table1Row]) -> str:
         for m in mappers:
             r = next(x for x in rows if (x.scenario, x.mode, x.mapper) == (sc, mode, m))
             paper = f" (paper {r.paper_m:.2f})" if r.paper_m is not None else ""
-            cells.append(f"{r.mean_m:.2f} ± {r.ci95_m:.2f}{paper}")
+            ci = f" ± {r.ci95_m:.2f}" if math.isfinite(r.ci95_m) else ""  # one seed: no interval
+            cells.append(f"{r.mean_m:.2f}{ci}{paper}")
         label = f"{sc}, {'single channel' if mode == 'single' else 'multichannel'}"
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
