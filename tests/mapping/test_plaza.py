@@ -215,3 +215,77 @@ def test_plaza_isam2_smoke_on_a_subset(plaza, tmp_path):
     res = FactorGraphMapper(solver="isam2", bias="shared", range_scale=0.065).locate(sub)
     raw, aligned = _aligned_error(res, truth)
     assert aligned < 0.5, (raw, aligned)
+
+
+def test_plaza_defaults_choose_the_range_scale_from_the_data(plaza):
+    # bias="auto", scale="auto": the criterion picks the shared scale (the offset it would add is
+    # worth 0.2 in log-likelihood, less than its BIC penalty); figures of docs/BENCHMARKS.md
+    obs, truth = plaza
+    res = FactorGraphMapper(covariances=False).locate(obs)
+    sel = res.info["range_error_model"]
+    assert sel["selected"] == "scale", [(c["model"], round(c["bic"], 1)) for c in sel["candidates"]]
+    assert 0.06 < sel["scale_value"] < 0.07
+    assert 0.45 < sel["sigma_m"] < 0.6
+    raw, aligned = _aligned_error(res, truth)
+    assert raw <= 1.0 and aligned <= 0.21, (raw, aligned)
+    assert load_plaza(shared_dataset("plaza1"), report=(rep := {}))[0] is not None
+    assert rep["heading_check"]["flipped"] is False and abs(rep["heading_check"]["heading_offset_rad"]) < 0.05
+
+
+# --------------------------------------------------------------------------- the initial heading
+
+
+def _tour_dir(tmp_path: Path, heading_offset: float) -> tuple[Path, np.ndarray]:
+    """A synthetic Plaza-style log (an L-shaped 60 m drive, 3 beacons), its ground-truth heading
+    column offset by ``heading_offset`` from the direction of motion."""
+    from wsrn.mapping import integrate_odometry
+
+    n = 300
+    d = np.full(n, 0.2)
+    h = np.where((np.arange(n) > 140) & (np.arange(n) < 160), np.pi / 2 / 20, 0.0)
+    pose0 = np.array([0.0, 0.0, 0.7])
+    poses = integrate_odometry(pose0, d, h)
+    t = 0.5 * np.arange(n + 1)
+    beacons = np.array([[10.0, 25.0], [30.0, 5.0], [-5.0, 15.0]])
+    rows_r = []
+    for k in range(2, n + 1, 3):
+        for b, xy in enumerate(beacons):
+            rows_r.append(f"{t[k]},2,{b},{np.linalg.norm(poses[k, :2] - xy):.4f}")
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    (tmp_path / "odometry.csv").write_text(
+        "time_s,delta_dist_m,delta_heading_rad\n" + "".join(f"{t[k + 1]},{d[k]},{h[k]}\n" for k in range(n)))
+    (tmp_path / "ranges.csv").write_text("time_s,sender_id,beacon_id,range_m\n" + "\n".join(rows_r) + "\n")
+    (tmp_path / "beacons.csv").write_text("beacon_id,x_m,y_m\n" + "".join(
+        f"{b},{x},{y}\n" for b, (x, y) in enumerate(beacons)))
+    (tmp_path / "ground_truth_poses.csv").write_text("time_s,x_m,y_m,heading_rad\n" + "".join(
+        f"{t[k]},{poses[k, 0]},{poses[k, 1]},{poses[k, 2] + heading_offset}\n" for k in range(n + 1)))
+    return tmp_path, beacons
+
+
+def test_heading_opposite_to_motion_is_detected_and_fixed(tmp_path):
+    d, beacons = _tour_dir(tmp_path, np.pi)
+    rep: dict = {}
+    obs, truth = load_plaza(d, report=rep)
+    assert rep["heading_check"]["flipped"] is True
+    assert abs(abs(rep["heading_check"]["heading_offset_rad"]) - np.pi) < 1e-6
+    assert "heading + pi" in rep["source"]
+    assert obs.initial_pose[2] == pytest.approx(0.7)
+    good = FactorGraphMapper(bias="none", scale="none", covariances=False).locate(obs)
+    assert good.errors(truth).max() < 0.05
+    # as the log says it: the map comes out turned by pi about the start
+    raw, _ = load_plaza(d, fix_heading=False)
+    assert raw.initial_pose[2] == pytest.approx(0.7 + np.pi)
+    bad = FactorGraphMapper(bias="none", scale="none", covariances=False).locate(raw)
+    assert bad.errors(truth).min() > 10.0
+    # the user's own initial pose wins
+    mine, _ = load_plaza(d, initial_pose=(0.0, 0.0, 0.7), report=(rep2 := {}))
+    np.testing.assert_array_equal(mine.initial_pose, [0.0, 0.0, 0.7])
+    assert rep2["source"] == "given"
+
+
+def test_heading_that_agrees_with_motion_is_kept(tmp_path):
+    rep: dict = {}
+    obs, _ = load_plaza(_tour_dir(tmp_path, 0.0)[0], report=rep)
+    assert rep["heading_check"]["flipped"] is False
+    assert abs(rep["heading_check"]["heading_offset_rad"]) < 1e-6
+    assert obs.initial_pose[2] == pytest.approx(0.7) and rep["source"] == "ground truth"

@@ -49,6 +49,7 @@ __all__ = [
     "load_plaza",
     "load_csv_logs",
     "align_rigid_2d",
+    "heading_check",
 ]
 
 ODOMETRY_COLUMNS = ("time_s", "delta_dist_m", "delta_heading_rad")
@@ -198,9 +199,55 @@ def _robot_ranges(rg: np.ndarray, lines: np.ndarray, path: Path, beacon_ids: lis
     return RobotRanges(rg[:, 0], obj, rg[:, 3], np.full(len(rg), float(sigma_m)), station=np.full(len(rg), -1))
 
 
+def heading_check(gt: np.ndarray, od: np.ndarray | None = None, min_step_m: float = 0.02) -> dict:
+    """Does a log's ground-truth heading agree with its own direction of motion?
+
+    Over every ground-truth step longer than ``min_step_m`` the direction of motion
+    ``atan2(dy, dx)`` is compared with the heading column (midway through the step; a step the
+    odometry drives backwards, ``delta_dist < 0``, compared with the heading plus pi). The
+    offset is the circular mean of the differences weighted by the step lengths. Near pi
+    (more than pi/2 in size) the log's heading follows the other convention (the robot's
+    back, or a sensor mounted the other way round): ``flipped``.
+
+    Parameters
+    ----------
+    gt : (K, 4) array
+        ``time_s, x_m, y_m, heading_rad``.
+    od : (M, 3) array, optional
+        ``time_s, delta_dist_m, delta_heading_rad`` (the direction of travel per step).
+    min_step_m : float
+
+    Returns
+    -------
+    dict
+        ``heading_offset_rad`` (motion minus heading, in (-pi, pi]; None without a long
+        enough step), ``flipped``, ``n_steps``.
+    """
+    g = np.asarray(gt, float)
+    dxy = np.diff(g[:, 1:3], axis=0)
+    length = np.hypot(dxy[:, 0], dxy[:, 1])
+    expect = g[:-1, 3] + 0.5 * np.angle(np.exp(1j * np.diff(g[:, 3])))  # the chord of a constant turn
+    if od is not None and len(od):
+        o = np.asarray(od, float)
+        cum = np.concatenate([[0.0], np.cumsum(o[:, 1])])
+        at = np.searchsorted(o[:, 0], g[:, 0], side="right")  # increments ended by each ground-truth time
+        travelled = np.diff(cum[at])
+        expect = np.where(travelled < 0, expect + np.pi, expect)
+    m = length > min_step_m
+    if not m.any():
+        return {"heading_offset_rad": None, "flipped": False, "n_steps": 0}
+    diff = np.arctan2(dxy[m, 1], dxy[m, 0]) - expect[m]
+    z = np.sum(length[m] * np.exp(1j * diff))
+    off = float(np.angle(z))
+    return {"heading_offset_rad": off, "flipped": bool(abs(off) > np.pi / 2), "n_steps": int(m.sum())}
+
+
 def load_plaza(
     directory: str | Path,
     *,
+    initial_pose: tuple[float, float, float] | None = None,
+    fix_heading: bool = True,
+    report: dict | None = None,
     range_sigma_m: float = 1.0,
     sigma_dist_frac: float = 0.01,
     sigma_heading_rad_per_m: float = 0.005,
@@ -226,6 +273,12 @@ def load_plaza(
     sort_ranges : bool
         Sort the range log by time (needed for the shipped Plaza1 file, see Notes of the
         module); ``False`` rejects a range log whose times go backwards.
+    initial_pose : (3,) tuple, optional
+        The robot's pose at the first ground-truth time, as the user knows it; by default the
+        first ground-truth pose, its heading turned by pi when :func:`heading_check` finds
+        the log's heading opposite to its direction of motion (``fix_heading``).
+    report : dict, optional
+        Filled with the initial pose used and the heading check (for the CLI's JSON).
 
     Returns
     -------
@@ -267,11 +320,25 @@ def load_plaza(
         )
     odo = _odometry(od, sigma_dist_frac, sigma_heading_rad_per_m, sigma_heading_rad_per_step)
     ranges = _robot_ranges(rg, rg_lines, rg_path, beacon_ids, range_sigma_m)
+    check = heading_check(gt, od)
+    if initial_pose is not None:
+        pose0 = np.asarray(initial_pose, float)
+        if pose0.shape != (3,) or not np.all(np.isfinite(pose0)):
+            raise MappingError(f"initial_pose: expected 3 finite numbers (x, y, heading), got {initial_pose!r}")
+        source = "given"
+    else:
+        pose0 = gt[0, 1:4].copy()
+        source = "ground truth"
+        if fix_heading and check["flipped"]:
+            pose0[2] = float(np.angle(np.exp(1j * (pose0[2] + np.pi))))
+            source = "ground truth, heading + pi (the log's heading is opposite to its motion)"
+    if report is not None:
+        report.update(initial_pose=[float(v) for v in pose0], source=source, heading_check=check)
     obs = Observations(
         object_ids=tuple(str(b) for b in beacon_ids),
         odometry=odo,
         ranges=ranges,
-        initial_pose=gt[0, 1:4].copy(),
+        initial_pose=pose0,
         t0_s=float(gt[0, 0]),
     )
     truth = GroundTruth(object_xy=bc[:, 1:3].copy(), path_time_s=gt[:, 0].copy(), path_xy=gt[:, 1:3].copy())
