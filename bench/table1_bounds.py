@@ -31,7 +31,7 @@ import numpy as np
 
 from bench._common import cli, save, table
 from wsrn.experiments._table1 import CALIBRATION_SEEDS, _simulate
-from wsrn.mapping import PathLossModel, make_mapper
+from wsrn.mapping import PAPER_PARAMS, PathLossModel, make_mapper
 from wsrn.mapping._from_run import calibrate, observations_from_run
 from wsrn.mapping._graph import FactorGraphMapper
 from wsrn.mapping._observations import Odometry, poses_at
@@ -96,7 +96,7 @@ def _one_seed(args: tuple[str, str, int, dict]) -> dict[str, float]:
     obs = observations_from_run(run, model)
     truth = run.ground_truth()
     txy = truth.object_xy
-    out = {name: _err(make_mapper(name), obs, truth) for name in MAPPERS}
+    out = {name: _err(make_mapper(name, **PAPER_PARAMS.get(name, {})), obs, truth) for name in MAPPERS}
     out["truth_init"] = _err(TruthInitGraph(txy, covariances=False), obs, truth)
     odo = true_odometry(obs, run)
     out["true_odometry"] = _err(FactorGraphMapper(covariances=False), odo, truth)
@@ -105,7 +105,7 @@ def _one_seed(args: tuple[str, str, int, dict]) -> dict[str, float]:
     syn = synthetic_ranges(obs, run, model.log_range_sigma(), np.random.default_rng(seed))
     out["syn:graph"] = _err(FactorGraphMapper(covariances=False), syn, truth)
     for name in OTHERS:
-        out[f"syn:{name}"] = _err(make_mapper(name), syn, truth)
+        out[f"syn:{name}"] = _err(make_mapper(name, **PAPER_PARAMS.get(name, {})), syn, truth)
     return out
 
 

@@ -378,7 +378,7 @@ def test_straight_path_recovers_up_to_the_mirror_image():
 def test_ranges_on_the_move_are_binned_into_virtual_beacons():
     obs = _observations(LOOP, OBJECTS, moving=True, rssi=False)
     assert np.all(obs.ranges.station == -1)
-    exact = make_mapper("mds", bin_s=DT_S).locate(obs)  # one reading time per bin
+    exact = make_mapper("mds", weighting="paper", bin_s=DT_S).locate(obs)  # one reading time per bin
     assert np.linalg.norm(exact.positions - np.array(OBJECTS), axis=1).max() < CM
     assert exact.info["weight_fallback"] > 0  # no RSSI: Costa's weight instead
     coarse = make_mapper("mds", bin_s=5.0).locate(obs)
@@ -462,3 +462,11 @@ def test_mis_specified_input():
         make_mapper("mds-internode", sweep="sideways")
     with pytest.raises(MappingError, match="expected Observations"):
         make_mapper("mds").locate("not observations")
+
+
+def test_default_weighting_is_inverse_variance_and_the_papers_stays_an_option():
+    from wsrn.mapping import PAPER_PARAMS
+
+    assert make_mapper("mds").weighting == "inverse-variance"
+    assert make_mapper("mds-internode").weighting == "inverse-variance"
+    assert make_mapper("mds", **PAPER_PARAMS["mds"]).weighting == "paper"

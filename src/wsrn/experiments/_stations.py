@@ -57,7 +57,7 @@ def _mode_config(scenario: str, mode: str, policy: str, budget: int | None):
 
 def _one(args: tuple) -> dict[str, Any]:
     scenario, mode, policy, seed, budget, paper = args
-    from wsrn.mapping import make_mapper
+    from wsrn.mapping import PAPER_PARAMS, make_mapper
     from wsrn.mapping._from_run import observations_from_run, run_data_from_radio_run
     from wsrn.mission import Mission, calibration_model
 
@@ -86,7 +86,7 @@ def _one(args: tuple) -> dict[str, Any]:
     if paper:
         obs = observations_from_run(run, model)
         for name in PAPER_MAPPERS:
-            out[name] = float(np.nanmean(make_mapper(name).locate(obs).errors(truth)))
+            out[name] = float(np.nanmean(make_mapper(name, **PAPER_PARAMS.get(name, {})).locate(obs).errors(truth)))
     return out
 
 

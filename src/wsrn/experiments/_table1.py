@@ -74,7 +74,7 @@ def _simulate(scenario: str, mode: str, seed: int):
 
 def _one_seed(args: tuple[str, str, int, dict, tuple[str, ...], dict | None]) -> dict[str, float]:
     scenario, mode, seed, model_dict, mappers, rssi_dict = args
-    from wsrn.mapping import PathLossModel, make_mapper
+    from wsrn.mapping import PAPER_PARAMS, PathLossModel, make_mapper
     from wsrn.mapping._from_run import observations_from_run
 
     model = PathLossModel.from_dict(model_dict)
@@ -84,7 +84,7 @@ def _one_seed(args: tuple[str, str, int, dict, tuple[str, ...], dict | None]) ->
     truth = run.ground_truth()
     out = {}
     for name in mappers:
-        res = make_mapper(name).locate(obs)
+        res = make_mapper(name, **PAPER_PARAMS.get(name, {})).locate(obs)  # the paper's own settings
         err = res.errors(truth)
         out[name] = float(np.nanmean(err))
         out[f"{name}:seconds"] = res.seconds

@@ -1,6 +1,15 @@
 """Mapping: RSSI ranging (eq. 1-2), observations, and the mappers (EKF, PF, MDS, factor graph)."""
 
-from wsrn.mapping._base import MAPPER_MODULES, MAPPERS, Mapper, MapResult, make_mapper, mapper_names, register
+from wsrn.mapping._base import (
+    MAPPER_MODULES,
+    MAPPERS,
+    PAPER_PARAMS,
+    Mapper,
+    MapResult,
+    make_mapper,
+    mapper_names,
+    register,
+)
 from wsrn.mapping._g2o import g2o_text, write_g2o
 from wsrn.mapping._observations import (
     GroundTruth,
@@ -23,6 +32,7 @@ from wsrn.mapping._ranging import (
 __all__ = [
     "MAPPERS",
     "MAPPER_MODULES",
+    "PAPER_PARAMS",
     "mapper_names",
     "GroundTruth",
     "MapResult",

@@ -16,7 +16,8 @@ import numpy as np
 from wsrn.mapping._observations import GroundTruth, MappingError, Observations
 from wsrn.registry import MAPPER_MODULES
 
-__all__ = ["Mapper", "MapResult", "MAPPERS", "MAPPER_MODULES", "register", "make_mapper", "mapper_names"]
+__all__ = ["Mapper", "MapResult", "MAPPERS", "MAPPER_MODULES", "PAPER_PARAMS", "register", "make_mapper",
+           "mapper_names"]
 
 
 @dataclass
@@ -110,6 +111,10 @@ class Mapper:
 
 
 MAPPERS: dict[str, type[Mapper]] = {}
+
+#: The paper's own settings of its mappers where the defaults differ (the defaults are what measures
+#: best): Table 1 and the experiments that compare with the paper's numbers use these.
+PAPER_PARAMS: dict[str, dict[str, Any]] = {"mds": {"weighting": "paper"}, "mds-internode": {"weighting": "paper"}}
 
 
 def register(cls: type[Mapper]) -> type[Mapper]:

@@ -812,7 +812,6 @@ class FactorGraphMapper(Mapper):
 
     def _locate_selected(self, obs: Observations) -> MapResult:
         """Solve every candidate error model, keep the one with the lowest information criterion."""
-        t0 = time.perf_counter()
         rows: list[dict[str, Any]] = []
         best: tuple[float, FactorGraphMapper, dict[str, Any]] | None = None
         shared: dict[str, Any] = {}
@@ -834,7 +833,6 @@ class FactorGraphMapper(Mapper):
             "selected": chosen["model"], "bias": m.bias, "scale": m.scale, "criterion": self.criterion,
             "offset_m": info.get("bias_m"), "scale_value": float(sol["scale"]) if m.scale == "shared" else 0.0,
             "sigma_m": chosen["sigma_m"], "n_ranges": chosen["n_ranges"], "candidates": rows,
-            "seconds": time.perf_counter() - t0,
         }
         res.info = info
         return res

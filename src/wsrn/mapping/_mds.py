@@ -784,12 +784,15 @@ class WeightedMds(Mapper):
 
     Parameters
     ----------
-    weighting : {"paper", "costa", "inverse-variance"}
+    weighting : {"inverse-variance", "paper", "costa"}
+        The default ``"inverse-variance"``: ``1 / var`` of each mean range, the maximum-likelihood
+        weight, which measures best (docs/BENCHMARKS.md: on the simulated testbeds 1.44 / 1.31 m
+        indoors against the paper's 4.35 / 2.20 m; on Plaza1's UWB ranges too).
         ``"paper"``: ``w = exp(-P_rx^2 / P_th^2)`` from the mean RSSI (pairs without RSSI,
         e.g. UWB ranges, fall back to ``"costa"``; ``info["weight_fallback"]`` counts them);
         ``"costa"``: ``w_ij = exp(-d_hat_ij^2 / h_i^2)``, ``h_i`` the largest (mean) range at
-        object ``i``; ``"inverse-variance"``: ``1 / var`` of each mean range. Weights are
-        divided by their mean, so ``eps`` is in m^2 whatever the weighting.
+        object ``i``. :data:`wsrn.mapping.PAPER_PARAMS` holds the paper's choice (Table 1 uses
+        it). Weights are divided by their mean, so ``eps`` is in m^2 whatever the weighting.
     pth_dbm : float
         ``P_th`` of the paper's weight.
     eps : float
@@ -811,7 +814,7 @@ class WeightedMds(Mapper):
 
     def __init__(
         self,
-        weighting: Weighting = "paper",
+        weighting: Weighting = "inverse-variance",
         pth_dbm: float = DEFAULT_PTH_DBM,
         eps: float = 1e-6,
         max_iter: int = 500,
@@ -974,7 +977,7 @@ class MdsInternode(WeightedMds):
 
     def __init__(
         self,
-        weighting: Weighting = "paper",
+        weighting: Weighting = "inverse-variance",
         pth_dbm: float = DEFAULT_PTH_DBM,
         eps: float = 1e-6,
         max_iter: int = 500,
