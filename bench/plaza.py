@@ -4,15 +4,15 @@
 
 The mappers get only the odometry, the ranges and the first ground-truth pose. Errors are
 raw and after the best rigid 2-D alignment of the estimated beacons onto the surveyed ones.
-"Calibrated" rows give the other mappers the ranges corrected by the systematic error that
-the factor graph estimated, ``r' = (r - b) / (1 + s)`` (the same calibration serving them all).
+The graph's defaults choose the ranges' systematic error model from the data (BIC); the other
+mappers' default rows get the ranges corrected by it, ``r' = (r - b) / (1 + s)``, as
+``wsrn map --plaza DIR -a NAME`` does; every fixed model of the graph is measured too.
 """
 
 from __future__ import annotations
 
 import os
 import time
-from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -20,8 +20,10 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from bench._common import cli, save, table  # noqa: E402
-from wsrn.mapping import make_mapper  # noqa: E402
+from wsrn.mapping import PAPER_PARAMS, make_mapper  # noqa: E402
+from wsrn.mapping._graph import RANGE_ERROR_MODELS  # noqa: E402
 from wsrn.mapping._plaza import align_rigid_2d, load_plaza  # noqa: E402
+from wsrn.mapping._range_error import apply_range_error  # noqa: E402
 
 PLAZA = Path(__file__).resolve().parents[2] / "shared" / "data" / "plaza1"
 
@@ -38,38 +40,29 @@ def main(quick: bool = False) -> dict:
         return {}
     obs, truth = load_plaza(PLAZA)
     rows = []
-    best = {"bias": "shared", "scale": "shared"}
-    configs = [("graph", best), ("graph", {"bias": "none"}), ("graph", {"bias": "shared"}),
-               ("graph", {"bias": "per-object"}), ("graph", {"bias": "none", "scale": "shared"}),
-               ("ekf", {}), ("pf", {}), ("mds", {}), ("mds-internode", None)]
-    calib = None
-    for name, params in configs:
-        if params is None:
-            rows.append({"mapper": name, "variant": "-", "note": "no beacon-beacon ranges in Plaza1"})
-            continue
+
+    def run(name, params, o, variant):
         t0 = time.perf_counter()
-        res = make_mapper(name, **params).locate(obs)
+        res = make_mapper(name, **params).locate(o)
         raw, aligned = score(res, truth)
-        rows.append({"mapper": name, "variant": ",".join(f"{k}={v}" for k, v in params.items()) or "default",
-                     "raw_m": raw, "aligned_m": aligned, "seconds": time.perf_counter() - t0})
+        rows.append({"mapper": name, "variant": variant, "raw_m": raw, "aligned_m": aligned,
+                     "seconds": time.perf_counter() - t0})
         print(rows[-1], flush=True)
-        if name == "graph" and params == best:
-            info = res.info or {}
-            calib = (float(info.get("bias_m") or 0.0), float(info.get("scale") or 0.0))
-    if calib is not None:
-        b, sc = calib
-        rg = obs.ranges
-        corrected = replace(obs, ranges=replace(rg, range_m=np.maximum(0.0, (rg.range_m - b) / (1 + sc)),
-                                                sigma_m=rg.sigma_m / (1 + sc)))
-        for name in ("ekf", "pf", "mds"):
-            t0 = time.perf_counter()
-            res = make_mapper(name).locate(corrected)
-            raw, aligned = score(res, truth)
-            rows.append({"mapper": name, "variant": "graph-calibrated ranges", "raw_m": raw, "aligned_m": aligned,
-                         "seconds": time.perf_counter() - t0})
-            print(rows[-1], flush=True)
+        return res
+
+    # the defaults: the range error model chosen from the data (BIC), as `wsrn map --plaza DIR` does
+    res = run("graph", {}, obs, "defaults (range error model chosen by BIC)")
+    chosen = res.info["range_error_model"]
+    for b, sc in RANGE_ERROR_MODELS:
+        run("graph", {"bias": b, "scale": sc}, obs, f"fixed model: {RANGE_ERROR_MODELS[(b, sc)]}")
+    corrected = apply_range_error(obs, chosen)
+    for name in ("ekf", "pf", "mds"):
+        run(name, {}, corrected, f"defaults: ranges corrected by the graph's {chosen['selected']} model")
+        run(name, {}, obs, "uncorrected ranges (--range-error none)")
+    run("mds", PAPER_PARAMS["mds"], corrected, "paper weights, corrected ranges")
+    rows.append({"mapper": "mds-internode", "variant": "-", "note": "no beacon-beacon ranges in Plaza1"})
     print(table(rows, ["mapper", "variant", "raw_m", "aligned_m", "seconds", "note"]))
-    out = {"rows": rows, "graph_calibration": None if calib is None else {"bias_m": calib[0], "scale": calib[1]}}
+    out = {"rows": rows, "range_error_model": chosen}
     save("plaza", out)
     return out
 

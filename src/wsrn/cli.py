@@ -142,6 +142,16 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--plaza", type=Path, help="a folder in the layout of shared/data/plaza1")
     src.add_argument("--odometry", type=Path, help="odometry CSV (time_s, delta_dist_m, delta_heading_rad)")
     p.add_argument("--ranges", type=Path, help="ranges CSV (time_s, sender_id, beacon_id, range_m), with --odometry")
+    p.add_argument("--initial-pose", type=_pose_arg, default=None, metavar="X,Y,HEADING",
+                   help="the robot's pose at the start of the log (m, m, rad; --plaza or --odometry). Default: "
+                        "--plaza the first ground-truth pose, its heading turned by pi when it is opposite to the "
+                        "direction of motion (reported); --odometry 0,0,0")
+    p.add_argument("--range-error", default="auto",
+                   choices=["auto", "none", "offset", "offset-per-object", "scale", "offset+scale",
+                            "offset-per-object+scale"],
+                   help="the ranges' systematic error model (--plaza or --odometry; default auto: chosen from "
+                        "the data by the factor graph's BIC and reported; the other mappers get the ranges it "
+                        "corrects)")
     p.add_argument("--ranging", type=Path, default=None,
                    help="ranging model JSON from `wsrn ranging fit` (--run; default: calibrate on a separate "
                         "simulated run of the same scenario, seed + 100000, announced and cached: README)")
@@ -575,6 +585,16 @@ def _mapper_params(args: argparse.Namespace, data: dict[str, Any]) -> dict[str, 
     return params
 
 
+def _pose_arg(text: str) -> tuple[float, float, float]:
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+        raise argparse.ArgumentTypeError(f"expected X,Y,HEADING (three numbers: m, m, rad), got {text!r}")
+    return vals  # type: ignore[return-value]
+
+
 def cmd_map(args: argparse.Namespace) -> int:
     from wsrn.mapping import make_mapper
 
@@ -585,6 +605,9 @@ def cmd_map(args: argparse.Namespace) -> int:
         raise _usage("--odometry needs --ranges")
     if args.run is None and (args.ranging is not None or args.channels is not None):
         raise _usage("--ranging and --channels go with --run")
+    if args.run is not None and (args.initial_pose is not None or args.range_error != "auto"):
+        raise _usage("--initial-pose and --range-error go with --plaza or --odometry (a run's RSSI ranges are "
+                     "calibrated by --ranging)")
     inputs: list[Path] = []
     if args.run is not None:
         inputs.append(input_folder(args.run, "run folder"))
@@ -614,16 +637,38 @@ def cmd_map(args: argparse.Namespace) -> int:
     elif args.plaza is not None:
         from wsrn.mapping._plaza import load_plaza
 
-        obs, truth = load_plaza(args.plaza)
+        start: dict[str, Any] = {}
+        obs, truth = load_plaza(args.plaza, initial_pose=args.initial_pose, report=start)
     else:
         from wsrn.mapping._plaza import load_csv_logs
 
-        obs = load_csv_logs(args.odometry, args.ranges)
+        obs = load_csv_logs(args.odometry, args.ranges, initial_pose=args.initial_pose or (0.0, 0.0, 0.0))
+        start = {"initial_pose": [float(v) for v in obs.initial_pose],
+                 "source": "given" if args.initial_pose is not None else "default (no ground truth)"}
+    range_error = None
+    if args.run is None:
+        from wsrn.mapping._range_error import MODEL_SETTINGS, calibrate_ranges
+
+        if args.algorithm == "graph":
+            params["bias"], params["scale"] = MODEL_SETTINGS[args.range_error]
+        elif args.range_error != "none":  # the graph's calibration, served to this mapper
+            with Progress("range error model (graph)", enabled=not args.quiet) as bar:
+                bar.update(what="choosing and estimating the ranges' systematic error")
+                obs, range_error = calibrate_ranges(obs, args.range_error)
+            range_error = {**range_error, "estimated_by": "graph", "applied_to": args.algorithm}
     mapper = make_mapper(args.algorithm, **params)
     with Progress(f"map ({args.algorithm})", enabled=not args.quiet) as bar:
         bar.update(what="locating the objects")
         result = mapper.locate(obs)
     out = result.to_json(truth)
+    if args.run is None:
+        out["initial_pose"] = start
+        if range_error is None and args.algorithm == "graph":
+            info = result.info or {}
+            range_error = info.get("range_error_model") or {
+                "selected": args.range_error, "offset_m": info.get("bias_m"),
+                "scale_value": float(info.get("scale") or 0.0), "reason": f"--range-error {args.range_error}"}
+        out["range_error_model"] = range_error or {"selected": "none", "reason": "--range-error none"}
     if truth is not None and args.plaza is not None:
         from wsrn.mapping._plaza import align_rigid_2d
 
@@ -661,6 +706,18 @@ def cmd_map(args: argparse.Namespace) -> int:
             print(f"  mean error {out['mean_error_m']:.2f} m")
         if "mean_error_aligned_m" in out:
             print(f"  mean error after rigid alignment {out['mean_error_aligned_m']:.2f} m")
+        rem = out.get("range_error_model")
+        if rem is not None:
+            off, sc = rem.get("offset_m"), float(rem.get("scale_value") or 0.0)
+            off_s = "" if off is None else (f", offset {off:+.3f} m" if not isinstance(off, list) else
+                                             ", offsets " + " ".join("-" if v is None else f"{v:+.2f}" for v in off)
+                                             + " m")
+            how = f" (chosen by {rem['criterion'].upper()})" if "criterion" in rem else ""
+            print(f"  range error model: {rem['selected']}{how}{off_s}" + (f", scale {sc:+.4f}" if sc else ""))
+        check = out.get("initial_pose", {}).get("heading_check")
+        if check and check.get("flipped"):
+            print("  initial heading: the log's heading is opposite to its direction of motion "
+                  f"(offset {check['heading_offset_rad']:+.2f} rad); turned by pi (--initial-pose to give it)")
     return EXIT_OK
 
 

@@ -787,7 +787,8 @@ class WeightedMds(Mapper):
     weighting : {"inverse-variance", "paper", "costa"}
         The default ``"inverse-variance"``: ``1 / var`` of each mean range, the maximum-likelihood
         weight, which measures best (docs/BENCHMARKS.md: on the simulated testbeds 1.44 / 1.31 m
-        indoors against the paper's 4.35 / 2.20 m; on Plaza1's UWB ranges too).
+        indoors against the paper's 4.35 / 2.20 m; on Plaza1's UWB ranges, all of one sigma,
+        Costa's weight, the paper's fallback without RSSI, is better: 0.56 against 0.67 m aligned).
         ``"paper"``: ``w = exp(-P_rx^2 / P_th^2)`` from the mean RSSI (pairs without RSSI,
         e.g. UWB ranges, fall back to ``"costa"``; ``info["weight_fallback"]`` counts them);
         ``"costa"``: ``w_ij = exp(-d_hat_ij^2 / h_i^2)``, ``h_i`` the largest (mean) range at
