@@ -395,6 +395,8 @@ def test_table1_same_seeds_same_bytes_and_the_wall_clock_apart(tmp_path, capsys)
     for f in files:
         if f != "timing.json":
             assert (outs[0] / f).read_bytes() == (outs[1] / f).read_bytes(), f
+    svg = (outs[0] / "errors_indoor_single.svg").read_text()  # says where, which seed, the headline, by name
+    assert "indoor, single channel, seed 1: per-object error, one seed; best mds" in svg and ">mug<" in svg
     data = json.loads((outs[0] / "table1.json").read_text())
     assert not any(k.endswith(":seconds") for rec in data["per_seed"] for k in rec)
     timing = json.loads((outs[0] / "timing.json").read_text())["per_seed"]

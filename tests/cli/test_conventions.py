@@ -316,3 +316,14 @@ def test_human_output_has_no_python_reprs(tmp_path, capsys, monkeypatch):
     assert lines[0] == f"{blank}: nothing recognised"
     box = r"box \(\d+, \d+\)-\(\d+, \d+\) px"
     assert re.fullmatch(rf"{re.escape(str(img))}: recognised tex \(tex: \d+ inliers, {box}\)", lines[1]), lines[1]
+
+
+def test_map_plot_title_names_and_floor_plan_come_from_the_run(small_run, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("WSRN_CACHE_DIR", str(tmp_path / "cache"))
+    assert main(["map", "-a", "mds", "--run", str(small_run), "--plot", "--out", str(tmp_path / "m"), "--json",
+                 "--quiet"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    svg = (tmp_path / "m" / "map.svg").read_text()
+    assert f"indoor, seed 1: mds, mean error {out['mean_error_m']:.2f} m" in svg
+    names = [o["name"] for o in json.loads((small_run / "summary.json").read_text())["objects"]]
+    assert all(f">{n}<" in svg for n in names) and ">walls<" in svg and "ellipse (86 %)" in svg
