@@ -36,7 +36,7 @@ from wsrn._cli_io import (
     output_folder,
     read_config,
 )
-from wsrn.errors import ConfigError, WsrnError
+from wsrn.errors import ConfigError, PathError, WsrnError
 
 __all__ = ["main", "build_parser"]
 
@@ -299,6 +299,20 @@ def build_parser() -> argparse.ArgumentParser:
     _json(q)
     _quiet(q)
     q.set_defaults(func=cmd_table1)
+
+    p = sub.add_parser("sweep", help="run a Monte Carlo sweep (scenario x mapper x channels x loss x policy x seed) "
+                                     "on local processes or a Dask cluster; results in one Parquet table")
+    p.add_argument("spec", type=Path, metavar="SPEC.toml",
+                   help="the sweep: [sweep] seeds, [grid] lists crossed, [[trials]] (examples/sweep-small.toml)")
+    _out(p, "folder", "results.parquet (one row per trial), summary.md, sweep.json, timing.json and parts/ "
+                      "(default sweeps/SPEC/); an interrupted sweep's folder is resumed, --force starts it afresh")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=_positive_int, default=2, help="local worker processes (default 2)")
+    where.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                       help="an existing Dask scheduler: the trials run on its workers")
+    _json(p)
+    _quiet(p)
+    p.set_defaults(func=cmd_sweep)
     return parser
 
 
@@ -583,16 +597,6 @@ def _mapper_params(args: argparse.Namespace, data: dict[str, Any]) -> dict[str, 
             raise _usage(f"--seed: the {args.algorithm} mapper is deterministic (ekf and pf take a seed)")
         params["seed"] = args.seed
     return params
-
-
-def _pose_arg(text: str) -> tuple[float, float, float]:
-    try:
-        vals = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        vals = ()
-    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
-        raise argparse.ArgumentTypeError(f"expected X,Y,HEADING (three numbers: m, m, rad), got {text!r}")
-    return vals  # type: ignore[return-value]
 
 
 def _map_look(args: argparse.Namespace, result: Any, truth: Any) -> dict[str, Any]:
@@ -1060,6 +1064,41 @@ def cmd_table1(args: argparse.Namespace) -> int:
         n = len(seeds)
         ci = ", 95 % confidence intervals" if n > 1 else " (one seed: no confidence interval)"
         print(f"(mean over {n} seed{'s' * (n != 1)}{ci}; written to {out}/)")
+    return EXIT_OK
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    import shutil
+
+    from wsrn.config import atomic_write
+    from wsrn.sweep import load_sweep, run_sweep, summarise
+    from wsrn.sweep._summary import format_summary, json_safe
+
+    spec = load_sweep(input_file(args.spec, "sweep file"))
+    out = Path(args.out) if args.out else Path("sweeps") / args.spec.stem
+    if out.exists() and not out.is_dir():
+        raise PathError(f"{out}: exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()):
+        if args.force:
+            shutil.rmtree(out)
+        elif not (out / "parts").is_dir():
+            raise PathError(f"{out}: exists and is not a sweep folder; pass --force to replace it")
+        elif not args.quiet:
+            print(f"wsrn: note: {out}: resuming the sweep there (trials already done are kept)", file=sys.stderr)
+    with Progress("sweep: trials", enabled=not args.quiet) as bar:
+        res = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler,
+                        progress=lambda done, total, what: bar.update(done, total, what))
+    summary = summarise(res.rows)
+    text = format_summary(summary)
+    atomic_write(out / "summary.md", text + "\n")
+    if args.json:
+        print(json.dumps(json_safe({"summary": summary, "results": str(out / "results.parquet")}), indent=2))
+    else:
+        print(text)
+        failed = sum(r["status"] != "ok" for r in res.rows)
+        note = f"; {failed} failed (their message is in the table)" if failed else ""
+        print(f"({len(res.rows)} trials: {res.ran} run now, {res.resumed} found done{note}; "
+              f"written to {out}/results.parquet)")
     return EXIT_OK
 
 

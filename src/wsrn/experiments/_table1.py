@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -72,27 +71,6 @@ def _simulate(scenario: str, mode: str, seed: int):
     return run_data_from_radio_run(simulate_radio(cfg.resolve_scenario(), cfg, seed))
 
 
-def _one_seed(args: tuple[str, str, int, dict, tuple[str, ...], dict | None]) -> dict[str, float]:
-    scenario, mode, seed, model_dict, mappers, rssi_dict = args
-    from wsrn.mapping import PAPER_PARAMS, PathLossModel, make_mapper
-    from wsrn.mapping._from_run import observations_from_run
-
-    model = PathLossModel.from_dict(model_dict)
-    rssi_model = PathLossModel.from_dict(rssi_dict) if rssi_dict else None
-    run = _simulate(scenario, mode, seed)
-    obs = observations_from_run(run, model, rssi_model=rssi_model)
-    truth = run.ground_truth()
-    out = {}
-    for name in mappers:
-        res = make_mapper(name, **PAPER_PARAMS.get(name, {})).locate(obs)  # the paper's own settings
-        err = res.errors(truth)
-        out[name] = float(np.nanmean(err))
-        out[f"{name}:seconds"] = res.seconds
-        out[f"{name}:per_object"] = [float(e) for e in err]
-    out["object_ids"] = list(obs.object_ids)
-    return out
-
-
 def _t95(n: int) -> float:
     from scipy.stats import t
 
@@ -106,49 +84,45 @@ def run_table1(
     mappers: Iterable[str] = ("ekf", "pf", "mds", "mds-internode", "graph"),
     workers: int = 2,
     progress: Callable[[int, int], None] | None = None,
-    rssi_domain: bool = True,
+    scheduler: Any = None,
 ) -> tuple[list[Table1Row], dict[str, Any]]:
-    """Run the experiment; returns the table rows and the raw per-seed errors.
+    """Run the experiment on the sweep machinery (:func:`wsrn.sweep.run_sweep`).
 
-    ``rssi_domain``: the observations also carry the dB-domain model (eq. 1', calibrated on the
-    same seeds' fixed-path and lattice tours, :func:`wsrn.mission.calibration_model`), which
-    the ``graph`` mapper then uses for its likelihood; the paper's four map eq. (2)'s ranges
-    (the fixed path's straight calibration) either way.
+    One trial per (scenario, mode, mapper, seed), the paper's four with the paper's own
+    settings (``settings="paper"``); the mappers of one (scenario, mode, seed) map the same
+    run. The observations also carry the dB-domain model (eq. 1', calibrated on the same
+    seeds' fixed-path and lattice tours, :func:`wsrn.mission.calibration_model`), which the
+    ``graph`` mapper uses for its likelihood; the paper's four map eq. (2)'s ranges (the fixed
+    path's straight calibration). ``scheduler``: a Dask scheduler address or client (else
+    ``workers`` local processes). Returns the table rows and the raw per-seed errors.
     """
-    from wsrn.mapping._from_run import calibrate
-    from wsrn.mission import calibration_model
+    from wsrn.sweep import SweepSpec, Trial, run_sweep
 
     seeds, scenarios, modes, mappers = list(seeds), list(scenarios), list(modes), tuple(mappers)
-    jobs, keys = [], []
-    models = {}
-    for sc in scenarios:
-        for mode in modes:
-            cal_runs = [_simulate(sc, mode, s) for s in CALIBRATION_SEEDS]
-            models[(sc, mode)] = calibrate(cal_runs)
-            rssi = calibration_model(mode_config(sc, mode), tour="both").to_dict() if rssi_domain else None
-            for seed in seeds:
-                jobs.append((sc, mode, seed, models[(sc, mode)].to_dict(), mappers, rssi))
-                keys.append((sc, mode, seed))
-    results: list[dict[str, float]] = []
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as ex:
-            for k, r in enumerate(ex.map(_one_seed, jobs)):
-                results.append(r)
-                if progress:
-                    progress(k + 1, len(jobs))
-    else:
-        for k, job in enumerate(jobs):
-            results.append(_one_seed(job))
-            if progress:
-                progress(k + 1, len(jobs))
+    trials = [Trial(scenario=sc, channels=mode, mapper=m, settings="paper", seed=int(seed))
+              for sc in scenarios for mode in modes for seed in seeds for m in mappers]
+    res = run_sweep(SweepSpec(tuple(trials), source="table1"), workers=workers, scheduler=scheduler,
+                    progress=(lambda done, total, what: progress(done, total)) if progress else None)
+    bad = [r for r in res.rows if r["status"] != "ok"]
+    if bad:
+        r = bad[0]
+        raise RuntimeError(f"table1: {r['scenario']} {r['channels']} seed {r['seed']} {r['mapper']}: {r['message']}")
+    raw: dict[str, Any] = {"per_seed": [], "ranging_models": {
+        f"{k[0]}/{k[1]}": cal["ranges"] for k, cal in res.calibrations.items()}}
+    by_run: dict[tuple, dict[str, Any]] = {}
+    for r in res.rows:
+        rec = by_run.setdefault((r["scenario"], r["channels"], r["seed"]), {
+            "scenario": r["scenario"], "mode": r["channels"], "seed": r["seed"]})
+        rec[r["mapper"]] = r["error_m"]
+        rec[f"{r['mapper']}:seconds"] = r.get("mapper_s", math.nan)
+        rec[f"{r['mapper']}:per_object"] = list(r["object_errors_m"])
+        rec["object_ids"] = list(r["object_ids"])
+    raw["per_seed"] = list(by_run.values())
     rows = []
-    raw: dict[str, Any] = {"per_seed": [], "ranging_models": {f"{a}/{b}": m.to_dict() for (a, b), m in models.items()}}
-    for (sc, mode, seed), r in zip(keys, results):
-        raw["per_seed"].append({"scenario": sc, "mode": mode, "seed": seed, **r})
     for sc in scenarios:
         for mode in modes:
             for name in mappers:
-                vals = np.array([r[name] for (s2, m2, _), r in zip(keys, results) if s2 == sc and m2 == mode], float)
+                vals = np.array([r[name] for r in raw["per_seed"] if r["scenario"] == sc and r["mode"] == mode], float)
                 vals = vals[np.isfinite(vals)]
                 n = len(vals)
                 mean = float(vals.mean()) if n else math.nan
