@@ -21,9 +21,7 @@ from __future__ import annotations
 import hashlib
 import math
 import os
-import shutil
 import sys
-import tempfile
 import time
 from collections.abc import Iterable
 from pathlib import Path
@@ -156,32 +154,26 @@ class FolderCommit:
     """Write a folder whole: into a hidden temporary folder beside it, renamed into place at the end.
 
     ``with FolderCommit(out) as tmp: ...write into tmp...``; on success the previous ``out`` (if
-    any: the caller checked ``--force``) is replaced; on an error or Ctrl-C nothing changes.
+    any: the caller checked ``--force``) is replaced; on an error or Ctrl-C nothing changes. The
+    temporary folder (``.NAME.partial-*``) is locked and marked ``INCOMPLETE`` while it is written;
+    what a killed command left is removed by the next command writing ``out``
+    (:class:`wsrn._atomic.Staging`).
     """
 
     def __init__(self, out: Path) -> None:
         self.out = Path(out)
         self.tmp: Path | None = None
+        self._staging: Any = None
 
     def __enter__(self) -> Path:
-        self.out.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.partial-", dir=self.out.parent))
+        from wsrn._atomic import Staging
+
+        self._staging = Staging(self.out, ".partial-")
+        self.tmp = self._staging.path
         return self.tmp
 
     def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
-        assert self.tmp is not None
-        try:
-            if exc_type is None:
-                self.tmp.chmod(0o755)  # mkdtemp made it private
-                old = None
-                if self.out.exists():
-                    old = self.out.with_name(f".{self.out.name}.old-{os.getpid()}")
-                    self.out.rename(old)
-                self.tmp.rename(self.out)
-                if old is not None:
-                    shutil.rmtree(old, ignore_errors=True)
-        finally:
-            shutil.rmtree(self.tmp, ignore_errors=True)
+        self._staging.__exit__(exc_type, exc, tb)
 
 
 # -- --config -------------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 import types
 import typing
@@ -21,7 +22,8 @@ from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
 
 import tomli_w
 
-from wsrn.errors import ConfigError
+from wsrn._atomic import atomic_write
+from wsrn.errors import ConfigError, PathError
 
 __all__ = ["from_dict", "to_dict", "load_toml", "dump_toml", "save_toml", "merge", "atomic_write"]
 
@@ -133,7 +135,12 @@ def from_dict(cls: type[T], data: dict[str, Any], path: str = "") -> T:
     except (ValueError, TypeError) as exc:
         if isinstance(exc, ConfigError):
             raise
-        _fail(path, str(exc))
+        msg = str(exc)
+        # "tc_s: must be > 0" / "tc_s must be > 0" from a field's check: name the user's dotted field
+        m = re.match(r"([A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*)(?::\s*|\s+(?=must\b))", msg)
+        if m and m.group(1).split(".")[0] in fields:
+            _fail(f"{path}.{m.group(1)}" if path else m.group(1), msg[m.end():])
+        _fail(path, msg)
     return obj
 
 
@@ -169,30 +176,44 @@ def merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+#: The largest TOML file read (configs, scenarios, calibrations): 16 MiB.
+MAX_TOML_BYTES = 16 * 1024 * 1024
+
+
 def load_toml(path: str | Path) -> dict[str, Any]:
-    """Parse a TOML file; a syntax error becomes a ConfigError naming file and position."""
+    """Parse a TOML file; every failure is one typed error naming the file.
+
+    A missing file, a folder, an unreadable or oversized file is a :class:`~wsrn.errors.PathError`;
+    text that is not UTF-8 or not TOML is a :class:`~wsrn.errors.ConfigError` (with the position).
+    """
     p = Path(path)
     try:
         with p.open("rb") as fh:
-            return tomllib.load(fh)
+            raw = fh.read(MAX_TOML_BYTES + 1)
     except FileNotFoundError:
-        raise ConfigError(f"{p}: no such file") from None
+        raise PathError(f"{p}: no such file") from None
+    except IsADirectoryError:
+        raise PathError(f"{p}: is a folder, not a TOML file") from None
+    except PermissionError:
+        raise PathError(f"{p}: cannot be read (permission denied)") from None
+    except OSError as exc:
+        raise PathError(f"{p}: cannot be read ({exc.strerror or exc})") from None
+    if len(raw) > MAX_TOML_BYTES:
+        raise PathError(f"{p}: larger than {MAX_TOML_BYTES // 2**20} MiB; not a wsrn TOML file")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not UTF-8 text (byte {exc.start}: {raw[exc.start:exc.start + 1]!r})") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: invalid TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{p}: invalid TOML: nested too deeply") from None
 
 
 def dump_toml(obj: Any) -> str:
     return tomli_w.dumps(to_dict(obj) if dataclasses.is_dataclass(obj) else obj)
-
-
-def atomic_write(path: str | Path, data: bytes | str) -> None:
-    """Write a file so that readers never see it half-written (temp file + rename)."""
-    p = Path(path)
-    tmp = p.with_name(f".{p.name}.tmp")
-    mode = "wb" if isinstance(data, bytes) else "w"
-    with tmp.open(mode) as fh:
-        fh.write(data)
-    tmp.replace(p)
 
 
 def save_toml(obj: Any, path: str | Path) -> None:

@@ -250,7 +250,7 @@ def test_transfer_params_validation_names_the_field(kwargs, field):
 def test_transfer_params_from_dict_and_toml(tmp_path: Path):
     p = from_dict(ProtocolParams, {"transfer": {"fragment_bytes": 64, "linger_s": 0.25}})
     assert p.transfer == TransferParams(fragment_bytes=64, linger_s=0.25)
-    with pytest.raises(ConfigError, match=r"transfer: fragment_bytes: must be in 1\.\.105"):
+    with pytest.raises(ConfigError, match=r"transfer\.fragment_bytes: must be in 1\.\.105"):
         from_dict(ProtocolParams, {"transfer": {"fragment_bytes": 200}})
     with pytest.raises(ConfigError, match=r"transfer\.fragment_byte: unknown field"):
         from_dict(ProtocolParams, {"transfer": {"fragment_byte": 64}})

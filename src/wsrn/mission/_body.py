@@ -26,6 +26,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import simpy
 
+from wsrn._limits import MAX_RENDEZVOUS_S
+from wsrn.errors import ProtocolError
 from wsrn.world import Robot
 
 if TYPE_CHECKING:
@@ -34,6 +36,7 @@ if TYPE_CHECKING:
 __all__ = [
     "RobotBody",
     "visit_stations",
+    "plan_rendezvous",
     "follow_steps",
     "MOTION_STEP_S",
     "GOAL_TOLERANCE_M",
@@ -298,6 +301,21 @@ def follow_steps(
     raise RuntimeError("path follower did not converge")  # pragma: no cover - a bug if reached
 
 
+def plan_rendezvous(node: RobotNode, drive_s: float, wait_s: float) -> None:
+    """Plan the next rendezvous ``drive_s + wait_s`` from now, within what a SYNC can carry.
+
+    A SYNC's rendezvous is a 32-bit count of microseconds (4294 s); a longer drive is refused
+    with an error naming the user's fields rather than failing as the frame is built.
+    """
+    ahead = float(drive_s) + float(wait_s)
+    if not ahead <= MAX_RENDEZVOUS_S - 1.0:
+        raise ProtocolError(
+            f"the next station is {drive_s:.0f} s of driving away; with protocol.discovery.rendezvous_wait_cycles "
+            f"* tc_s = {wait_s:g} s the rendezvous lies {ahead:.0f} s ahead, beyond the {MAX_RENDEZVOUS_S:.0f} s a "
+            "SYNC can carry: add stations between (robot.stations), or raise robot.speed_m_s")
+    node.rendezvous.plan(node.env.now + drive_s + wait_s)  # summed as before: the same bytes
+
+
 def visit_stations(
     node: RobotNode,
     body: RobotBody,
@@ -315,14 +333,14 @@ def visit_stations(
     wait = d.rendezvous_wait_cycles * d.tc_s
     env = node.env
     # Rendezvous for the first station: after the drive there plus one listening window.
-    node.rendezvous.plan(env.now + body.leg_time(stations[0]) + wait)
+    plan_rendezvous(node, body.leg_time(stations[0]), wait)
     for k, st in enumerate(stations):
         yield from body.drive_straight(np.asarray(st, float))
         node.station = k
         node.station_times.append(env.now)
         rec = yield from node.harvest(k)
         if k + 1 < len(stations):
-            node.rendezvous.plan(env.now + body.leg_time(stations[k + 1]) + wait)
+            plan_rendezvous(node, body.leg_time(stations[k + 1]), wait)
         else:
             node.rendezvous.target_s = None
         if on_station is not None:

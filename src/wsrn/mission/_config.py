@@ -43,6 +43,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
+from wsrn._limits import MAX_PHASE_TIMEOUT_S, MAX_RENDER_SIDE, MAX_STATIONS, check_range
 from wsrn.config import from_dict, load_toml, merge, to_dict
 from wsrn.errors import ConfigError
 from wsrn.mapping._online import OnlineMapParams
@@ -57,12 +58,6 @@ __all__ = ["RunConfig", "MissionParams", "CameraParams", "VisionParams", "load_r
 EXPLORE_POLICIES = ("information", "path")
 #: The mission's phases, in order; ``until`` stops after one of them.
 PHASES = ("discover", "map", "approach")
-
-
-def _check_positive(**values: float) -> None:
-    for name, v in values.items():
-        if not v > 0:
-            raise ValueError(f"{name}: must be > 0, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -118,15 +113,15 @@ class MissionParams:
     approach_speed_m_s: float = 0.15
 
     def __post_init__(self) -> None:
-        if self.stations < 0:
-            raise ValueError(f"stations: must be >= 0 (0: the scenario's number), got {self.stations}")
-        _check_positive(interaction_distance_m=self.interaction_distance_m,
-                        candidate_spacing_m=self.candidate_spacing_m, discover_timeout_s=self.discover_timeout_s,
-                        transfer_timeout_s=self.transfer_timeout_s, search_timeout_s=self.search_timeout_s,
-                        approach_timeout_s=self.approach_timeout_s, view_distance_m=self.view_distance_m,
-                        approach_speed_m_s=self.approach_speed_m_s)
-        if self.station_cost_m < 0 or self.min_station_separation_m < 0:
-            raise ValueError("station_cost_m and min_station_separation_m must be >= 0")
+        check_range("stations", self.stations, 0, MAX_STATIONS, integer=True)
+        for name in ("discover_timeout_s", "transfer_timeout_s", "search_timeout_s", "approach_timeout_s"):
+            check_range(name, getattr(self, name), 0, MAX_PHASE_TIMEOUT_S, lo_open=True, unit="s")
+        check_range("interaction_distance_m", self.interaction_distance_m, 0, 100, lo_open=True, unit="m")
+        check_range("candidate_spacing_m", self.candidate_spacing_m, 0.05, 100, unit="m")
+        check_range("station_cost_m", self.station_cost_m, 0, 1e6, unit="m")
+        check_range("min_station_separation_m", self.min_station_separation_m, 0, 1e3, unit="m")
+        check_range("view_distance_m", self.view_distance_m, 0, 100, lo_open=True, unit="m")
+        check_range("approach_speed_m_s", self.approach_speed_m_s, 0, 10, lo_open=True, unit="m/s")
 
 
 @dataclass(frozen=True)
@@ -168,9 +163,13 @@ class CameraParams:
     def __post_init__(self) -> None:
         if self.textures not in ("synthetic", "photo", "auto"):
             raise ValueError(f"textures: must be 'synthetic', 'photo' or 'auto', got {self.textures!r}")
-        if self.width < 64 or self.height < 64:
-            raise ValueError(f"width, height: at least 64 px, got {self.width}x{self.height}")
-        _check_positive(f_px=self.f_px, baseline_m=self.baseline_m, height_m=self.height_m, light=self.light)
+        check_range("width", self.width, 64, MAX_RENDER_SIDE, integer=True, unit="px")
+        check_range("height", self.height, 64, MAX_RENDER_SIDE, integer=True, unit="px")
+        check_range("f_px", self.f_px, 0, 1e5, lo_open=True, unit="px")
+        check_range("baseline_m", self.baseline_m, 0, 10, lo_open=True, unit="m")
+        check_range("height_m", self.height_m, 0, 10, lo_open=True, unit="m")
+        check_range("forward_m", self.forward_m, -10, 10, unit="m")
+        check_range("light", self.light, 0, 100, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -198,12 +197,9 @@ class VisionParams:
     confirm_frames: int = 2
 
     def __post_init__(self) -> None:
-        if self.min_inliers < 3:
-            raise ValueError(f"min_inliers: must be >= 3, got {self.min_inliers}")
-        if not 0 < self.contrast_threshold < 1:
-            raise ValueError(f"contrast_threshold: must be in (0, 1), got {self.contrast_threshold}")
-        if self.confirm_frames < 1:
-            raise ValueError(f"confirm_frames: must be >= 1, got {self.confirm_frames}")
+        check_range("min_inliers", self.min_inliers, 3, 10_000, integer=True)
+        check_range("contrast_threshold", self.contrast_threshold, 0, 1, lo_open=True, hi_open=True)
+        check_range("confirm_frames", self.confirm_frames, 1, 1000, integer=True)
 
 
 @dataclass(frozen=True)

@@ -43,7 +43,8 @@ from typing import Any
 import numpy as np
 import simpy
 
-from wsrn.errors import WsrnError
+from wsrn.errors import ScenarioError, WsrnError
+from wsrn.mission._body import plan_rendezvous
 from wsrn.mission._config import RunConfig
 from wsrn.mission._planner import path_length
 from wsrn.mission._result import MissionResult, ObjectOutcome, PhaseSpan, StationVisit
@@ -123,6 +124,9 @@ class Mission:
         self.config = config
         self.seed = int(seed)
         self.scenario = config.resolve_scenario()
+        if not self.scenario.objects:
+            raise ScenarioError(f"scenario {self.scenario.name!r}: objects: a mission needs at least one smart object, "
+                                "got none")
         self.params = config.mission
         self.pcap = pcap
         self.log = log
@@ -357,11 +361,11 @@ class Mission:
         self.progress("discover")
         if self.params.explore == "path":
             first = np.array(self.scenario.robot.stations[0], float)
-            w.robot.rendezvous.plan(w.env.now + w.body.leg_time(first) + self._wait_s())
+            plan_rendezvous(w.robot, w.body.leg_time(first), self._wait_s())
             yield from w.body.drive_straight(first)
             self._first_station = (first, None, None)
         else:
-            w.robot.rendezvous.plan(w.env.now + self._wait_s())
+            plan_rendezvous(w.robot, 0.0, self._wait_s())
             self._first_station = (np.array(w.body.pose[:2], float), None, None)
         # wait for the first rendezvous: every object in range has had an ON phase
         target = w.robot.rendezvous.target_s
@@ -371,7 +375,7 @@ class Mission:
         deadline = t0 + self.params.discover_timeout_s
         while not w.robot.table and w.env.now < deadline and self.params.explore != "path":
             goal, _, path = self.choose_station()
-            w.robot.rendezvous.plan(w.env.now + w.body.follow_time(path) + self._wait_s())
+            plan_rendezvous(w.robot, w.body.follow_time(path), self._wait_s())
             yield from w.body.follow(path)
             self._explored.append((float(goal[0]), float(goal[1])))
             self._first_station = (goal, None, path)
@@ -413,7 +417,7 @@ class Mission:
                     break
                 goal, gain = stations[k + 1], None
                 path = np.array([w.body.pose[:2], goal], float)  # a straight leg
-                w.robot.rendezvous.plan(w.env.now + w.body.leg_time(goal) + self._wait_s())
+                plan_rendezvous(w.robot, w.body.leg_time(goal), self._wait_s())
                 yield from w.body.drive_straight(goal)
             else:
                 try:
@@ -422,7 +426,7 @@ class Mission:
                     self.progress(f"map: {exc}")
                     w.robot.rendezvous.target_s = None
                     break
-                w.robot.rendezvous.plan(w.env.now + w.body.follow_time(path) + self._wait_s())
+                plan_rendezvous(w.robot, w.body.follow_time(path), self._wait_s())
                 yield from w.body.follow(path)
             target = w.robot.rendezvous.target_s
             if target is not None and w.env.now < target:

@@ -1,56 +1,30 @@
 """A mission's run folder, committed whole: a killed run never looks complete.
 
-Every output is written into a hidden temporary folder beside ``out`` (``.NAME.run-*``); only
-when all of them are complete is that folder swapped into place with directory renames (the
-previous ``out``, if any, is moved aside first and deleted after). An interrupted run leaves
-at most its hidden temporary folder, which the next run into the same place removes (or, if it
-was killed between the two renames, restores as ``out``); a failed mission writes nothing.
+Every output is written into a hidden staging folder beside ``out`` (``.NAME.run-*``,
+:class:`wsrn._atomic.Staging`): locked by its writer and holding an ``INCOMPLETE`` marker until
+all files are complete; then the marker goes and the folder is swapped into place by renames (the
+previous ``out``, if any, moved aside first and deleted after). A run killed at any point leaves
+either the complete folder (the new one or the previous one) or a hidden staging folder that is
+marked incomplete (``wsrn map --run`` refuses it) and is removed by the next run into the same
+place, once no live process holds it; a run killed between the two renames has its previous
+folder restored by that next run. A failed mission writes nothing.
 """
 
 from __future__ import annotations
 
-import glob
-import os
-import shutil
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from wsrn._atomic import INCOMPLETE, Staging
 from wsrn.mission._config import RunConfig
 
-__all__ = ["run_mission_to_dir", "RUN_FILES"]
+__all__ = ["run_mission_to_dir", "RUN_FILES", "INCOMPLETE"]
 
 #: What a mission run folder holds (report and MCAP only for missions that got that far).
 RUN_FILES = ("summary.json", "rssi.csv", "odometry.csv", "truth_path.csv", "radio.pcap", "scenario.toml",
              "config.toml", "truth.tum", "odometry.tum", "estimate.tum", "mission.mcap", "report.html")
 _TMP_PREFIX = ".run-"
-
-
-def _clean_stale(out: Path) -> None:
-    """Remove what killed runs left; a previous run moved aside (``old-``) comes back if ``out`` is gone."""
-    stale = sorted(out.parent.glob(f".{glob.escape(out.name)}{_TMP_PREFIX}*"))
-    for p in stale:
-        if p.name.startswith(f".{out.name}{_TMP_PREFIX}old-") and not out.exists():
-            p.rename(out)  # killed between the two renames of _commit: the earlier run is restored
-        else:
-            shutil.rmtree(p, ignore_errors=True)
-
-
-def _commit(tmp: Path, out: Path) -> None:
-    old = None
-    if out.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{out.name}{_TMP_PREFIX}old-", dir=out.parent))
-        os.rmdir(old)
-        out.rename(old)
-    try:
-        tmp.rename(out)
-    except BaseException:
-        if old is not None and not out.exists():
-            old.rename(out)
-        raise
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
 
 
 def run_mission_to_dir(config: RunConfig, seed: int, out_dir: str | Path,
@@ -65,10 +39,7 @@ def run_mission_to_dir(config: RunConfig, seed: int, out_dir: str | Path,
     from wsrn.radio._pcap import LINKTYPE_IEEE802_15_4_TAP, PcapWriter
 
     out = Path(out_dir)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    _clean_stale(out)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}{_TMP_PREFIX}", dir=out.parent))
-    try:
+    with Staging(out, _TMP_PREFIX) as tmp:
         log = MissionLog()
         with PcapWriter(tmp / "radio.pcap", linktype=LINKTYPE_IEEE802_15_4_TAP) as pcap:
             result = Mission(config, seed, pcap=pcap, log=log, progress=progress).run()
@@ -89,10 +60,4 @@ def run_mission_to_dir(config: RunConfig, seed: int, out_dir: str | Path,
                 progress("report")
             write_mcap(log, tmp / "mission.mcap", scenario=result.radio.scenario)
             write_report_html(tmp / "report.html", summary, log, result.radio.scenario)
-        for f in tmp.iterdir():
-            f.chmod(0o644)
-        tmp.chmod(0o755)  # mkdtemp made it private
-        _commit(tmp, out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return result, summary

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from wsrn._limits import MAX_RENDEZVOUS_S, MAX_REPEATS, MAX_SIM_TIME_S, check_range
 from wsrn.protocol._transfer import MAX_FRAGMENT_BYTES
 from wsrn.radio._medium import TURNAROUND_S, CsmaParams
 
@@ -12,6 +13,9 @@ __all__ = ["DiscoveryParams", "HarvestParams", "ProtocolParams", "TransferParams
 
 #: A HELLO with a typical profile: 9-byte MAC header with extended source + FCS + payload.
 TYPICAL_HELLO_AIRTIME_S = (6 + 45) * 32e-6
+#: The longest listening window before a rendezvous (``rendezvous_wait_cycles * tc_s``): one hour,
+#: which leaves the drive to the station 694 s of the SYNC's 4294 s.
+MAX_RENDEZVOUS_WAIT_S = 3600.0
 
 
 def spaced_channels(k: int, first: int = 26) -> tuple[int, ...]:
@@ -68,20 +72,28 @@ class DiscoveryParams:
     csma: CsmaParams = field(default_factory=CsmaParams)
 
     def __post_init__(self) -> None:
-        if self.tc_s <= 0:
-            raise ValueError(f"tc_s must be > 0, got {self.tc_s}")
-        if not 0 < self.duty_cycle <= 1:
-            raise ValueError(f"duty_cycle must be in (0, 1], got {self.duty_cycle}")
-        if not 11 <= self.channel <= 26:
-            raise ValueError(f"channel must be in 11..26, got {self.channel}")
+        check_range("tc_s", self.tc_s, 0, 3600, lo_open=True, unit="s")
+        check_range("duty_cycle", self.duty_cycle, 0, 1, lo_open=True)
+        check_range("channel", self.channel, 11, 26, integer=True)
         if self.t_listen_s < 4e-3:
             raise ValueError(
-                f"duty_cycle * tc_s = {self.duty_cycle * self.tc_s * 1e3:.2f} ms leaves "
+                f"duty_cycle: duty_cycle * tc_s = {self.duty_cycle * self.tc_s * 1e3:.2f} ms leaves "
                 f"Tlisten = {self.t_listen_s * 1e3:.2f} ms after the HELLO, too short for the robot's SYNC "
                 "(needs >= 4 ms: turnaround, CSMA backoff, airtime); raise tc_s or duty_cycle"
             )
-        if self.rendezvous_wait_cycles < 1.0:
-            raise ValueError("rendezvous_wait_cycles must be >= 1 (one full ON-OFF cycle)")
+        check_range("rendezvous_wait_cycles", self.rendezvous_wait_cycles, 1, 100)
+        if self.rendezvous_wait_cycles * self.tc_s > MAX_RENDEZVOUS_WAIT_S:
+            raise ValueError(
+                "rendezvous_wait_cycles: rendezvous_wait_cycles * tc_s = "
+                f"{self.rendezvous_wait_cycles * self.tc_s:g} s; "
+                f"must be <= {MAX_RENDEZVOUS_WAIT_S:g} s (a SYNC's rendezvous, 32-bit microseconds, reaches "
+                f"{MAX_RENDEZVOUS_S:.0f} s, and the drive to the station comes first)")
+        check_range("rendezvous_guard_s", self.rendezvous_guard_s, 0, 1, unit="s")
+        check_range("table_expiry_s", self.table_expiry_s, 0, MAX_SIM_TIME_S, lo_open=True, unit="s")
+        if self.table_expiry_s < self.tc_s:
+            raise ValueError(
+                f"table_expiry_s: must be >= tc_s = {self.tc_s:g} s (an object is heard at most once per "
+                f"cycle: a shorter expiry deletes objects still in range), got {self.table_expiry_s!r}")
 
     @property
     def t_listen_s(self) -> float:
@@ -129,21 +141,21 @@ class HarvestParams:
     slot_guard_s: float = 200e-6
 
     def __post_init__(self) -> None:
-        if not 1 <= self.n_channels <= 16:
-            raise ValueError(f"n_channels must be in 1..16, got {self.n_channels}")
+        check_range("n_channels", self.n_channels, 1, 16, integer=True)
+        if len(self.channels) > 16:
+            raise ValueError(f"channels: at most 16 (the 2.4 GHz band's), got {len(self.channels)}")
         for c in self.channels:
             if not 11 <= c <= 26:
                 raise ValueError(f"channels: {c} is not a 2.4 GHz 802.15.4 channel (11..26)")
-        if self.repeats < 1:
-            raise ValueError("repeats must be >= 1")
-        if self.slot_s != "airtime" and not 0 < self.slot_s < 1:
-            raise ValueError(f"slot_s must be in (0, 1) s or 'airtime', got {self.slot_s}")
-        if not 0 <= self.switch_s < 5:
-            raise ValueError(f"switch_s must be in [0, 5) s, got {self.switch_s}")
+        check_range("repeats", self.repeats, 1, MAX_REPEATS, integer=True)
+        if self.slot_s != "airtime" and not (isinstance(self.slot_s, (int, float)) and 0 < self.slot_s < 1):
+            raise ValueError(f"slot_s: must be in (0, 1) s or 'airtime', got {self.slot_s!r}")
+        check_range("switch_s", self.switch_s, 0, 5, hi_open=True, unit="s")
+        check_range("t_timeout_s", self.t_timeout_s, 0, 3600, lo_open=True, unit="s")
         if self.t_timeout_s <= self.switch_s:
-            raise ValueError("t_timeout_s must exceed switch_s")
-        if self.silent_rounds_to_delete < 1:
-            raise ValueError("silent_rounds_to_delete must be >= 1")
+            raise ValueError(f"t_timeout_s: must exceed switch_s = {self.switch_s:g} s, got {self.t_timeout_s!r}")
+        check_range("silent_rounds_to_delete", self.silent_rounds_to_delete, 1, 1000, integer=True)
+        check_range("slot_guard_s", self.slot_guard_s, 0, 0.1, unit="s")
 
     def channel_sequence(self, discovery_channel: int) -> tuple[int, ...]:
         """Channels of the rounds at one station (each repeated ``repeats`` times)."""
@@ -187,29 +199,17 @@ class TransferParams:
     burst_guard_s: float = 0.001
 
     def __post_init__(self) -> None:
-        if not 1 <= self.fragment_bytes <= MAX_FRAGMENT_BYTES:
-            raise ValueError(f"fragment_bytes: must be in 1..{MAX_FRAGMENT_BYTES}, got {self.fragment_bytes}")
-        if self.max_requests < 1:
-            raise ValueError(f"max_requests: must be >= 1, got {self.max_requests}")
+        check_range("fragment_bytes", self.fragment_bytes, 1, MAX_FRAGMENT_BYTES, integer=True)
+        check_range("max_requests", self.max_requests, 1, 100_000, integer=True)
         if not 0.010 <= self.request_timeout_s <= 10.0:
             raise ValueError(
                 f"request_timeout_s: must be in [0.01, 10] s (a reply needs up to 7 ms to start), "
                 f"got {self.request_timeout_s}"
             )
-        if self.immediate_retries < 0:
-            raise ValueError(f"immediate_retries: must be >= 0, got {self.immediate_retries}")
-        if self.max_retry_interval_s < self.request_timeout_s:
-            raise ValueError(
-                f"max_retry_interval_s: must be >= request_timeout_s = {self.request_timeout_s}, "
-                f"got {self.max_retry_interval_s}"
-            )
-        if not 0 <= self.linger_s <= 10.0:
-            raise ValueError(f"linger_s: must be in [0, 10] s, got {self.linger_s}")
-        if not 0 <= self.burst_guard_s < self.request_timeout_s:
-            raise ValueError(
-                f"burst_guard_s: must be in [0, request_timeout_s = {self.request_timeout_s}) s, "
-                f"got {self.burst_guard_s}"
-            )
+        check_range("immediate_retries", self.immediate_retries, 0, 1000, integer=True)
+        check_range("max_retry_interval_s", self.max_retry_interval_s, self.request_timeout_s, 3600, unit="s")
+        check_range("linger_s", self.linger_s, 0, 10, unit="s")
+        check_range("burst_guard_s", self.burst_guard_s, 0, self.request_timeout_s, hi_open=True, unit="s")
 
 
 @dataclass(frozen=True)
@@ -217,3 +217,10 @@ class ProtocolParams:
     discovery: DiscoveryParams = field(default_factory=DiscoveryParams)
     harvest: HarvestParams = field(default_factory=HarvestParams)
     transfer: TransferParams = field(default_factory=TransferParams)
+
+    def __post_init__(self) -> None:
+        if self.discovery.rendezvous_guard_s >= self.harvest.t_timeout_s:
+            raise ValueError(
+                f"discovery.rendezvous_guard_s: must be < harvest.t_timeout_s = {self.harvest.t_timeout_s:g} s "
+                "(the objects would go back to Quiet before the first RSSI_GET), "
+                f"got {self.discovery.rendezvous_guard_s!r}")

@@ -21,6 +21,7 @@ sigfigs u32, snaplen u32, link type u32. Each record: ts seconds u32, ts fractio
 
 from __future__ import annotations
 
+import fcntl
 import math
 import numbers
 import os
@@ -31,6 +32,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, BinaryIO
 
+from wsrn._atomic import file_mode
 from wsrn.errors import PcapError, RadioError
 
 __all__ = [
@@ -218,6 +220,8 @@ class PcapWriter:
         except OSError as exc:
             raise PcapError(f"{self.path}: cannot create pcap file: {exc}") from None
         self._tmp_path = Path(tmp)
+        fcntl.flock(fd, fcntl.LOCK_EX)  # a live writer's temporary file: never taken for a killed one's
+        os.fchmod(fd, file_mode())  # mkstemp made it private: the mode open() gives the run's other files
         self._file: BinaryIO | None = os.fdopen(fd, "wb")
         self._file.write(
             struct.pack(

@@ -16,6 +16,7 @@ from typing import Literal
 
 import numpy as np
 
+from wsrn._limits import MAX_FLOOR_AREA_M2, MAX_OBJECTS, MAX_OBSTACLES, MAX_SIDE_M, MAX_STATIONS, check_range
 from wsrn.config import from_dict, load_toml, save_toml, to_dict
 from wsrn.errors import ConfigError, ScenarioError
 from wsrn.world._materials import MATERIALS
@@ -59,8 +60,12 @@ class Environment:
     ceiling: str = "ceiling_board"
 
     def __post_init__(self) -> None:
-        if any(s <= 0 for s in self.size_m):
-            raise ValueError(f"size_m: every side must be > 0, got {self.size_m}")
+        if any(not 0 < s <= MAX_SIDE_M for s in self.size_m):
+            raise ValueError(f"size_m: every side must be in (0, {MAX_SIDE_M:g}] m, got {self.size_m}")
+        if self.size_m[0] * self.size_m[1] > MAX_FLOOR_AREA_M2:
+            raise ValueError(f"size_m: the floor may be at most {MAX_FLOOR_AREA_M2:,.0f} m^2 (the planner's 5 cm "
+                             "grid), "
+                             f"got {self.size_m[0] * self.size_m[1]:,.0f} m^2")
         for what in ("walls", "floor", "ceiling"):
             _check_material(getattr(self, what), what)
 
@@ -179,17 +184,19 @@ class Robot:
     radius_m: float = 0.2
 
     def __post_init__(self) -> None:
-        if not 0 < self.radius_m < math.inf:
-            raise ValueError(f"robot.radius_m must be finite and > 0, got {self.radius_m}")
-        if self.turn_rate_rad_s <= 0:
-            raise ValueError("robot.turn_rate_rad_s must be > 0")
-        if min(self.odometry_sigma_dist_frac, self.odometry_sigma_heading_rad_per_m,
-               self.odometry_sigma_heading_rad_per_step) < 0:
-            raise ValueError("robot odometry sigmas must be >= 0")
+        check_range("radius_m", self.radius_m, 0, 10, lo_open=True, unit="m")
+        check_range("turn_rate_rad_s", self.turn_rate_rad_s, 0, 100, lo_open=True, unit="rad/s")
+        for name in ("odometry_sigma_dist_frac", "odometry_sigma_heading_rad_per_m",
+                     "odometry_sigma_heading_rad_per_step"):
+            check_range(name, getattr(self, name), 0, 1)
         if not self.stations:
-            raise ValueError("robot.stations: at least one station is needed")
-        if self.speed_m_s <= 0:
-            raise ValueError("robot.speed_m_s must be > 0")
+            raise ValueError("stations: at least one station is needed")
+        check_range("speed_m_s", self.speed_m_s, 0, 10, lo_open=True, unit="m/s")
+        check_range("antenna_height_m", self.antenna_height_m, 0, 100, unit="m")
+        check_range("tx_power_dbm", self.tx_power_dbm, -25, 0, unit="dBm")
+        check_range("rssi_offset_db", self.rssi_offset_db, -20, 20, unit="dB")
+        if not 0 < self.mac < 2**64:
+            raise ValueError(f"mac: must be a 64-bit positive integer, got {self.mac!r}")
 
 
 @dataclass(frozen=True)
@@ -251,6 +258,11 @@ class Scenario:
     description: str = ""
 
     def __post_init__(self) -> None:
+        for what, items, most in (("objects", self.objects, MAX_OBJECTS), ("robot.stations", self.robot.stations,
+                                  MAX_STATIONS), ("obstacles", self.obstacles, MAX_OBSTACLES)):
+            if len(items) > most:
+                raise ScenarioError(f"scenario {self.name!r}: {what}: at most {most:,} (wsrn's stated limit, "
+                                    f"docs/RELIABILITY.md), got {len(items):,}")
         macs = [o.mac for o in self.objects] + [self.robot.mac]
         if len(set(macs)) != len(macs):
             raise ScenarioError(f"scenario {self.name!r}: MAC addresses must be unique")
