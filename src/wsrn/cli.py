@@ -97,6 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("scenarios", help="list the built-in scenarios, or save one as TOML")
     p.add_argument("--save", metavar="NAME", default=None, help="write built-in scenario NAME as an editable TOML")
+    p.add_argument("--objects", type=_positive_int, default=None, metavar="N",
+                   help="with --save, the size of a generated family (warehouse: 100..10000 objects)")
     _out(p, "file", "with --save, the scenario TOML (default NAME.toml in the current folder)")
     _json(p)
     _quiet(p)
@@ -109,6 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
     _quiet(p)
     _config(p, "scenario and every table but [mapper]")
     _scenario(p)
+    p.add_argument("--objects", type=_positive_int, default=None, metavar="N",
+                   help="the generated family's size (warehouse: 100..10000 objects; scenario warehouse-N)")
     p.add_argument("--explore", choices=["information", "path"], default=None,
                    help="how the robot chooses its harvesting stations: by expected information gain per metre "
                         "(default) or the scenario's fixed path (the paper's behaviour)")
@@ -401,8 +405,8 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     from wsrn.world import BUILTIN_SCENARIOS, save_scenario
 
     if args.save is None:
-        if args.out is not None or args.force:
-            raise _usage("--out and --force go with --save NAME (the list goes to stdout)")
+        if args.out is not None or args.force or args.objects is not None:
+            raise _usage("--out, --force and --objects go with --save NAME (the list goes to stdout)")
         rows = {name: make().summary_line() for name, make in BUILTIN_SCENARIOS.items()}
         if args.json:
             print(json.dumps({"scenarios": [{"name": k, "description": v} for k, v in rows.items()]}, indent=2))
@@ -413,8 +417,11 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
         return EXIT_OK
     if args.save not in BUILTIN_SCENARIOS:
         raise _usage(f"--save: unknown scenario {args.save!r} (built-in: {', '.join(BUILTIN_SCENARIOS)})")
-    path = output_file(args.out or Path(f"{args.save}.toml"), args.force)
-    sc = BUILTIN_SCENARIOS[args.save]()
+    from wsrn.world import builtin_scenario, family_name
+
+    name = family_name(args.save, args.objects) if args.objects is not None else args.save
+    path = output_file(args.out or Path(f"{name}.toml"), args.force)
+    sc = builtin_scenario(name)
     path.parent.mkdir(parents=True, exist_ok=True)
     save_scenario(sc, path)
     if args.json:
@@ -433,6 +440,10 @@ def _run_config(args: argparse.Namespace, data: dict[str, Any]) -> Any:
     cfg = RunConfig().with_overrides({k: v for k, v in data.items() if k != "mapper"})
     if args.scenario:
         cfg = replace(cfg, scenario=args.scenario)
+    if getattr(args, "objects", None) is not None:
+        from wsrn.world import family_name
+
+        cfg = replace(cfg, scenario=family_name(cfg.scenario, args.objects))
     mission = {k: getattr(args, k) for k in ("explore", "stations", "until", "target")
                if getattr(args, k, None) is not None}
     if mission:

@@ -159,9 +159,16 @@ def test_temporary_address_pool_lowest_free_and_release():
     assert pool.allocate() == 2
     for _ in range(251):
         pool.allocate()
+    # past the one-byte addresses: 255 is reserved, the wide ones follow
+    assert pool.allocate() == 256
+    pool.release(7)
+    assert pool.allocate() == 7  # a released (recycled) address first, lowest first
     from wsrn.errors import ProtocolError
 
-    with pytest.raises(ProtocolError, match="254"):
+    for _ in range(pool.LAST - 256):
+        pool.allocate()
+    assert max(pool.in_use()) == 0xFFFD and 255 not in pool.in_use()
+    with pytest.raises(ProtocolError, match="65532 Temporary Addresses"):
         pool.allocate()
 
 

@@ -62,6 +62,8 @@ __all__ = [
     "Sync",
     "TMP_ADDR_MAX",
     "TMP_ADDR_MIN",
+    "TMP_ADDR_WIDE_MAX",
+    "MSG_FORMAT_WIDE",
     "WSRN_PAN_ID",
     "decode_message",
     "encode_message",
@@ -83,7 +85,16 @@ ROBOT_SHORT_ADDR = 0x0000
 
 TMP_ADDR_MIN = 1
 TMP_ADDR_MAX = 254
-"""Temporary Addresses handed to objects; 0 is the robot, 255 is reserved."""
+"""Temporary Addresses of the narrow (format version 1, one byte) encoding; 0 is the robot,
+255 is reserved."""
+TMP_ADDR_WIDE_MAX = 0xFFFD
+"""The largest Temporary Address: the 802.15.4 short address space, less 0xFFFE ("no short
+address") and 0xFFFF (broadcast). Addresses above :data:`TMP_ADDR_MAX` (255 stays reserved)
+travel in the wide encoding, format version :data:`MSG_FORMAT_WIDE` (two bytes each)."""
+MSG_FORMAT_WIDE = 2
+"""Format version of a SYNC, RSSI_GET or RSSI_REPORT whose Temporary Addresses are u16: used
+only when one of them exceeds :data:`TMP_ADDR_MAX`, so a run that never hands out more than
+254 addresses is byte for byte what it was."""
 
 CHANNEL_MIN = 11
 CHANNEL_MAX = 26
@@ -148,6 +159,18 @@ def _check_text(msg: str, name: str, value: object, max_bytes: int) -> None:
         raise RadioError(f"{msg}.{name}: {n} UTF-8 bytes, at most {max_bytes}: {value!r}")
 
 
+def _check_tmp_addr(msg: str, name: str, value: object) -> None:
+    if not _is_int(value):
+        raise RadioError(f"{msg}.{name}: must be an integer, got {value!r}")
+    if not (TMP_ADDR_MIN <= value <= TMP_ADDR_MAX or TMP_ADDR_MAX + 2 <= value <= TMP_ADDR_WIDE_MAX):  # type: ignore[operator]
+        raise RadioError(f"{msg}.{name}: must be in {TMP_ADDR_MIN}..{TMP_ADDR_MAX} "
+                         f"(or {TMP_ADDR_MAX + 2}..{TMP_ADDR_WIDE_MAX}, wide), got {value}")
+
+
+def _wide(*addrs: int) -> bool:
+    return any(a > TMP_ADDR_MAX for a in addrs)
+
+
 def _as_tuple(obj: object, name: str, value: object) -> tuple[object, ...]:
     if isinstance(value, str | bytes) or not hasattr(value, "__iter__"):
         raise RadioError(f"{type(obj).__name__}.{name}: must be a sequence, got {value!r}")
@@ -207,7 +230,8 @@ class Sync:
     Parameters
     ----------
     tmp_addr : int
-        Temporary Address assigned to the object, 1..254 (0 is the robot, 255 reserved).
+        Temporary Address assigned to the object, 1..254, or 256..65533 in the wide encoding
+        (0 is the robot, 255 reserved).
     rendezvous_us : int
         Rendezvous Time RV in microseconds, 0..2**32-1: the interval from the end of this
         frame's reception to the object's Quiet→Active transition.
@@ -217,7 +241,7 @@ class Sync:
     rendezvous_us: int
 
     def __post_init__(self) -> None:
-        _check_int("Sync", "tmp_addr", self.tmp_addr, TMP_ADDR_MIN, TMP_ADDR_MAX)
+        _check_tmp_addr("Sync", "tmp_addr", self.tmp_addr)
         _check_int("Sync", "rendezvous_us", self.rendezvous_us, 0, _U32_MAX)
 
 
@@ -236,7 +260,7 @@ class RssiGet:
         address of ``order``.
     order : tuple of int
         Temporary Addresses that must report, in transmission order: at least one, no
-        duplicates, each 1..254.
+        duplicates, each 1..254 (or up to 65533: the wide encoding, u16 addresses).
     """
 
     round: int
@@ -252,7 +276,7 @@ class RssiGet:
         if not order:
             raise RadioError("RssiGet.order: must list at least one Temporary Address")
         for i, a in enumerate(order):
-            _check_int("RssiGet", f"order[{i}]", a, TMP_ADDR_MIN, TMP_ADDR_MAX)
+            _check_tmp_addr("RssiGet", f"order[{i}]", a)
         if len(set(order)) != len(order):
             dups = sorted({a for a in order if order.count(a) > 1})  # type: ignore[type-var]
             raise RadioError(f"RssiGet.order: duplicate Temporary Addresses {dups}")
@@ -265,7 +289,7 @@ class RssiReport:
     Parameters
     ----------
     tmp_addr : int
-        The reporter's Temporary Address, 1..254.
+        The reporter's Temporary Address, 1..254 (or up to 65533: the wide encoding).
     round : int
         Round number the report belongs to, 0..65535.
     next_channel : int
@@ -284,7 +308,7 @@ class RssiReport:
     rssi_dbm: tuple[int | None, ...]
 
     def __post_init__(self) -> None:
-        _check_int("RssiReport", "tmp_addr", self.tmp_addr, TMP_ADDR_MIN, TMP_ADDR_MAX)
+        _check_tmp_addr("RssiReport", "tmp_addr", self.tmp_addr)
         _check_int("RssiReport", "round", self.round, 0, _U16_MAX)
         _check_int("RssiReport", "next_channel", self.next_channel, CHANNEL_MIN, CHANNEL_MAX)
         values = _as_tuple(self, "rssi_dbm", self.rssi_dbm)
@@ -301,8 +325,8 @@ Message = Hello | Sync | RssiGet | RssiReport
 """Any protocol message."""
 
 
-def _type_byte(t: MsgType) -> bytes:
-    return bytes([(MSG_FORMAT_VERSION << 4) | int(t)])
+def _type_byte(t: MsgType, wide: bool = False) -> bytes:
+    return bytes([((MSG_FORMAT_WIDE if wide else MSG_FORMAT_VERSION) << 4) | int(t)])
 
 
 def encode_message(msg: Message) -> bytes:
@@ -337,18 +361,21 @@ def encode_message(msg: Message) -> bytes:
             )
         )
     if isinstance(msg, Sync):
-        return _type_byte(MsgType.SYNC) + struct.pack("<BI", msg.tmp_addr, msg.rendezvous_us)
+        wide = _wide(msg.tmp_addr)
+        return _type_byte(MsgType.SYNC, wide) + struct.pack("<HI" if wide else "<BI", msg.tmp_addr, msg.rendezvous_us)
     if isinstance(msg, RssiGet):
+        wide = _wide(*msg.order)
         return (
-            _type_byte(MsgType.RSSI_GET)
+            _type_byte(MsgType.RSSI_GET, wide)
             + struct.pack("<HBIB", msg.round, msg.next_channel, msg.slot_us, len(msg.order))
-            + bytes(msg.order)
+            + (struct.pack(f"<{len(msg.order)}H", *msg.order) if wide else bytes(msg.order))
         )
     if isinstance(msg, RssiReport):
         codes = [RSSI_NOT_HEARD_CODE if v is None else v for v in msg.rssi_dbm]
+        wide = _wide(msg.tmp_addr)
         return (
-            _type_byte(MsgType.RSSI_REPORT)
-            + struct.pack("<BHBB", msg.tmp_addr, msg.round, msg.next_channel, len(codes))
+            _type_byte(MsgType.RSSI_REPORT, wide)
+            + struct.pack("<HHBB" if wide else "<BHBB", msg.tmp_addr, msg.round, msg.next_channel, len(codes))
             + struct.pack(f"<{len(codes)}b", *codes)
         )
     from wsrn.protocol import _transfer
@@ -422,13 +449,24 @@ def decode_message(payload: bytes) -> Message:
     if not data:
         raise DecodeError("empty payload: no message type byte")
     version, raw_type = data[0] >> 4, data[0] & 0x0F
-    if version != MSG_FORMAT_VERSION:
+    if version not in (MSG_FORMAT_VERSION, MSG_FORMAT_WIDE):
         raise DecodeError(
-            f"unsupported message format version {version} (expected {MSG_FORMAT_VERSION})"
+            f"unsupported message format version {version} (expected {MSG_FORMAT_VERSION}, "
+            f"or {MSG_FORMAT_WIDE} for wide Temporary Addresses)"
         )
     if raw_type not in MsgType._value2member_map_:
         raise DecodeError(f"unknown message type {raw_type}")
     mtype = MsgType(raw_type)
+    wide = version == MSG_FORMAT_WIDE
+    if wide and mtype not in (MsgType.SYNC, MsgType.RSSI_GET, MsgType.RSSI_REPORT):
+        raise DecodeError(f"{mtype.name}: format version {MSG_FORMAT_WIDE} is only for SYNC, RSSI_GET and RSSI_REPORT")
+    a = "H" if wide else "B"
+
+    def canonical(*addrs: int) -> None:
+        if wide and not _wide(*addrs):
+            raise DecodeError(f"{mtype.name}: wide encoding (version {MSG_FORMAT_WIDE}) without an address above "
+                              f"{TMP_ADDR_MAX}: not canonical")
+
     r = _Reader(data, mtype.name)
     msg: Message
     try:
@@ -441,22 +479,25 @@ def decode_message(payload: bytes) -> Message:
             r.end()
             msg = Hello(name=name, profile=profile, size_mm=(sx, sy, sz), info=info, seq=seq)
         elif mtype == MsgType.SYNC:
-            tmp_addr, rv = r.unpack("BI", "tmp_addr/rendezvous_us")
+            tmp_addr, rv = r.unpack(a + "I", "tmp_addr/rendezvous_us")
             r.end()
+            canonical(tmp_addr)
             msg = Sync(tmp_addr=tmp_addr, rendezvous_us=rv)
         elif mtype == MsgType.RSSI_GET:
             rnd, ch, slot_us, count = r.unpack("HBIB", "round/next_channel/slot_us/count")
-            order = tuple(r.take(count, "order"))
+            order = r.unpack(f"{count}H", "order") if wide else tuple(r.take(count, "order"))
             r.end()
+            canonical(*order)
             msg = RssiGet(round=rnd, next_channel=ch, slot_us=slot_us, order=order)
         elif mtype in (MsgType.DESCRIPTOR_REQUEST, MsgType.DESCRIPTOR_DATA):
             from wsrn.protocol._transfer import decode_transfer
 
             msg = decode_transfer(mtype, r)
         else:
-            tmp_addr, rnd, ch, count = r.unpack("BHBB", "tmp_addr/round/next_channel/count")
+            tmp_addr, rnd, ch, count = r.unpack(a + "HBB", "tmp_addr/round/next_channel/count")
             codes = r.unpack(f"{count}b", "rssi_dbm")
             r.end()
+            canonical(tmp_addr)
             values = tuple(None if c == RSSI_NOT_HEARD_CODE else c for c in codes)
             msg = RssiReport(tmp_addr=tmp_addr, round=rnd, next_channel=ch, rssi_dbm=values)
     except DecodeError:
@@ -471,36 +512,42 @@ def max_payload_bytes(mac_header_bytes: int) -> int:
     return MAX_MPDU_BYTES - mac_header_bytes - MAC_FCS_BYTES
 
 
-def max_get_order(mac_header_bytes: int = GET_MAC_HEADER_BYTES) -> int:
-    """How many Temporary Addresses an RSSI_GET frame can list (107 with our addressing).
+def max_get_order(mac_header_bytes: int = GET_MAC_HEADER_BYTES, wide: bool = False) -> int:
+    """How many Temporary Addresses an RSSI_GET frame can list (107 with our addressing; 53 wide).
 
     Parameters
     ----------
     mac_header_bytes : int
         MAC header length, :data:`GET_MAC_HEADER_BYTES` (9) by default.
+    wide : bool
+        The wide encoding (u16 addresses, :data:`MSG_FORMAT_WIDE`).
 
     Returns
     -------
     int
     """
     fit = max_payload_bytes(mac_header_bytes) - _GET_FIXED_BYTES
+    if wide:
+        return max(0, fit // 2)
     return max(0, min(fit, TMP_ADDR_MAX - TMP_ADDR_MIN + 1))
 
 
-def max_report_entries(mac_header_bytes: int = REPORT_MAC_HEADER_BYTES) -> int:
-    """How many RSSI entries an RSSI_REPORT frame can carry (110 with our addressing).
+def max_report_entries(mac_header_bytes: int = REPORT_MAC_HEADER_BYTES, wide: bool = False) -> int:
+    """How many RSSI entries an RSSI_REPORT frame can carry (110 with our addressing; 109 wide).
 
     Parameters
     ----------
     mac_header_bytes : int
         MAC header length, :data:`REPORT_MAC_HEADER_BYTES` (9) by default.
+    wide : bool
+        The wide encoding (a u16 ``tmp_addr``).
 
     Returns
     -------
     int
         Entries, the RSSI_GET's entry 0 included.
     """
-    fit = max_payload_bytes(mac_header_bytes) - _REPORT_FIXED_BYTES
+    fit = max_payload_bytes(mac_header_bytes) - _REPORT_FIXED_BYTES - int(wide)
     return max(0, min(fit, _U8_MAX))
 
 

@@ -24,6 +24,7 @@ Rules implemented (each one has a test in ``tests/protocol``):
 
 from __future__ import annotations
 
+import heapq
 import math
 from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
@@ -34,6 +35,8 @@ import simpy
 
 from wsrn.errors import DecodeError, ProtocolError
 from wsrn.protocol._messages import (
+    TMP_ADDR_MAX,
+    TMP_ADDR_WIDE_MAX,
     Hello,
     RssiGet,
     RssiReport,
@@ -65,9 +68,9 @@ ROBOT_SHORT_ADDR = 0x0000
 ROBOT_ID = "robot"
 
 
-def report_mpdu_bytes(n: int) -> int:
+def report_mpdu_bytes(n: int, wide: bool = False) -> int:
     """MPDU length of the longest RSSI_REPORT of an ``n``-reporter round (the last slot's)."""
-    probe = RssiReport(tmp_addr=1, round=0, next_channel=11, rssi_dbm=(None,) * n)
+    probe = RssiReport(tmp_addr=TMP_ADDR_WIDE_MAX if wide else 1, round=0, next_channel=11, rssi_dbm=(None,) * n)
     return len(encode_frame(report_frame(0, probe)))
 
 
@@ -91,23 +94,45 @@ class RendezvousTime:
 
 
 class TemporaryAddresses:
-    """Pool of Temporary Addresses 1..254 (0 is the robot, 255 reserved); lowest free first."""
+    """Pool of Temporary Addresses, lowest free first: 1..254, then 256..65533.
+
+    0 is the robot, 255 reserved, 0xFFFE and 0xFFFF are the 802.15.4 "no short address" and
+    broadcast. Addresses up to :data:`NARROW_LAST` (254) travel in one byte; the first address
+    above it switches the messages that carry it to the wide encoding (u16,
+    :data:`wsrn.protocol.MSG_FORMAT_WIDE`). Released addresses (an entry deleted: silent, or
+    expired because its object was left behind) are handed out again, lowest first, so a
+    tour of a large warehouse needs only as many addresses as objects are in the table at
+    once. Allocation and release are O(log n).
+    """
 
     FIRST = 1
-    LAST = 254
+    NARROW_LAST = TMP_ADDR_MAX
+    LAST = TMP_ADDR_WIDE_MAX
 
     def __init__(self) -> None:
         self._used: set[int] = set()
+        self._free: list[int] = []  # released addresses below the high-water mark (a heap)
+        self._next = self.FIRST  # lowest address never handed out
 
     def allocate(self) -> int:
-        for a in range(self.FIRST, self.LAST + 1):
+        while self._free:
+            a = heapq.heappop(self._free)
             if a not in self._used:
                 self._used.add(a)
                 return a
-        raise ProtocolError("all 254 Temporary Addresses are in use")
+        a = self._next
+        if a == 0xFF:
+            a += 1  # reserved
+        if a > self.LAST:
+            raise ProtocolError(f"all {self.LAST - 1} Temporary Addresses (1..254, 256..{self.LAST}) are in use")
+        self._next = a + 1
+        self._used.add(a)
+        return a
 
     def release(self, addr: int) -> None:
-        self._used.discard(addr)
+        if addr in self._used:
+            self._used.discard(addr)
+            heapq.heappush(self._free, addr)
 
     def in_use(self) -> set[int]:
         return set(self._used)
@@ -124,6 +149,7 @@ class TableEntry:
     first_heard_s: float
     last_heard_s: float
     target_s: float | None = None  # rendezvous it was synchronised for
+    hello_rssi_dbm: int = -128  # RSSI of the last HELLO heard
     silent_rounds: int = 0
     syncs_sent: int = 0
 
@@ -195,6 +221,7 @@ class RobotNode:
         self.radio.set_channel(params.discovery.channel)
         self.radio.turn_on()
         self.table: dict[int, TableEntry] = {}
+        self._by_addr: dict[int, TableEntry] = {}  # the table by Temporary Address
         self.addresses = TemporaryAddresses()
         self.rendezvous = RendezvousTime()
         self.tx_lock = simpy.Resource(env, capacity=1)
@@ -219,14 +246,12 @@ class RobotNode:
 
     # -- table --------------------------------------------------------------------------------
     def entry_by_addr(self, addr: int) -> TableEntry | None:
-        for e in self.table.values():
-            if e.tmp_addr == addr:
-                return e
-        return None
+        return self._by_addr.get(addr)
 
     def delete(self, mac: int, why: str) -> None:
         e = self.table.pop(mac, None)
         if e is not None:
+            self._by_addr.pop(e.tmp_addr, None)
             self.addresses.release(e.tmp_addr)
             self.deleted.append((self.env.now, e.id, why))
 
@@ -251,11 +276,11 @@ class RobotNode:
         if self._cloud_fetch is not None:
             self._cloud_fetch.on_frame(frame, msg, t_end)
         if isinstance(msg, Hello) and frame.src_mode is AddrMode.EXTENDED:
-            self._on_hello(frame.src, msg)
+            self._on_hello(frame.src, msg, rssi)
         elif isinstance(msg, RssiReport):
             self._on_report(msg, rssi, t_end)
 
-    def _on_hello(self, mac: int, hello: Hello) -> None:
+    def _on_hello(self, mac: int, hello: Hello, rssi: int = -128) -> None:
         self.hellos_heard += 1
         now = self.env.now
         self.first_heard.setdefault(f"{mac:016x}", now)
@@ -272,9 +297,11 @@ class RobotNode:
                 last_heard_s=now,
             )
             self.table[mac] = e
+            self._by_addr[e.tmp_addr] = e
         else:
             e.last_heard_s = now
             e.name, e.profile, e.info = hello.name, hello.profile, hello.info
+        e.hello_rssi_dbm = int(rssi)
         if self.rendezvous.target_s is None or self.rendezvous.target_s <= now:
             return  # no rendezvous to offer right now: the object keeps cycling
         e.target_s = self.rendezvous.target_s
@@ -326,11 +353,11 @@ class RobotNode:
         return (yield from fetch_cloud(self, mac, deadline_s))
 
     # -- harvesting ---------------------------------------------------------------------------
-    def slot_s(self, n: int) -> float:
+    def slot_s(self, n: int, wide: bool = False) -> float:
         """TDMA slot for ``n`` reporters: configured, or from the longest report's airtime."""
         h = self.params.harvest
         if h.slot_s == "airtime":
-            longest = airtime_s(report_mpdu_bytes(n))
+            longest = airtime_s(report_mpdu_bytes(n, wide))
             return longest + TURNAROUND_S + h.slot_guard_s
         return float(h.slot_s)
 
@@ -343,6 +370,25 @@ class RobotNode:
             return tuple(members[k:] + members[:k][::-1]) if r % 2 else tuple(members[k:] + members[:k])
         return tuple(self.rng.permutation(members).tolist())
 
+    def _schedule(self, members: list[int]) -> list[int]:
+        """The Temporary Addresses (sorted) one RSSI_GET can list, the objects in range first.
+
+        All of them when they fit (107 narrow addresses, 53 once one is wide); else those
+        whose last HELLO was loudest (the objects nearest this station: one heard on the way
+        from far behind would not answer here), the rest waiting for the next station.
+        """
+        narrow = min(max_get_order(), max_report_entries())
+        if len(members) <= narrow and (not members or members[-1] <= TMP_ADDR_MAX):
+            return members
+        wide = min(max_get_order(wide=True), max_report_entries(wide=True))
+        if len(members) <= wide:
+            return members
+        loud = sorted(members, key=lambda a: (-self._by_addr[a].hello_rssi_dbm, a))
+        pick = sorted(loud[:narrow])
+        if pick[-1] > TMP_ADDR_MAX:
+            pick = sorted(loud[:wide])
+        return pick
+
     def harvest(self, station: int) -> Generator[simpy.Event, Any, HarvestRecord]:
         """Run the harvesting rounds at the current position (rendezvous must be planned)."""
         d, h = self.params.discovery, self.params.harvest
@@ -354,9 +400,7 @@ class RobotNode:
         self.harvests.append(rec)
         self._harvest_rec = rec
         members = sorted(e.tmp_addr for e in self.table.values() if e.target_s == target)
-        capacity = min(max_get_order(), max_report_entries())
-        if len(members) > capacity:
-            members = members[:capacity]  # the rest wait for the next station
+        members = self._schedule(members)
         rec.members = [self.entry_by_addr(a).id for a in members]  # type: ignore[union-attr]
         chans = h.channel_sequence(d.channel)
         rec.channels = chans
@@ -366,7 +410,7 @@ class RobotNode:
                 break
             next_ch = chans[r + 1] if r + 1 < len(chans) else d.channel
             order = self._order(members, r)
-            slot = self.slot_s(len(order))
+            slot = self.slot_s(len(order), order[-1] > TMP_ADDR_MAX if order else False)
             rec.slot_s = slot
             self._round_number = (self._round_number + 1) & 0xFFFF
             get = RssiGet(round=self._round_number, next_channel=next_ch, slot_us=int(round(slot * 1e6)),

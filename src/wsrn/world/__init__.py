@@ -1,6 +1,6 @@
 """World: scenarios, geometry, materials and ground truth."""
 
-from wsrn.world._builtin import BUILTIN_SCENARIOS, builtin_scenario
+from wsrn.world._builtin import BUILTIN_SCENARIOS, GENERATED_FAMILIES, builtin_scenario, family_name
 from wsrn.world._geometry import distance, segments_cross_box
 from wsrn.world._materials import MATERIALS, Material
 from wsrn.world._scenario import (
@@ -17,6 +17,8 @@ from wsrn.world._scenario import (
 __all__ = [
     "resolve_scenario",
     "BUILTIN_SCENARIOS",
+    "GENERATED_FAMILIES",
+    "family_name",
     "MATERIALS",
     "Environment",
     "Material",

@@ -1,4 +1,5 @@
-"""Built-in scenarios: the paper's indoor and outdoor testbeds (Figs. 5a, 6a) and a warehouse.
+"""Built-in scenarios: the paper's indoor and outdoor testbeds (Figs. 5a, 6a), a warehouse, and
+the generated warehouse family ``warehouse-N`` (N = 100 .. 10,000 objects, :func:`warehouse_family`).
 
 Per-mote parameters (clock phase and drift, RSSI offset) are drawn from a generator seeded by
 the scenario's name, so a built-in scenario is the same world on every machine and every run;
@@ -7,6 +8,8 @@ the run's ``--seed`` changes only what happens in it.
 
 from __future__ import annotations
 
+import math
+import re
 import zlib
 from collections.abc import Callable
 
@@ -15,7 +18,8 @@ import numpy as np
 from wsrn.errors import ScenarioError
 from wsrn.world._scenario import Environment, Obstacle, RadioParams, Robot, Scenario, SmartObject
 
-__all__ = ["BUILTIN_SCENARIOS", "builtin_scenario", "indoor", "outdoor", "warehouse"]
+__all__ = ["BUILTIN_SCENARIOS", "GENERATED_FAMILIES", "builtin_scenario", "family_name", "indoor", "outdoor",
+           "warehouse", "warehouse_family", "WAREHOUSE_FAMILY_RANGE"]
 
 #: OUI of TI (CC2420's vendor) for the built-in motes' extended addresses.
 MAC_BASE = 0x00124B0000000000
@@ -34,7 +38,8 @@ def _rng(name: str) -> np.random.Generator:
 
 
 def _motes(
-    name: str, positions: list[tuple[float, float, float]], labels: list[tuple[str, str]]
+    name: str, positions: list[tuple[float, float, float]], labels: list[tuple[str, str]],
+    tx_power_dbm: float = 0.0,
 ) -> tuple[SmartObject, ...]:
     rng = _rng(name)
     out = []
@@ -52,6 +57,7 @@ def _motes(
                     float(np.clip(rng.normal(0, RSSI_OFFSET_STD_DB), -RSSI_OFFSET_MAX_DB, RSSI_OFFSET_MAX_DB)),
                     2,
                 ),
+                tx_power_dbm=tx_power_dbm,
             )
         )
     return tuple(out)
@@ -148,17 +154,116 @@ def warehouse() -> Scenario:
     )
 
 
+#: How many objects a generated warehouse may hold.
+WAREHOUSE_FAMILY_RANGE = (100, 10_000)
+#: The family's layout: shelf rows 1 m deep, 3 m aisles (4 m pitch), 5 m cross aisles at both
+#: ends, slots 1.5 m apart along each face at four heights, a station every 5 m of aisle.
+_ROW_PITCH_M = 4.0
+_SHELF_DEPTH_M = 1.0
+_END_AISLE_M = 5.0
+_SLOT_PITCH_M = 1.5
+_LEVELS_M = (0.3, 1.0, 1.7, 2.4)
+_STATION_SPACING_M = 5.0
+#: Fill of the slots (the rest stay empty): objects per metre of shelf row.
+_OBJECTS_PER_ROW_M = 4.0
+
+
+def warehouse_family(n_objects: int) -> Scenario:
+    """A generated warehouse of ``n_objects`` parcels (100 .. 10,000): scenario ``warehouse-N``.
+
+    Rows of metal shelving along x (1 m deep, 3 m aisles between them, a 5 m cross aisle at
+    each end), about square: ``R = max(2, round(sqrt(N / 16)))`` rows of ``N / (4 R)`` metres
+    (at least 10 m, a multiple of 5). The parcels fill slots 1.5 m apart on both faces of every
+    row at four heights (0.3 .. 2.4 m), chosen at random without replacement (seeded by the
+    scenario's name: the same N is the same world everywhere). The robot tours every aisle,
+    serpentine, with a station every 5 m: about ``N / 16`` stations for ``N`` objects
+    (10,000 objects: 25 rows of 100 m, 110 m x 104 m, 546 stations, a 2.8 km tour).
+
+    Radio: a hall full of racking is cluttered (path-loss exponent 3.0, first-order reflections
+    off the concrete walls, floor and ceiling, no reverberant field: it is absorbed over such
+    distances; shadowing 3 dB over 3 m, each crossing of a shelf row 10 dB), and the motes of a
+    dense deployment transmit at -20 dBm (the robot's mote too), which keeps each mote's radio
+    neighbourhood to a few tens of metres (about 15 m median range along an aisle): objects are
+    heard from the stations of their own and the neighbouring aisles only.
+    """
+    lo, hi = WAREHOUSE_FAMILY_RANGE
+    if isinstance(n_objects, bool) or not isinstance(n_objects, int) or not lo <= n_objects <= hi:
+        raise ScenarioError(f"warehouse: --objects must be an integer in {lo}..{hi}, got {n_objects!r}")
+    name = family_name("warehouse", n_objects)
+    n_rows = max(2, round(math.sqrt(n_objects / (4 * _OBJECTS_PER_ROW_M))))
+    row_len = max(10.0, _STATION_SPACING_M * math.ceil(n_objects / (_OBJECTS_PER_ROW_M * n_rows) / _STATION_SPACING_M))
+    x0, x1 = _END_AISLE_M, _END_AISLE_M + row_len
+    size = (row_len + 2 * _END_AISLE_M, _ROW_PITCH_M * n_rows + _ROW_PITCH_M, 8.0)
+    rows_y = [_ROW_PITCH_M * (r + 1) for r in range(n_rows)]
+    obstacles = tuple(
+        Obstacle(f"shelf{r + 1}", (x0, y - _SHELF_DEPTH_M / 2, 0.0), (x1, y + _SHELF_DEPTH_M / 2, 3.0),
+                 material="metal", loss_db=10.0)
+        for r, y in enumerate(rows_y)
+    )
+    cols = int(row_len // _SLOT_PITCH_M)
+    xs = x0 + _SLOT_PITCH_M * (np.arange(cols) + 0.5) + (row_len - cols * _SLOT_PITCH_M) / 2
+    slots = [(float(x), y + side * (_SHELF_DEPTH_M / 2 + 0.05), z)
+             for y in rows_y for side in (-1, 1) for z in _LEVELS_M for x in xs]
+    rng = _rng(name + "-layout")
+    pick = np.sort(rng.choice(len(slots), n_objects, replace=False))
+    positions = [slots[k] for k in pick]
+    width = len(str(n_objects))
+    labels = [(f"item{i + 1:0{width}d}", "parcel") for i in range(n_objects)]
+    aisles_y = [_ROW_PITCH_M * a + _ROW_PITCH_M / 2 for a in range(n_rows + 1)]
+    sx = [x0 + _STATION_SPACING_M * k for k in range(int(round(row_len / _STATION_SPACING_M)) + 1)]
+    stations: list[tuple[float, float]] = []
+    for a, y in enumerate(aisles_y):
+        stations.extend((float(x), float(y)) for x in (sx if a % 2 == 0 else sx[::-1]))
+    path_m = sum(math.dist(a, b) for a, b in zip(stations, stations[1:]))
+    return Scenario(
+        name=name,
+        description=(f"generated warehouse: {n_objects} parcels on {n_rows} rows of metal shelving, "
+                     f"{len(stations)} stations along {n_rows + 1} aisles ({path_m / 1000:.1f} km)"),
+        environment=Environment("room", size, walls="concrete", floor="concrete", ceiling="concrete"),
+        obstacles=obstacles,
+        objects=_motes(name, positions, labels, tx_power_dbm=-20.0),
+        robot=Robot(start=(2.0, aisles_y[0], 0.0), stations=tuple(stations), antenna_height_m=0.4, speed_m_s=1.0,
+                    tx_power_dbm=-20.0),
+        radio=RadioParams(path_loss_exponent=3.0, shadowing_sigma_db=3.0, shadowing_corr_m=3.0,
+                          temporal_sigma_db=1.0, reflection_order=1, diffuse_paths=0),
+    )
+
+
 BUILTIN_SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "indoor": indoor,
     "outdoor": outdoor,
     "warehouse": warehouse,
 }
 
+#: Scenario families generated for a size: ``NAME-N`` (``wsrn run --scenario NAME --objects N``).
+GENERATED_FAMILIES: dict[str, Callable[[int], Scenario]] = {
+    "warehouse": warehouse_family,
+}
+
+_FAMILY_NAME = re.compile(r"^([a-z]+)-([0-9]+)$")
+
+
+def family_name(name: str, n_objects: int) -> str:
+    """The scenario name of family ``name`` with ``n_objects`` objects: ``warehouse-1000``.
+
+    Raises :class:`ScenarioError` if ``name`` is not a generated family.
+    """
+    if name not in GENERATED_FAMILIES:
+        raise ScenarioError(
+            f"--objects: scenario {name!r} has a fixed size; generated families: {', '.join(GENERATED_FAMILIES)}"
+        )
+    return f"{name}-{int(n_objects)}"
+
 
 def builtin_scenario(name: str) -> Scenario:
+    """A built-in scenario by name, or a generated family's ``NAME-N`` (e.g. ``warehouse-1000``)."""
+    m = _FAMILY_NAME.match(name)
+    if m and m.group(1) in GENERATED_FAMILIES:
+        return GENERATED_FAMILIES[m.group(1)](int(m.group(2)))
     try:
         return BUILTIN_SCENARIOS[name]()
     except KeyError:
         raise ScenarioError(
-            f"unknown scenario {name!r} (built in: {', '.join(BUILTIN_SCENARIOS)}; or give a .toml file)"
+            f"unknown scenario {name!r} (built in: {', '.join(BUILTIN_SCENARIOS)}; generated: "
+            f"{', '.join(f'{k}-N' for k in GENERATED_FAMILIES)}; or give a .toml file)"
         ) from None
