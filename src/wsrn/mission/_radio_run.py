@@ -30,7 +30,7 @@ from wsrn.mission._config import RunConfig
 from wsrn.protocol._mote import MoteEvent, SmartObjectMote
 from wsrn.protocol._robot import HarvestRecord, RobotNode, RssiSample
 from wsrn.radio._channel import ChannelModel
-from wsrn.radio._medium import Medium, RadioEnergy
+from wsrn.radio._medium import Medium, RadioEnergy, cull_range_m
 from wsrn.radio._pcap import LINKTYPE_IEEE802_15_4_TAP, PcapWriter
 from wsrn.world import Scenario
 
@@ -177,6 +177,19 @@ def quiet_battery_life_days(duty_cycle: float) -> float:
     return RadioEnergy(rx_s=duty_cycle, off_s=1.0 - duty_cycle).battery_life_days()
 
 
+#: Scenarios with at least this many objects get a culled medium by default (``cull="auto"``).
+CULL_MIN_OBJECTS = 50
+
+
+def _cull(scenario: Scenario, cull: float | str | None) -> float | None:
+    if cull != "auto":
+        return None if cull is None else float(cull)
+    if scenario.n_objects < CULL_MIN_OBJECTS:
+        return None
+    tx = max([o.tx_power_dbm for o in scenario.objects] + [scenario.robot.tx_power_dbm])
+    return cull_range_m(scenario.radio, tx)
+
+
 @dataclass
 class RadioWorld:
     """The simulated world of a run: SimPy environment, medium, the motes, the robot's node and body."""
@@ -199,17 +212,23 @@ def build_radio_world(
     fault: Callable[[str, str, bytes, float], bool] | None = None,
     trace: bool = False,
     clouds: dict[str, bytes] | None = None,
+    cull: float | str | None = "auto",
 ) -> RadioWorld:
     """The channel, the medium, one mote per object (with its cloud, if any), the robot's node and body.
 
     The first six children of ``seeds`` seed, in order, the channel, the medium, the robot's
     node, the loss model, the motes and the odometry (a run's bytes depend on that order).
+
+    ``cull``: the medium's culling range in metres (:class:`~wsrn.radio.Medium`), None for
+    none, ``"auto"`` (default) for the link budget's (:func:`~wsrn.radio._medium.cull_range_m`)
+    in scenarios of :data:`CULL_MIN_OBJECTS` objects or more without a reverberant field.
     """
     s_channel, s_medium, s_robot, s_loss, s_motes, s_odometry = seeds.spawn(6)
     env = simpy.Environment()
     channel = ChannelModel(scenario, seed=int(s_channel.generate_state(1)[0]))
     medium = Medium(env, channel, np.random.default_rng(s_medium), temporal_sigma_db=scenario.radio.temporal_sigma_db,
-                    loss=config.loss.build(), loss_rng=np.random.default_rng(s_loss), pcap=pcap, fault=fault)
+                    loss=config.loss.build(), loss_rng=np.random.default_rng(s_loss), pcap=pcap, fault=fault,
+                    cull_range_m=_cull(scenario, cull))
     events: list[MoteEvent] = []
     clouds = clouds or {}
     motes = [
@@ -237,6 +256,7 @@ def simulate_radio(
     trace: bool = False,
     until_s: float | None = None,
     fault: Callable[[str, str, bytes, float], bool] | None = None,
+    cull: float | str | None = "auto",
 ) -> RadioRun:
     """Simulate discovery and harvesting along the robot's path.
 
@@ -256,10 +276,13 @@ def simulate_radio(
         finished long before); by default until the robot has visited every station.
     fault : callable, optional
         Fault injection passed to the :class:`~wsrn.radio.Medium` (drop chosen frames).
+    cull : float, "auto" or None
+        The medium's link culling (see :func:`build_radio_world`).
     """
     if seed < 0:
         raise ValueError(f"seed must be >= 0, got {seed}")
-    w = build_radio_world(scenario, config, np.random.SeedSequence(seed), pcap=pcap, fault=fault, trace=trace)
+    w = build_radio_world(scenario, config, np.random.SeedSequence(seed), pcap=pcap, fault=fault, trace=trace,
+                          cull=cull)
     env, medium, motes, robot, body, samples, events = w.env, w.medium, w.motes, w.robot, w.body, w.samples, w.events
     rb = scenario.robot
     stations = np.array(rb.stations, dtype=float)

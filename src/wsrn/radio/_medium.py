@@ -12,6 +12,17 @@ is written to the pcap with its simulated start time, as a sniffer next to the s
 it.
 
 Only this module and :mod:`wsrn.protocol` know about simulated time.
+
+**Link culling** (``cull_range_m``, large scenarios): a spatial index (a uniform grid of
+cells of that size) gives each sender the radios within ``cull_range_m``; only those links are
+evaluated (channel model, temporal fading, detection, interference); a receiver beyond it
+gets nothing, as if its power were ``-inf``. The range is chosen from the link budget
+(:func:`cull_range_m`) so that a culled link is below the detection threshold by a margin
+(shadowing, multipath and temporal fading included). With every radio within range the
+culled medium makes exactly the draws of the full one (the same samples, bit for bit); with
+radios beyond it, the temporal-fading draws are made for the evaluated receivers only, so the
+random streams, and from there the run, differ -- while no culled link could have carried a
+frame.
 """
 
 from __future__ import annotations
@@ -36,6 +47,7 @@ from wsrn.radio._frames import BYTE_S, airtime_s
 from wsrn.radio._pcap import LINKTYPE_IEEE802_15_4_TAP
 
 __all__ = [
+    "cull_range_m",
     "Medium",
     "Radio",
     "Reception",
@@ -76,6 +88,53 @@ def _mw(dbm: np.ndarray | float) -> np.ndarray | float:
     return 10.0 ** (np.asarray(dbm) / 10.0)
 
 
+#: Margin of the culling range over the median link budget: 4 sigma of shadowing, 8 dB of
+#: constructive multipath, 4 sigma of temporal fading (see :func:`cull_range_m`).
+CULL_MULTIPATH_DB = 8.0
+
+
+def cull_range_m(radio: Any, tx_power_dbm: float, *, floor_m: float = 10.0) -> float | None:
+    """Distance beyond which a link of these radio parameters can carry no frame, or None.
+
+    ``-PL(d0) - 10 eta log10(R / d0) + tx + 4 sigma_X + CULL_MULTIPATH_DB + 4 sigma_Z`` equal to
+    the CC2420's detection threshold. None (no culling) for a channel with a reverberant
+    (diffuse) field: its power does not fall with distance (:class:`~wsrn.world.RadioParams`).
+    """
+    from wsrn.radio._cc2420 import CC2420_DETECTION_THRESHOLD_DBM
+
+    if radio.diffuse_paths > 0:
+        return None
+    margin = 4.0 * radio.shadowing_sigma_db + CULL_MULTIPATH_DB + 4.0 * radio.temporal_sigma_db
+    budget = tx_power_dbm - radio.path_loss_d0_db + margin - CC2420_DETECTION_THRESHOLD_DBM
+    return max(floor_m, radio.d0_m * 10.0 ** (budget / (10.0 * radio.path_loss_exponent)))
+
+
+class _Grid:
+    """Uniform grid over the radios' (x, y) positions: who is within ``r`` of a point."""
+
+    def __init__(self, xy: np.ndarray, r: float) -> None:
+        self.r = float(r)
+        self.xy = xy
+        cells = np.floor(xy / self.r).astype(np.int64)
+        self.cells: dict[tuple[int, int], np.ndarray] = {}
+        order = np.lexsort((cells[:, 1], cells[:, 0]))
+        keys = cells[order]
+        if len(order):
+            cut = np.flatnonzero(np.any(np.diff(keys, axis=0) != 0, axis=1)) + 1
+            for chunk in np.split(order, cut):
+                c = cells[chunk[0]]
+                self.cells[(int(c[0]), int(c[1]))] = np.sort(chunk)
+
+    def near(self, p: np.ndarray) -> np.ndarray:
+        cx, cy = int(np.floor(p[0] / self.r)), int(np.floor(p[1] / self.r))
+        parts = [self.cells[k] for k in ((cx + i, cy + j) for i in (-1, 0, 1) for j in (-1, 0, 1)) if k in self.cells]
+        if not parts:
+            return np.zeros(0, np.int64)
+        idx = np.concatenate(parts)
+        d2 = np.sum((self.xy[idx] - p[:2]) ** 2, axis=1)
+        return np.sort(idx[d2 <= self.r * self.r])
+
+
 @dataclass(frozen=True)
 class CsmaParams:
     """Unslotted CSMA-CA parameters (IEEE 802.15.4-2006 defaults)."""
@@ -99,6 +158,7 @@ class _Signal:
     end: float
     mpdu: bytes
     rx_dbm: np.ndarray  # true received power at every radio (by index), temporal term included
+    reach: np.ndarray | None = None  # indices of the radios it reaches (culled medium), else all
 
 
 @dataclass
@@ -362,8 +422,13 @@ class Medium:
         loss_rng: np.random.Generator | None = None,
         fault: Callable[[str, str, bytes, float], bool] | None = None,
         sniffer: str = "robot",
+        cull_range_m: float | None = None,
     ) -> None:
         self.env = env
+        self.cull_range_m = None if cull_range_m is None else float(cull_range_m)
+        self._grid: _Grid | None = None  # over the static radios (culled medium)
+        self._pos_cache: np.ndarray | None = None
+        self._mobile: set[int] = set()  # radios that have moved (the robot): checked by distance
         self.sniffer = sniffer
         self.channel_model = channel
         self.rng = rng
@@ -403,6 +468,17 @@ class Medium:
     def _moved(self, radio: Radio) -> None:
         """``radio`` moved: its own gains are stale, and its entry in everyone else's."""
         self._positions = None
+        if self.cull_range_m is not None:
+            if radio.index not in self._mobile:
+                self._mobile.add(radio.index)
+                self._grid = None
+                self._gain_cache.clear()  # the static neighbour lists no longer hold it
+            elif self._pos_cache is not None:
+                self._positions = self._pos_cache
+                self._positions[radio.index] = radio.position  # in place: O(1) per move
+            for key in [k for k in self._gain_cache if k[0] == radio.index]:
+                del self._gain_cache[key]
+            return
         for key in list(self._gain_cache):
             if key[0] == radio.index:
                 del self._gain_cache[key]
@@ -413,10 +489,65 @@ class Medium:
     def positions(self) -> np.ndarray:
         if self._positions is None:
             self._positions = np.array([r.position for r in self.radios], dtype=float)
+            self._pos_cache = self._positions
         return self._positions
+
+    def _static_reach(self, sender: Radio) -> np.ndarray:
+        pos = self.positions()
+        if self._grid is None:
+            static = np.array([i for i in range(len(self.radios)) if i not in self._mobile], np.int64)
+            self._grid = _Grid(pos[static, :2], self.cull_range_m)  # type: ignore[arg-type]
+            self._static = static
+        near = self._static[self._grid.near(sender.position)]
+        return near[near != sender.index]
+
+    def _mobile_reach(self, sender: Radio) -> np.ndarray:
+        if not self._mobile:
+            return np.zeros(0, np.int64)
+        mob = np.array(sorted(self._mobile - {sender.index}), np.int64)
+        d2 = np.sum((self.positions()[mob, :2] - sender.position[:2]) ** 2, axis=1)
+        return mob[d2 <= self.cull_range_m ** 2]  # type: ignore[operator]
+
+    def reach(self, sender: Radio) -> np.ndarray:
+        """Indices of the radios within the culling range of ``sender`` (itself excluded)."""
+        return np.union1d(self._static_reach(sender), self._mobile_reach(sender))
+
+    def _culled_gains(self, sender: Radio, channel: int) -> tuple[np.ndarray, np.ndarray]:
+        """(indices reached, their gains) from ``sender`` on ``channel``.
+
+        The static receivers' gains are cached per (sender, channel) (a moving sender's until it
+        moves); a moving receiver's (the robot's) are recomputed at every frame.
+        """
+        key = (sender.index, channel)
+        hit = self._gain_cache.get(key)
+        if hit is None:
+            idx = self._static_reach(sender)
+            g = self._gain_block(sender, idx, channel)
+            self._gain_cache[key] = (idx, g)  # type: ignore[assignment]
+        else:
+            idx, g = hit  # type: ignore[misc]
+        mob = self._mobile_reach(sender)
+        if not len(mob):
+            return idx, g
+        gm = self._gain_block(sender, mob, channel)
+        all_idx = np.concatenate([idx, mob])
+        order = np.argsort(all_idx, kind="stable")
+        return all_idx[order], np.concatenate([g, gm])[order]
+
+    def _gain_block(self, sender: Radio, idx: np.ndarray, channel: int) -> np.ndarray:
+        if not len(idx):
+            return np.zeros(0)
+        return np.asarray(self.channel_model.path_gain_db(sender.position, self.positions()[idx],
+                                                          np.array([channel]))[0], float)
 
     def gains_from(self, sender: Radio, channel: int) -> np.ndarray:
         """Deterministic link gain (dB) from ``sender`` to every radio, on ``channel``."""
+        if self.cull_range_m is not None:
+            idx, g = self._culled_gains(sender, channel)
+            full = np.full(len(self.radios), -np.inf)
+            full[idx] = g
+            full[sender.index] = np.inf
+            return full
         key = (sender.index, channel)
         g = self._gain_cache.get(key)
         stale = self._stale.pop(key, None)
@@ -440,11 +571,27 @@ class Medium:
     def _start(self, sender: Radio, mpdu: bytes, duration: float) -> _Signal:
         now = self.env.now
         ch = sender.channel
-        gains = self.gains_from(sender, ch)
-        rx = sender.tx_power_dbm + gains
-        if self.temporal_sigma_db > 0:
-            rx = rx + self.rng.normal(0.0, self.temporal_sigma_db, size=rx.shape)
-        signal = _Signal(sender, ch, now, now + duration, mpdu, rx)
+        reach: np.ndarray | None = None
+        if self.cull_range_m is not None:
+            reach, g = self._culled_gains(sender, ch)
+            rx = np.full(len(self.radios), -np.inf)
+            # the sender's own entry is drawn too when nothing is culled: the full medium's draws
+            full = len(reach) == len(self.radios) - 1
+            at = np.arange(len(self.radios)) if full else reach
+            vals = np.full(len(at), np.inf) if full else g.copy()
+            if full:
+                vals[reach] = g
+            vals = sender.tx_power_dbm + vals
+            if self.temporal_sigma_db > 0:
+                vals = vals + self.rng.normal(0.0, self.temporal_sigma_db, size=vals.shape)
+            rx[at] = vals
+            rx[sender.index] = np.inf
+        else:
+            gains = self.gains_from(sender, ch)
+            rx = sender.tx_power_dbm + gains
+            if self.temporal_sigma_db > 0:
+                rx = rx + self.rng.normal(0.0, self.temporal_sigma_db, size=rx.shape)
+        signal = _Signal(sender, ch, now, now + duration, mpdu, rx, reach)
         self.frames_on_air += 1
         if self.pcap is not None:
             if getattr(self.pcap, "linktype", None) == LINKTYPE_IEEE802_15_4_TAP:
@@ -456,13 +603,14 @@ class Medium:
         for obs in self.observers:
             obs(signal)
         p_mw = _mw(rx)
+        radios = self.radios if reach is None else [self.radios[i] for i in reach]
         # Interference on receptions already in progress on this channel.
-        for r in self.radios:
+        for r in radios:
             rec = r.reception
             if rec is not None and not rec.aborted and rec.signal.channel == ch and r is not sender:
                 rec.interferers.append((now, now + duration, float(p_mw[r.index])))
         # Receivers that are idle-listening lock onto the new frame if they detect it.
-        for r in self.radios:
+        for r in radios:
             if r is sender or r.reception is not None:
                 continue
             if not r._listening_on(ch):
@@ -481,7 +629,8 @@ class Medium:
 
     def _end(self, signal: _Signal) -> None:
         self._active.remove(signal)
-        for r in self.radios:
+        radios = self.radios if signal.reach is None else [self.radios[i] for i in signal.reach]
+        for r in radios:
             rec = r.reception
             if rec is None or rec.signal is not signal:
                 continue
