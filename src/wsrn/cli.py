@@ -222,13 +222,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("recognize", help="recognise objects (by their descriptor clouds) in images (stdout only)")
     p.add_argument("--cloud", type=Path, action="append", required=True, help="an object's cloud (repeatable)")
     p.add_argument("images", nargs="+", type=Path, metavar="IMAGE")
-    p.add_argument("--min-inliers", type=_positive_int, default=None,
-                   help="geometric inliers to decide (default: what the clouds' build records recommend, "
-                        "else 4; 6 with --sequence)")
-    p.add_argument("--method", choices=["sift", "mobif"], default=None,
-                   help="the frames' features (default: the clouds' method)")
-    p.add_argument("--contrast-threshold", type=_positive_float, default=None, metavar="T",
-                   help="SIFT contrast threshold of the frames (default: the clouds' build records', else 0.04)")
+    _recognizer_options(p, "; 6 with --sequence")
     p.add_argument("--roi", type=_bbox, default=None, metavar="X0,Y0,X1,Y1",
                    help="look only in this region of each image (where the radio map says the object is)")
     p.add_argument("--upsample", type=_positive_float, default=None, metavar="F",
@@ -246,18 +240,17 @@ def build_parser() -> argparse.ArgumentParser:
     _quiet(p)
     p.set_defaults(func=cmd_recognize)
 
-    p = sub.add_parser("stereo-distance", help="distance of a recognised object from a rectified stereo pair (eq. 8; "
-                       "stdout only)")
+    p = sub.add_parser("stereo-distance", help="recognise an object in a stereo pair (as `wsrn recognize` does in the "
+                       "left image) and measure its distance inside the detection's box (eq. 8; stdout only)")
     p.add_argument("--left", type=Path, required=True)
     p.add_argument("--right", type=Path, required=True)
     p.add_argument("--calib", type=Path, required=True, help="Middlebury calib.txt or the project's TOML")
-    p.add_argument("--cloud", type=Path, required=True, help="the object's descriptor cloud")
-    p.add_argument("--method", choices=["sift", "mobif"], default="sift")
-    p.add_argument("--spatial", action="store_true",
-                   help="RANSAC over the object (depth and image extent from the cloud's size), not depth alone")
-    p.add_argument("--region", type=_bbox, default=None, metavar="X0,Y0,X1,Y1",
-                   help="the object's box in the rectified left image (for a rectified pair, as `wsrn recognize` "
-                        "gives it): measure inside it")
+    p.add_argument("--cloud", type=Path, action="append", required=True,
+                   help="an object's descriptor cloud (repeatable: the same clouds as `wsrn recognize` give the "
+                        "same decision)")
+    p.add_argument("--object", default=None, metavar="NAME",
+                   help="the object to measure (default: the only cloud's, else the best detection)")
+    _recognizer_options(p, "")
     _json(p)
     _quiet(p)
     p.set_defaults(func=cmd_stereo_distance)
@@ -349,6 +342,17 @@ def _bbox(text: str) -> tuple[float, float, float, float]:
     return b  # type: ignore[return-value]
 
 
+def _recognizer_options(p: argparse.ArgumentParser, min_inliers_extra: str) -> None:
+    """The recognizer's options, shared by `recognize` and `stereo-distance` (one recognizer, one decision)."""
+    p.add_argument("--min-inliers", type=_positive_int, default=None,
+                   help="geometric inliers to decide (default: what the clouds' build records recommend, "
+                        f"else 4{min_inliers_extra})")
+    p.add_argument("--method", choices=["sift", "mobif"], default=None,
+                   help="the frames' features (default: the clouds' method)")
+    p.add_argument("--contrast-threshold", type=_positive_float, default=None, metavar="T",
+                   help="SIFT contrast threshold of the frames (default: the clouds' build records', else 0.04)")
+
+
 def _size_pair(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
@@ -356,6 +360,11 @@ def _size_pair(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"expected WxH, e.g. 1032x778, got {text!r}") from None
     if w < 8 or h < 8:
         raise argparse.ArgumentTypeError(f"image size must be at least 8x8, got {text!r}")
+    from wsrn._limits import MAX_RENDER_SIDE
+
+    if w > MAX_RENDER_SIDE or h > MAX_RENDER_SIDE:
+        raise argparse.ArgumentTypeError(f"image size must be at most {MAX_RENDER_SIDE}x{MAX_RENDER_SIDE}, "
+                                         f"got {text!r}")
     return w, h
 
 
@@ -545,9 +554,11 @@ def _ranging_for_run(args: argparse.Namespace, run_dir: Path) -> Any:
     if args.ranging is not None:
         try:
             data = json.loads(args.ranging.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
             raise DataFileError(f"{args.ranging}: cannot read the ranging model ({exc})") from None
-        return PathLossModel.from_dict(data.get("ranging_model", data), str(args.ranging))
+        if isinstance(data, dict) and "ranging_model" in data:
+            data = data["ranging_model"]
+        return PathLossModel.from_dict(data, str(args.ranging))
     # Calibration data with known distances: a separate run of the same world.
     import tempfile
     from dataclasses import replace
@@ -764,15 +775,10 @@ def cmd_map(args: argparse.Namespace) -> int:
 
 
 def _read_image(path: Path) -> Any:
-    import cv2
-
-    from wsrn.errors import DataFileError
+    from wsrn.vision._image_io import read_image  # the header's size checked before decoding
 
     input_file(path, "image")
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise DataFileError(f"{path}: not an image OpenCV can read")
-    return img
+    return read_image(path)
 
 
 def cmd_features(args: argparse.Namespace) -> int:
@@ -893,20 +899,15 @@ def cmd_recognize(args: argparse.Namespace) -> int:
     if not args.sequence:
         if args.false_alarm is not None or args.evidence_model is not None:
             raise ConfigError("--false-alarm and --evidence-model need --sequence")
-        from wsrn.vision._cloud import DescriptorCloud
-        from wsrn.vision._recognition import recognize_images
-
-        extra: dict[str, Any] = {"method": args.method}
-        if args.contrast_threshold is not None:
-            extra["feature_params"] = {"contrast_threshold": args.contrast_threshold}
-        loaded = [DescriptorCloud.load(c) for c in clouds]
+        rec = _recognizer(args, clouds)
         results = []
         with Progress("recognize", enabled=not args.quiet, total=len(images)) as bar:
             for k, p in enumerate(images):
                 bar.update(k, what=str(p))
-                results += recognize_images([str(p)], loaded, min_inliers=args.min_inliers, roi=args.roi,
-                                            upsample=args.upsample, expected_size_px=args.expected_size,
-                                            **extra)["results"]
+                r = rec.recognize(_read_image(p), roi=args.roi, upsample=args.upsample,
+                                  expected_size_px=args.expected_size)
+                results.append({"image": str(p), "best": r.best,
+                                "detections": [_detection_json(d) for d in r.detections]})
             bar.update(len(images))
         out: dict[str, Any] = {"results": results}
     else:
@@ -940,26 +941,82 @@ def cmd_recognize(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _recognizer(args: argparse.Namespace, clouds: Sequence[Path]) -> Any:
+    """The recognizer of `recognize` and `stereo-distance`: one construction, so one decision on one frame.
+
+    What the options leave out (inliers, significance, method, the frames' contrast threshold)
+    comes from the clouds' build records, as :class:`~wsrn.vision.Recognizer` chooses.
+    """
+    from wsrn.vision import DescriptorCloud, Recognizer
+
+    fp = None if args.contrast_threshold is None else {"contrast_threshold": args.contrast_threshold}
+    return Recognizer([DescriptorCloud.load(c) for c in clouds], min_inliers=args.min_inliers, method=args.method,
+                      feature_params=fp)
+
+
+def _detection_json(d: Any) -> dict[str, Any]:
+    """One detection as `recognize --json` and `stereo-distance --json` print it (the box in frame pixels)."""
+    return {"object": d.object, "score": d.score, "inliers": d.inliers, "bbox": [round(v, 2) for v in d.bbox]}
+
+
 def cmd_stereo_distance(args: argparse.Namespace) -> int:
-    from wsrn.vision._cloud import DescriptorCloud
-    from wsrn.vision._stereo import load_calibration, stereo_distance_json, stereo_object_distance
+    from types import SimpleNamespace
+
+    from wsrn.vision import Rectifier, object_fix
+    from wsrn.vision._stereo import load_calibration
 
     for p, what in ((args.left, "image"), (args.right, "image"), (args.calib, "calibration file"),
-                    (args.cloud, "cloud file")):
+                    *((c, "cloud file") for c in args.cloud)):
         input_file(p, what)
     calib = load_calibration(args.calib)
-    cloud = DescriptorCloud.load(args.cloud)
+    rec = _recognizer(args, args.cloud)
+    if args.object is not None and args.object not in rec.names:
+        raise ConfigError(f"--object: no cloud named {args.object!r} (the clouds: {', '.join(rec.names)})")
+    left, right = _read_image(args.left), _read_image(args.right)
     with Progress("stereo-distance", enabled=not args.quiet) as bar:
-        bar.update(what="matching")
-        res = stereo_object_distance(_read_image(args.left), _read_image(args.right), calib, cloud,
-                                     method=args.method, spatial=args.spatial, region=args.region)
-    out = stereo_distance_json(res)
+        bar.update(what="features of the pair")
+        rect = Rectifier(calib)
+        rl, rr = rect.rectify(left, right)
+        feats = (rec.extract_frame(rl), rec.extract_frame(rr))
+        target = args.object or (rec.names[0] if len(rec.names) == 1 else None)
+        if target is None:  # several clouds: the best detection, as `recognize` decides it
+            bar.update(what="recognising")
+            target = rec.recognize_features(feats[0], rl.shape).best
+        fix = None
+        if target is not None:
+            bar.update(what=f"measuring {target}")
+            fix = object_fix(left, right, rect, rec, target, features=feats)
+    det = None if fix is None or not fix.recognised else SimpleNamespace(
+        object=target, score=fix.score, inliers=fix.inliers, bbox=fix.bbox_left)
+    counts = fix.counts() if fix is not None else {"both": 0, "left_only": 0, "right_only": 0,
+                                                   "background": len(feats[0]) + len(feats[1])}
+    out: dict[str, Any] = {
+        "image": str(args.left),
+        "object": target,
+        "recognised": det is not None,
+        "detection": None if det is None else _detection_json(det),
+        "distance_m": None if fix is None else fix.distance_m,
+        "range_m": None if fix is None else fix.range_m,
+        "bearing_rad": None if fix is None else fix.bearing_rad,
+        "sigma_range_m": None if fix is None else fix.sigma_range_m,
+        "sigma_bearing_rad": None if fix is None else fix.sigma_bearing_rad,
+        "stereo_pairs": 0 if fix is None else fix.n_both,
+        "features": counts,
+    }
     if args.json:
         print(json.dumps(out, indent=2))
     else:
-        f = out["features"]
-        head = f"{cloud.name}: recognised at {out['distance_m']:.2f} m" if out["recognised"] and \
-            out["distance_m"] is not None else f"{cloud.name}: not recognised"
+        name = target or "nothing"
+        if det is None:
+            head = f"{name}: not recognised" if target else "nothing recognised"
+        else:
+            head = f"{name}: recognised ({det.inliers} inliers, {_box(det.bbox)})"
+            if fix.distance_m is None:
+                head += f", no distance ({fix.n_both} stereo pairs agree on a depth, 4 needed)"
+            else:
+                head += (f" at {fix.distance_m:.2f} m (range {fix.range_m:.2f} ± {fix.sigma_range_m:.2f} m, "
+                         f"bearing {math.degrees(fix.bearing_rad):.1f}°, {fix.n_both} stereo pairs)")
+        f = counts
         print(f"{head}; features: in both images {f['both']}, left only {f['left_only']}, "
               f"right only {f['right_only']}, background {f['background']}")
     return EXIT_OK

@@ -65,6 +65,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from wsrn._limits import MAX_RENDER_SIDE
 from wsrn.config import atomic_write
 from wsrn.vision._features import VisionError
 from wsrn.vision._stereo import StereoCalibration, save_calibration_toml, write_pfm
@@ -137,8 +138,8 @@ class StereoRig:
     def __post_init__(self) -> None:
         for name in ("width", "height"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 8:
-                raise VisionError(f"{name}: must be an integer >= 8, got {v!r}")
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 8 <= v <= MAX_RENDER_SIDE:
+                raise VisionError(f"{name}: must be an integer in 8..{MAX_RENDER_SIDE}, got {v!r}")
         for name in ("f_px", "baseline_m", "height_m"):
             _positive(name, getattr(self, name))
         if not math.isfinite(float(self.forward_m)):

@@ -7,6 +7,7 @@ the public :meth:`Mapper.locate` checks the input, times the work and calls the 
 
 from __future__ import annotations
 
+import re
 import time
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -93,7 +94,16 @@ class Mapper:
         if not isinstance(obs, Observations):
             raise MappingError(f"{self.name}: expected Observations, got {type(obs).__name__}")
         t0 = time.perf_counter()
-        res = self._locate(obs)
+        try:
+            res = self._locate(obs)
+        except (RuntimeError, np.linalg.LinAlgError) as exc:
+            text = " ".join(str(exc).split())
+            if not any(w in text.lower() for w in ("indeterminant", "indeterminate", "singular", "not positive")):
+                raise
+            near = re.search(r"near variable\s+(\S+)(?:\s+\(Symbol:\s*([^)]+)\))?", text)
+            where = f" near variable {near.group(2) or near.group(1)}" if near else ""
+            raise MappingError(f"{self.name}: cannot solve: the linear system is indeterminate{where} (the "
+                               "observations leave an unknown unconstrained, or their values are absurd)") from None
         res.seconds = time.perf_counter() - t0
         n = obs.n_objects
         if res.positions.shape != (n, 2) or res.covariances.shape != (n, 2, 2):

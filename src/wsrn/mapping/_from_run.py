@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import csv
 import json
+import math
+import typing
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from wsrn._atomic import INCOMPLETE
 from wsrn.errors import DataFileError
 from wsrn.mapping._observations import GroundTruth, ObjectRanges, Observations, Odometry, RobotRanges
 from wsrn.mapping._ranging import PathLossModel, fit_path_loss
@@ -67,26 +70,91 @@ def _read_csv(path: Path, columns: tuple[str, ...], kinds: tuple[type, ...]) -> 
     if not path.is_file():
         raise DataFileError(f"{path}: no such file")
     rows = []
-    with path.open(newline="") as fh:
-        reader = csv.reader(fh)
-        header = next(reader, None)
-        if header is None or tuple(h.strip() for h in header) != columns:
-            raise DataFileError(f"{path}, line 1: expected the header {','.join(columns)}, got {header}")
-        for lineno, row in enumerate(reader, start=2):
-            if not row:
-                continue
-            if len(row) != len(columns):
-                raise DataFileError(f"{path}, line {lineno}: expected {len(columns)} fields, got {len(row)}")
-            out = []
-            for col, (name, kind, val) in enumerate(zip(columns, kinds, row), start=1):
-                try:
-                    out.append(kind(val))
-                except ValueError:
-                    raise DataFileError(
-                        f"{path}, line {lineno}, column {col} ({name}): {val!r} is not a valid {kind.__name__}"
-                    ) from None
-            rows.append(out)
+    lineno = 1
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            reader = csv.reader(fh)
+            header = next(reader, None)
+            if header is None or tuple(h.strip() for h in header) != columns:
+                raise DataFileError(f"{path}, line 1: expected the header {','.join(columns)}, got {header}")
+            for lineno, row in enumerate(reader, start=2):
+                if not row:
+                    continue
+                if len(row) != len(columns):
+                    raise DataFileError(f"{path}, line {lineno}: expected {len(columns)} fields, got {len(row)}")
+                out = []
+                for col, (name, kind, val) in enumerate(zip(columns, kinds, row), start=1):
+                    try:
+                        v = kind(val)
+                    except ValueError:
+                        raise DataFileError(
+                            f"{path}, line {lineno}, column {col} ({name}): {val!r} is not a valid {kind.__name__}"
+                        ) from None
+                    if kind is float and not math.isfinite(v):
+                        raise DataFileError(f"{path}, line {lineno}, column {col} ({name}): {val!r} is not finite")
+                    out.append(v)
+                rows.append(out)
+    except UnicodeDecodeError as exc:
+        raise DataFileError(f"{path}, after line {lineno}: not UTF-8 text ({exc.reason})") from None
+    except csv.Error as exc:
+        raise DataFileError(f"{path}, line {lineno + 1}: {exc}") from None
+    except OSError as exc:
+        raise DataFileError(f"{path}: cannot be read ({exc.strerror or exc})") from None
     return rows
+
+
+def _fail(path: Path, key: str, msg: str) -> typing.NoReturn:
+    raise DataFileError(f"{path}: {key}: {msg}")
+
+
+def _numbers(path: Path, key: str, value: object, n: int) -> None:
+    if (not isinstance(value, list) or len(value) != n
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)):
+        _fail(path, key, f"expected {n} finite numbers, got {value!r}")
+
+
+def _number(path: Path, key: str, value: object, optional: bool = False) -> None:
+    if optional and value is None:
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        _fail(path, key, f"expected a finite number, got {value!r}")
+
+
+def _check_summary(path: Path, summary: object) -> dict:
+    """The parts of summary.json the mappers read, checked: DataFileError naming the file and the key."""
+    if not isinstance(summary, dict):
+        raise DataFileError(f"{path}: not a wsrn run summary (a JSON object), got {type(summary).__name__}")
+    for key, kind in (("objects", list), ("stations", list), ("robot", dict)):
+        if key not in summary:
+            _fail(path, key, "missing; not a wsrn run summary")
+        if not isinstance(summary[key], kind):
+            _fail(path, key, f"expected a {'list' if kind is list else 'table'}, got {type(summary[key]).__name__}")
+    if "seed" in summary and (isinstance(summary["seed"], bool) or not isinstance(summary["seed"], int)):
+        _fail(path, "seed", f"expected an integer, got {summary['seed']!r}")
+    ids = set()
+    for i, o in enumerate(summary["objects"]):
+        k = f"objects[{i}]"
+        if not isinstance(o, dict):
+            _fail(path, k, f"expected a table, got {type(o).__name__}")
+        if not isinstance(o.get("id"), str) or not o["id"]:
+            _fail(path, f"{k}.id", f"expected the object's id (a string), got {o.get('id')!r}")
+        if o["id"] in ids:
+            _fail(path, f"{k}.id", f"{o['id']!r} appears twice")
+        ids.add(o["id"])
+        _numbers(path, f"{k}.true_xy", o.get("true_xy"), 2)
+        if "true_z" in o:
+            _number(path, f"{k}.true_z", o["true_z"])
+    for i, st in enumerate(summary["stations"]):
+        k = f"stations[{i}]"
+        if not isinstance(st, dict):
+            _fail(path, k, f"expected a table, got {type(st).__name__}")
+        _numbers(path, f"{k}.true_xy", st.get("true_xy"), 2)
+        if "arrived_s" in st:
+            _number(path, f"{k}.arrived_s", st["arrived_s"], optional=True)
+    rb = summary["robot"]
+    _number(path, "robot.antenna_height_m", rb.get("antenna_height_m"))
+    _numbers(path, "robot.start", rb.get("start"), 3)
+    return summary
 
 
 def load_run(run_dir: str | Path) -> RunData:
@@ -94,25 +162,41 @@ def load_run(run_dir: str | Path) -> RunData:
     d = Path(run_dir)
     if not d.is_dir():
         raise DataFileError(f"{d}: not a run folder")
+    if (d / INCOMPLETE).exists():
+        raise DataFileError(f"{d}: an incomplete run folder ({INCOMPLETE}: its run was interrupted before it was "
+                            "committed); run it again")
     rows = _read_csv(d / "rssi.csv", ("time_s", "station", "tx", "rx", "channel", "rssi_dbm"),
                      (float, int, str, str, int, int))
     odo = _read_csv(d / "odometry.csv", ("time_s", "delta_dist_m", "delta_heading_rad"), (float, float, float))
+    sp = d / "summary.json"
     try:
-        summary = json.loads((d / "summary.json").read_text())
-        summary["objects"], summary["stations"], summary["robot"]  # noqa: B018 - presence check
+        summary = _check_summary(sp, json.loads(sp.read_bytes().decode("utf-8")))
     except FileNotFoundError:
-        raise DataFileError(f"{d / 'summary.json'}: no such file") from None
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
-        raise DataFileError(f"{d / 'summary.json'}: not a wsrn run summary ({exc})") from None
+        raise DataFileError(f"{sp}: no such file") from None
+    except OSError as exc:
+        raise DataFileError(f"{sp}: cannot be read ({exc.strerror or exc})") from None
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise DataFileError(f"{sp}: not a wsrn run summary ({exc})") from None
     tp_file = d / "truth_path.csv"
     truth = (np.array(_read_csv(tp_file, ("time_s", "x_m", "y_m", "heading_rad"), (float,) * 4), float)
              if tp_file.is_file() else None)
     cols = list(zip(*rows)) if rows else [[]] * 6
     noise = None
     if (d / "scenario.toml").is_file():
-        import tomllib
+        from wsrn.config import load_toml
+        from wsrn.errors import WsrnError
 
-        noise = _noise_from_robot_table(tomllib.loads((d / "scenario.toml").read_text()).get("robot", {}))
+        try:
+            robot = load_toml(d / "scenario.toml").get("robot", {})
+        except WsrnError as exc:
+            raise DataFileError(str(exc)) from None
+        if not isinstance(robot, dict):
+            _fail(d / "scenario.toml", "robot", f"expected a table, got {type(robot).__name__}")
+        for key in ("odometry_sigma_dist_frac", "odometry_sigma_heading_rad_per_m",
+                    "odometry_sigma_heading_rad_per_step"):
+            if key in robot:
+                _number(d / "scenario.toml", f"robot.{key}", robot[key])
+        noise = _noise_from_robot_table(robot)
     return RunData(
         d,
         np.array(cols[0], float),

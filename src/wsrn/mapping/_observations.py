@@ -36,6 +36,10 @@ __all__ = [
     "poses_at",
 ]
 
+#: The longest range (and range std, and odometry step) a mapper accepts: 100 km, far beyond any
+#: 802.15.4 link; larger finite values only drive the solvers into overflow or degenerate systems.
+MAX_RANGE_M = 1e5
+
 
 class MappingError(WsrnError, ValueError):
     """A mapper's input is empty, inconsistent or mis-specified; the message says what."""
@@ -80,6 +84,8 @@ class Odometry:
             raise MappingError("odometry.time_s must be finite and non-decreasing")
         if not (np.all(np.isfinite(d)) and np.all(np.isfinite(h))):
             raise MappingError("odometry increments must be finite")
+        if len(d) and (np.max(np.abs(d)) > MAX_RANGE_M or np.max(np.abs(h)) > 1e3):
+            raise MappingError(f"odometry increments must be within {MAX_RANGE_M:g} m and 1000 rad a step")
         object.__setattr__(self, "time_s", t)
         object.__setattr__(self, "delta_dist_m", d)
         object.__setattr__(self, "delta_heading_rad", h)
@@ -135,10 +141,10 @@ class RobotRanges:
         for name, a in (("object_index", idx), ("range_m", r), ("sigma_m", s), ("rssi_dbm", p), ("station", st)):
             if len(a) != n:
                 raise MappingError(f"ranges.{name}: length {len(a)} differs from time_s ({n})")
-        if n and (np.any(~np.isfinite(r)) or np.any(r < 0)):
-            raise MappingError("ranges.range_m must be finite and >= 0")
-        if n and (np.any(~np.isfinite(s)) or np.any(s <= 0)):
-            raise MappingError("ranges.sigma_m must be finite and > 0")
+        if n and (np.any(~np.isfinite(r)) or np.any(r < 0) or np.any(r > MAX_RANGE_M)):
+            raise MappingError(f"ranges.range_m must be finite and in [0, {MAX_RANGE_M:g}] m")
+        if n and (np.any(~np.isfinite(s)) or np.any(s <= 0) or np.any(s > MAX_RANGE_M)):
+            raise MappingError(f"ranges.sigma_m must be finite and in (0, {MAX_RANGE_M:g}] m")
         for f, v in (("time_s", t), ("object_index", idx), ("range_m", r), ("sigma_m", s), ("rssi_dbm", p),
                      ("station", st)):
             object.__setattr__(self, f, v)
@@ -167,8 +173,10 @@ class ObjectRanges:
             raise MappingError("object_ranges: columns differ in length")
         if np.any(i == j):
             raise MappingError("object_ranges: a range from an object to itself")
-        if len(r) and (np.any(r < 0) or np.any(s <= 0) or not np.all(np.isfinite(r))):
-            raise MappingError("object_ranges: ranges must be >= 0 and sigmas > 0")
+        if len(r) and (np.any(r < 0) or np.any(s <= 0) or not np.all(np.isfinite(r)) or not np.all(np.isfinite(s))
+                       or np.any(r > MAX_RANGE_M) or np.any(s > MAX_RANGE_M)):
+            raise MappingError(f"object_ranges: ranges must be in [0, {MAX_RANGE_M:g}] m and sigmas in "
+                               f"(0, {MAX_RANGE_M:g}] m")
         for f, v in (("i", i), ("j", j), ("range_m", r), ("sigma_m", s), ("rssi_dbm", p)):
             object.__setattr__(self, f, v)
 

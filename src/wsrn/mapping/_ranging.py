@@ -21,13 +21,15 @@ paper's mappers.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from wsrn.errors import WsrnError
+from wsrn.errors import DataFileError, WsrnError
 
-__all__ = ["PathLossModel", "RangingError", "fit_path_loss", "rssi_to_distance", "channel_average", "FLOOR_MARGIN_DB"]
+__all__ = ["PathLossModel", "RangingError", "RangingModelError", "fit_path_loss", "rssi_to_distance",
+           "channel_average", "FLOOR_MARGIN_DB"]
 
 _LN10_10 = np.log(10.0) / 10.0
 #: A power this close to the reverberant floor (or below it) is inverted as if this far above it.
@@ -36,6 +38,10 @@ FLOOR_MARGIN_DB = 0.5
 
 class RangingError(WsrnError, ValueError):
     """Ranging input that cannot be used (too few points, non-positive distances, ...)."""
+
+
+class RangingModelError(RangingError, DataFileError):
+    """A ranging model file (JSON) that is malformed: the message names the file and the key."""
 
 
 @dataclass(frozen=True)
@@ -88,19 +94,43 @@ class PathLossModel:
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "ranging model") -> PathLossModel:
-        try:
-            m = cls(float(data["p0_dbm"]), float(data["eta"]), float(data["sigma_db"]),
-                    float(data.get("d0_m", 1.0)), int(data.get("n", 0)),
-                    {str(k): float(v) for k, v in dict(data.get("offsets_db", {})).items()},
-                    float(data.get("curvature_db", 0.0)),
-                    None if data.get("floor_dbm") is None else float(data["floor_dbm"]),
-                    float(data.get("sigma_exponent", 0.0)))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise RangingError(f"{source}: invalid ranging model ({exc!r}); expected p0_dbm, eta, sigma_db") from None
-        if not (m.eta > 0 and m.sigma_db >= 0 and m.d0_m > 0):
-            raise RangingError(f"{source}: need eta > 0, sigma_db >= 0, d0_m > 0")
-        if m.floor_dbm is not None and (m.curvature_db or not np.isfinite(m.floor_dbm)):
-            raise RangingError(f"{source}: a floor model needs a finite floor_dbm and no curvature")
+        """A model from its JSON form; a malformed one is a :class:`RangingModelError` naming ``source`` and the key."""
+        if not isinstance(data, dict):
+            raise RangingModelError(f"{source}: invalid ranging model: expected a JSON object with p0_dbm, eta, "
+                                    f"sigma_db, got {type(data).__name__}")
+        for key in ("p0_dbm", "eta", "sigma_db"):
+            if key not in data:
+                raise RangingModelError(f"{source}: {key}: missing; invalid ranging model (expected p0_dbm, eta, "
+                                        "sigma_db)")
+        offsets = data.get("offsets_db", {})
+        if offsets is None:
+            offsets = {}
+        if not isinstance(offsets, dict):
+            raise RangingModelError(f"{source}: offsets_db: expected an object of per-object dB offsets, got "
+                                    f"{type(offsets).__name__}")
+
+        def num(key: str, value: object, lo: float, hi: float) -> float:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise RangingModelError(f"{source}: {key}: expected a number, got {value!r}")
+            v = float(value)
+            if not (math.isfinite(v) and lo <= v <= hi):
+                raise RangingModelError(f"{source}: {key}: must be in [{lo:g}, {hi:g}], got {value!r}")
+            return v
+
+        n = data.get("n", 0)
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise RangingModelError(f"{source}: n: expected a count >= 0, got {n!r}")
+        floor = data.get("floor_dbm")
+        m = cls(num("p0_dbm", data["p0_dbm"], -200, 50), num("eta", data["eta"], 0, 10),
+                num("sigma_db", data["sigma_db"], 0, 100), num("d0_m", data.get("d0_m", 1.0), 0, 1000), n,
+                {str(k): num(f"offsets_db.{k}", v, -100, 100) for k, v in offsets.items()},
+                num("curvature_db", data.get("curvature_db", 0.0), -100, 100),
+                None if floor is None else num("floor_dbm", floor, -200, 50),
+                num("sigma_exponent", data.get("sigma_exponent", 0.0), -10, 10))
+        if not (m.eta > 0 and m.d0_m > 0):
+            raise RangingModelError(f"{source}: need eta > 0 and d0_m > 0, got eta {m.eta:g}, d0_m {m.d0_m:g}")
+        if m.floor_dbm is not None and m.curvature_db:
+            raise RangingModelError(f"{source}: a floor model needs a finite floor_dbm and no curvature")
         return m
 
     def rssi(self, d_m: np.ndarray) -> np.ndarray:

@@ -92,6 +92,7 @@ record is written as version 1, byte for byte as before.
 from __future__ import annotations
 
 import json
+import math
 import struct
 import zlib
 from collections.abc import Callable, Sequence
@@ -306,6 +307,20 @@ class DescriptorCloud:
     def _check(self) -> None:
         if len(self.size_m) != 3:
             raise CloudError(f"inconsistent counts: size_m needs 3 values (w, d, h), got {len(self.size_m)}")
+        if not all(math.isfinite(v) and 0 < v <= 100 for v in self.size_m):
+            raise CloudError(f"size_m: every side must be in (0, 100] m, got {self.size_m}")
+        if not all(math.isfinite(v) and 0 < v <= 1000 for v in self.distances):
+            raise CloudError(f"distances: must be in (0, 1000] m, got {self.distances}")
+        kp = self.keypoints
+        if kp is not None and kp.ndim == 2 and kp.shape[1] == 4 and kp.shape[0]:
+            bad = ~np.isfinite(kp).all(axis=1)
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                raise CloudError(f"keypoints[{i}]: not finite ({kp[i].tolist()}); {int(bad.sum())} such keypoints")
+            bad = (kp[:, 0] < 0) | (kp[:, 1] < 0) | (kp[:, 2] <= 0)
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                raise CloudError(f"keypoints[{i}]: x, y must be >= 0 and the scale > 0, got {kp[i].tolist()}")
         if self.method not in METHODS:
             raise CloudError(f"unknown method {self.method!r}: expected one of {METHODS}")
         if len(self.name.encode("utf-8")) > _U16_MAX:
@@ -1134,6 +1149,10 @@ def build_cloud(
         raise CloudError("no views: a cloud needs at least one photo of the object")
     if len(views) > _U16_MAX:
         raise CloudError(f"too many views: {len(views)} > 65535")
+    if background_level is not None and not isinstance(background_level, str) and (
+            isinstance(background_level, bool) or not isinstance(background_level, (int, np.integer))
+            or not 0 <= background_level <= 254):
+        raise CloudError(f"background_level must be a level in 0..254, 'auto' or None, got {background_level!r}")
     if isinstance(background_level, str):
         if background_level != "auto":
             raise CloudError(f"background_level must be an int, 'auto' or None, got {background_level!r}")
@@ -1322,6 +1341,10 @@ def build_cloud(
         kept_views.pop()
         kept_tags.pop()
         kept_kp.pop()
+    if n == 0:
+        raise CloudError(
+            f"no features: the {len(views)} photo(s) gave no {method.upper()} keypoints on the object (blank, "
+            "featureless or too small images?); a cloud needs at least one descriptor")
     return DescriptorCloud(
         build=record,
         name=name,

@@ -22,6 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from wsrn._limits import MAX_MOBIF_PIXELS, MAX_SIFT_PIXELS
 from wsrn.config import atomic_write
 from wsrn.errors import WsrnError
 from wsrn.vision import _blur
@@ -492,6 +493,12 @@ def extract(image: np.ndarray, method: str = "sift", **params: object) -> Featur
     VisionError
         Empty or invalid image, unknown method or parameter.
     """
+    if method in METHODS and isinstance(image, np.ndarray) and image.ndim >= 2:
+        most = MAX_MOBIF_PIXELS if method == "mobif" else MAX_SIFT_PIXELS
+        if image.shape[0] * image.shape[1] > most:
+            raise VisionError(
+                f"image of {image.shape[1]}x{image.shape[0]} pixels: {method.upper()} extracts from at most "
+                f"{most:,} pixels (about 4 GB of memory; docs/RELIABILITY.md); downscale it first")
     gray = _to_gray_u8(image)
     if method == "sift":
         extra = sorted(set(params) & _MOBIF_PARAMS)

@@ -60,6 +60,7 @@ import cv2
 import numpy as np
 import tomli_w
 
+from wsrn._limits import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE
 from wsrn.config import atomic_write
 from wsrn.errors import WsrnError
 from wsrn.vision._cloud import DescriptorCloud
@@ -142,6 +143,9 @@ class StereoCalibration:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer, float)) or v != int(v) or int(v) <= 0:
                 raise StereoError(f"{name}: must be a positive integer, got {v!r}")
             setattr(self, name, int(v))
+        if self.width > MAX_IMAGE_SIDE or self.height > MAX_IMAGE_SIDE or self.width * self.height > MAX_IMAGE_PIXELS:
+            raise StereoError(f"width, height: {self.width}x{self.height} beyond wsrn's stated limit of "
+                              f"{MAX_IMAGE_SIDE} px a side and {MAX_IMAGE_PIXELS:,} pixels")
         d = float(self.doffs_px)
         if not math.isfinite(d):
             raise StereoError(f"doffs_px: must be finite, got {self.doffs_px!r}")
@@ -263,7 +267,7 @@ def _toml_camera(data: dict, path: Path, side: str) -> tuple[np.ndarray, np.ndar
 def _load_toml(path: Path, text: str) -> StereoCalibration:
     try:
         data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, RecursionError) as exc:
         raise StereoError(f"{path}: neither a Middlebury calib.txt nor valid TOML ({exc})") from None
     kl, dl = _toml_camera(data, path, "left")
     kr, dr = _toml_camera(data, path, "right")
@@ -303,6 +307,7 @@ def _load_toml(path: Path, text: str) -> StereoCalibration:
         raise StereoError(f"{path}: {exc}") from None
 
 
+_MAX_CALIBRATION_BYTES = 1024 * 1024
 _MIDDLEBURY_KEYS = {"cam0", "cam1", "doffs", "baseline", "ndisp"}
 
 
@@ -328,7 +333,11 @@ def load_calibration(path: str | Path) -> StereoCalibration:
     """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        with p.open("rb") as fh:
+            raw = fh.read(_MAX_CALIBRATION_BYTES + 1)
+        if len(raw) > _MAX_CALIBRATION_BYTES:
+            raise StereoError(f"{p}: larger than {_MAX_CALIBRATION_BYTES // 1024} KiB; not a calibration file")
+        text = raw.decode("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise StereoError(f"{p}: cannot read calibration file ({exc})") from None
     keys = {line.split("=", 1)[0].strip() for line in text.splitlines() if "=" in line}
@@ -799,11 +808,23 @@ def read_pfm(path: str | Path) -> np.ndarray:
     """
     try:
         with open(path, "rb") as fh:
-            if fh.readline().strip() != b"Pf":
+            if fh.readline(16).strip() != b"Pf":
                 raise StereoError(f"{path}: not a grey PFM file (header is not 'Pf')")
-            w, h = (int(v) for v in fh.readline().split())
-            scale = float(fh.readline())
-            data = np.frombuffer(fh.read(), dtype="<f4" if scale < 0 else ">f4")
-        return np.flipud(data[: w * h].reshape(h, w)).copy()
+            size = fh.readline(64).split()
+            if len(size) != 2 or not all(v.isdigit() for v in size):
+                raise StereoError(f"{path}: PFM header: the size must be two positive integers 'W H', got {size!r}")
+            w, h = (int(v) for v in size)
+            if not (0 < w <= MAX_IMAGE_SIDE and 0 < h <= MAX_IMAGE_SIDE and w * h <= MAX_IMAGE_PIXELS):
+                raise StereoError(f"{path}: PFM header: size {w}x{h} outside 1..{MAX_IMAGE_SIDE} a side and "
+                                  f"{MAX_IMAGE_PIXELS:,} pixels (wsrn's stated limit)")
+            scale = float(fh.readline(64))
+            if not math.isfinite(scale) or scale == 0:
+                raise StereoError(f"{path}: PFM header: the scale must be finite and non-zero, got {scale!r}")
+            raw = fh.read(w * h * 4 + 1)
+        if len(raw) != w * h * 4:
+            raise StereoError(f"{path}: PFM data: {w}x{h} needs {w * h * 4} bytes, the file holds "
+                              f"{'more' if len(raw) > w * h * 4 else len(raw)}")
+        data = np.frombuffer(raw, dtype="<f4" if scale < 0 else ">f4")
+        return np.flipud(data.reshape(h, w)).copy()
     except (OSError, ValueError) as exc:
         raise StereoError(f"{path}: cannot read the PFM file ({exc})") from None
