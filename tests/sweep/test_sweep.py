@@ -225,3 +225,45 @@ def test_cli_sweep_writes_resumes_and_refuses(tmp_path):
     spec.write_text('[grid]\nmapper = ["nope"]\n')
     r = _wsrn("sweep", str(spec), cwd=tmp_path)
     assert r.returncode == 2 and "grid.mapper" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_workers_die_with_a_killed_sweep(tmp_path):
+    """A sweep killed outright (SIGKILL: no cleanup runs) leaves no orphaned worker process."""
+    import os
+    import signal
+    import time
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("parent-death signal is Linux-only")
+    script = tmp_path / "s.py"
+    pids = tmp_path / "pids"
+    script.write_text(
+        "import os, sys, time\n"
+        "from wsrn.sweep._engine import _Local\n"
+        "def work(x):\n"
+        "    open(sys.argv[1], 'a').write(f'{os.getpid()}\\n')\n"
+        "    time.sleep(60)\n"
+        "ex = _Local(2)\n"
+        "list(ex.map_unordered(work, [1, 2]))\n")
+    proc = subprocess.Popen([sys.executable, str(script), str(pids)])
+    deadline = time.time() + 60
+    while time.time() < deadline and (not pids.exists() or len(pids.read_text().split()) < 2):
+        time.sleep(0.2)
+    workers = [int(p) for p in pids.read_text().split()]
+    assert len(workers) == 2
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    deadline = time.time() + 20
+    alive = workers
+    while alive and time.time() < deadline:
+        time.sleep(0.2)
+        alive = []
+        for pid in workers:
+            try:
+                os.kill(pid, 0)
+                with open(f"/proc/{pid}/stat") as f:
+                    if f.read().split()[2] != "Z":
+                        alive.append(pid)
+            except (ProcessLookupError, FileNotFoundError):
+                pass
+    assert not alive, f"orphaned workers {alive}"

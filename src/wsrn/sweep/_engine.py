@@ -149,6 +149,27 @@ def plan_batches(trials: list[Trial], workers: int, batch_size: int = 0) -> list
     return [gl[i:i + size] for i in range(0, len(gl), size)]
 
 
+def _die_with_parent() -> None:
+    """In a worker: be sent SIGTERM when the sweep's process dies, however it dies (Linux prctl).
+
+    Ctrl-C and errors terminate the workers from the parent (:meth:`_Local.close`); this covers a
+    parent killed outright (SIGKILL, the OOM killer), which would otherwise leave them orphaned.
+    Elsewhere a no-op.
+    """
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):  # pragma: no cover - no prctl: best effort
+        pass
+
+
 class _Local:
     """Inline (one worker) or a process pool whose workers die with the sweep."""
 
@@ -158,7 +179,7 @@ class _Local:
         if workers > 1:
             from concurrent.futures import ProcessPoolExecutor
 
-            self.pool = ProcessPoolExecutor(max_workers=workers)
+            self.pool = ProcessPoolExecutor(max_workers=workers, initializer=_die_with_parent)
 
     def map_unordered(self, fn: Callable, items: list) -> Any:
         if self.pool is None:
