@@ -37,23 +37,34 @@ def _measure(label: str, res) -> dict:
     return out
 
 
+def _cold() -> None:
+    """Forget this process's calibrations: each executor (and the Table 1 run) starts cold."""
+    from wsrn.mission._calibration import _cached
+
+    _cached.cache_clear()
+
+
 def main(quick: bool = False) -> dict:
     from wsrn.experiments._table1 import run_table1
     from wsrn.sweep import run_sweep
 
     spec = _spec(3 if quick else 10)
     rows = []
+    _cold()
     rows.append(_measure("inline (1 process)", run_sweep(spec, None, workers=1)))
+    _cold()
     rows.append(_measure("2 local processes", run_sweep(spec, None, workers=2)))
     try:
         from distributed import Client, LocalCluster
     except ImportError:  # pragma: no cover - a declared dependency
         Client = None
     if Client is not None:
+        _cold()
         with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
                 Client(cluster) as client:
             rows.append(_measure("Dask LocalCluster (2)", run_sweep(spec, None, scheduler=client)))
     seeds = 5 if quick else 30
+    _cold()
     t0 = time.perf_counter()
     table, _ = run_table1(range(1, seeds + 1), scenarios=("indoor",), workers=2)
     t1 = time.perf_counter() - t0
