@@ -5,7 +5,9 @@
 Lit, still rendered frames (the scene of ``bench.render``, another seed): each of the 10 known
 COIL objects and each of 10 unknown ones at 1, 2, 3 and 4 m; top-1 on the known ones and false
 detections (any object reported) on the unknown ones, for ``min_inliers`` 3, 4 and 6. Its
-result fixes ``min_inliers=4`` in ``bench.render``.
+result fixes ``min_inliers=4`` in ``bench.render``. Also measured on the same frames: the
+significance decision the clouds of ``build_cloud`` record (3 inliers, NFA <= 0.1), and the same
+with guided matching (``Recognizer(guided=True)``, :mod:`wsrn.vision._guided`).
 """
 
 from __future__ import annotations
@@ -41,19 +43,22 @@ def main(quick: bool = False) -> dict:
     base = room_scene(coil)
     apps = {o: load_coil_appearance(coil, o, HEIGHT_M) for o in OBJECTS + UNKNOWN}
     clouds = [robot_cloud(apps[o], f"obj{o}") for o in OBJECTS]
-    recs = {k: Recognizer(clouds, min_inliers=k, feature_params={"contrast_threshold": 0.02}) for k in THRESHOLDS}
+    ff = {"contrast_threshold": 0.02}
+    recs = {k: Recognizer(clouds, min_inliers=k, feature_params=ff) for k in THRESHOLDS}
+    recs["3, NFA <= 0.1"] = Recognizer(clouds, min_inliers=3, max_log_nfa=-1.0, feature_params=ff)
+    recs["3, NFA <= 0.1, guided"] = Recognizer(clouds, min_inliers=3, max_log_nfa=-1.0, feature_params=ff, guided=True)
     rng = np.random.default_rng(7)
-    hits = {k: {"known": [], "unknown": []} for k in THRESHOLDS}
+    hits = {k: {"known": [], "unknown": []} for k in recs}
     for d in (1.0, 2.0) if quick else (1.0, 2.0, 3.0, 4.0):
         for kind, ids in (("known", OBJECTS), ("unknown", UNKNOWN)):
             for o in ids:
                 fr, _ = render_trial(base, apps[o], rng, d, Lighting(), Motion())
                 f = extract(fr.left, "sift", contrast_threshold=0.02)
                 for k, r in recs.items():
-                    best = r.recognize_features(f, fr.left.shape).best
+                    best = r.recognize_features(f, fr.left.shape, image=fr.left).best
                     hits[k][kind].append(best == f"obj{o}" if kind == "known" else best is not None)
     rows = [{"min_inliers": k, "top1_known": float(np.mean(hits[k]["known"])),
-             "false_detection_unknown": float(np.mean(hits[k]["unknown"]))} for k in THRESHOLDS]
+             "false_detection_unknown": float(np.mean(hits[k]["unknown"]))} for k in recs]
     for r in rows:
         print(r)
     out = {"rows": rows, "wall_s": time.perf_counter() - t_start}

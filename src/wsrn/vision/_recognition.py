@@ -348,6 +348,7 @@ class Detection:
     centroid: tuple[float, float]
     matches: int
     log_nfa: float | None = None
+    guided_log_nfa: float | None = None
 
 
 @dataclass(frozen=True)
@@ -407,6 +408,18 @@ class Recognizer:
         records ask for (``max_log_nfa``, the strictest of them) when ``min_inliers`` is not
         given either (the two are chosen together: 3 inliers and NFA ≤ 0.1 for a cloud of
         :func:`~wsrn.vision.build_cloud`), else ``None``; ``None``: the inlier count alone.
+    guided : bool
+        Guided matching besides the plain fit (:mod:`wsrn.vision._guided`): from single
+        correspondences of the objects with most of them, the view's other keypoints are
+        projected into the frame and described there; an object is also detected when its
+        best guided hypothesis is significant (``guided_log_nfa``). Off by default:
+        ``bench.vision_robot`` measured +0.02 top-1 (+0.01 false) for ≈ +0.5 × one SIFT
+        extraction of the frame (docs/BENCHMARKS.md).
+    guided_max_log_nfa : float, optional
+        The guided decision's ``log10`` NFA threshold (default
+        :data:`~wsrn.vision._guided.DEFAULT_GUIDED_MAX_LOG_NFA`).
+
+    Raises
     ------
     VisionError
         Bad parameters.
@@ -425,6 +438,8 @@ class Recognizer:
         verification: str = "pose",
         feature_params: dict | None = None,
         max_log_nfa: float | str | None = "auto",
+        guided: bool = False,
+        guided_max_log_nfa: float | None = None,
     ) -> None:
         clouds = list(clouds)
         records = [c.build for c in clouds if isinstance(getattr(c, "build", None), dict) and c.build]
@@ -479,6 +494,19 @@ class Recognizer:
         self.feature_params = params
         #: A detection's :func:`log_nfa` must not exceed this (``None``: inlier count only).
         self.max_log_nfa = max_log_nfa
+        from wsrn.vision._guided import DEFAULT_GUIDED_MAX_LOG_NFA
+
+        #: Guided matching (:mod:`wsrn.vision._guided`) besides the plain fit.
+        self.guided = bool(guided)
+        g = DEFAULT_GUIDED_MAX_LOG_NFA if guided_max_log_nfa is None else guided_max_log_nfa
+        try:
+            g = float(g)
+        except (TypeError, ValueError):
+            raise VisionError(f"guided_max_log_nfa must be a number, got {guided_max_log_nfa!r}") from None
+        if not np.isfinite(g):
+            raise VisionError(f"guided_max_log_nfa must be finite, got {guided_max_log_nfa!r}")
+        #: A guided detection's ``log10`` NFA must not exceed this.
+        self.guided_max_log_nfa = g
         self._n_groups = max(1, sum(max(1, int(c.n_views)) for c in clouds))
         px = [float(r["view_px"]) for r in records if isinstance(r.get("view_px"), (int, float))]
         #: The object size (frame pixels) the clouds' virtual distances are centred on.
@@ -554,14 +582,15 @@ class Recognizer:
                 dist[r, j] = m.distance
         return idx, dist
 
-    def _correspondences(self, desc: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Ratio-tested matches: per object the voting frame rows, and all (frame, cloud) pairs."""
+    def _correspondences(self, desc: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Ratio-tested matches: per object the voting frame rows, all (frame, cloud) pairs and
+        their descriptor distances."""
         idx, dist = self._knn(desc.astype(np.float32))
         n, k = idx.shape
         votes = np.zeros(len(self.clouds), dtype=np.int64)
         empty = np.zeros(0, dtype=np.int64)
         if n == 0:
-            return votes, empty, empty
+            return votes, empty, empty, np.zeros(0)
         valid = idx >= 0
         safe = np.maximum(idx, 0)
         objs = np.where(valid, self._obj[safe], -1)
@@ -581,7 +610,7 @@ class Recognizer:
         earlier = np.tril(np.ones((k, k), dtype=bool), -1)  # [j, j']: j' < j
         dup = ((views[:, :, None] == views[:, None, :]) & cand[:, None, :] & earlier[None]).any(2)
         fi, fj = np.nonzero(cand & ~dup)
-        return votes, fi.astype(np.int64), idx[fi, fj].astype(np.int64)
+        return votes, fi.astype(np.int64), idx[fi, fj].astype(np.int64), dist[fi, fj].astype(np.float64)
 
     # ------------------------------------------------------------------ verification
 
@@ -752,7 +781,7 @@ class Recognizer:
             k[:, 1] = (k[:, 1] + 0.5) / u - 0.5 + y0
             k[:, 2] /= u
             feats = Features(keypoints=k, descriptors=feats.descriptors)
-        return self.recognize_features(feats, shape)
+        return self.recognize_features(feats, shape, image=img, image_map=(u, float(x0), float(y0)))
 
     def frame_psf(self, shape: tuple[int, ...], motion: EgoMotion | None = None, psf: object = None,
                   region: tuple[int, int, int, int] | None = None, scale: float = 1.0) -> object:
@@ -803,7 +832,43 @@ class Recognizer:
             raise VisionError(f"image must be (H, W) or (H, W, C), got shape {img.shape}")
         return self._extract(img, img.shape[:2], None, 1.0, motion, psf)
 
-    def recognize_features(self, feats: Features, shape: tuple[int, ...]) -> Recognition:
+    def _evidence(self, feats: Features, shape: tuple[int, int], image: np.ndarray | None = None,
+                  image_map: tuple[float, float, float] = (1.0, 0.0, 0.0)) -> list[dict]:
+        """Per object with votes: its plain pose fit (inlier rows, transform, view, ``log_nfa``)
+        and, with ``guided`` and the frame's ``image``, its best guided hypothesis."""
+        h, w = shape
+        votes, pf, pc, pd = self._correspondences(feats.descriptors)
+        pobj = self._obj[pc] if pc.size else np.zeros(0, dtype=np.int64)
+        fxy = feats.keypoints[:, :2].astype(np.float64)
+        out = []
+        fits: dict[int, tuple[np.ndarray, int, np.ndarray]] = {}
+        for o in np.flatnonzero(votes):
+            sel = pobj == o
+            m = None
+            v = -1
+            lnfa = None
+            if self._has_kp[o]:
+                inl, m, v, n_group = self._verify_geometric(int(o), feats.keypoints, pf[sel], pc[sel])
+                if m is not None and self.verification == "pose":
+                    lnfa = log_nfa(int(inl.size), n_group, float(np.hypot(m[0, 0], m[1, 0])), (h, w),
+                                   self._n_groups)
+                if m is not None:
+                    fits[int(o)] = (m, int(v), inl)
+            else:
+                inl = self._verify_spatial(fxy, pf[sel], CLUSTER_RADIUS_FRACTION * min(h, w))
+            out.append({"object": int(o), "inliers": inl, "m": m, "view": v, "log_nfa": lnfa,
+                        "votes": int(votes[o]), "guided": None})
+        if self.guided and image is not None and out:
+            from wsrn.vision._guided import guided_verify
+
+            gray = _gray(image)
+            res, _ = guided_verify(self, gray, feats.keypoints, feats.descriptors, pf, pc, pd, fits, image_map)
+            for ev in out:
+                ev["guided"] = res.get(ev["object"])
+        return out
+
+    def recognize_features(self, feats: Features, shape: tuple[int, ...], image: np.ndarray | None = None,
+                           image_map: tuple[float, float, float] = (1.0, 0.0, 0.0)) -> Recognition:
         """Recognise the clouds' objects from a frame's already extracted features.
 
         The robot (or a benchmark) that extracts a frame's features once for several
@@ -816,6 +881,12 @@ class Recognizer:
             ``method``).
         shape : tuple of int
             The frame's ``(H, W, ...)`` shape (the detected regions are clipped to it).
+        image : numpy.ndarray, optional
+            The image the features were extracted from: guided matching (``guided=True``)
+            computes descriptors in it; without it only the plain fit decides.
+        image_map : tuple of float
+            ``(u, x0, y0)``: the image is the frame's region from ``(x0, y0)`` resized by
+            ``u`` (what :meth:`recognize` passes for ``roi`` / ``upsample``).
 
         Returns
         -------
@@ -843,26 +914,17 @@ class Recognizer:
         if n == 0:
             return Recognition(best=None, detections=[], n_keypoints=0)
         fxy = feats.keypoints[:, :2].astype(np.float64)
-        votes, pf, pc = self._correspondences(feats.descriptors)
-        pobj = self._obj[pc] if pc.size else np.zeros(0, dtype=np.int64)
         dets: list[Detection] = []
-        for o in np.flatnonzero(votes):
-            sel = pobj == o
-            m = None
-            v = -1
-            lnfa = None
-            if self._has_kp[o]:
-                inl, m, v, n_group = self._verify_geometric(int(o), feats.keypoints, pf[sel], pc[sel])
-                if m is not None and self.verification == "pose":
-                    lnfa = log_nfa(int(inl.size), n_group, float(np.hypot(m[0, 0], m[1, 0])), (h, w),
-                                   self._n_groups)
-            else:
-                inl = self._verify_spatial(fxy, pf[sel], CLUSTER_RADIUS_FRACTION * min(h, w))
-            if inl.size < self.min_inliers:
+        for ev in self._evidence(feats, (h, w), image, image_map):
+            o, inl, m, v, lnfa, g = ev["object"], ev["inliers"], ev["m"], ev["view"], ev["log_nfa"], ev["guided"]
+            plain = inl.size >= self.min_inliers and not (
+                self.max_log_nfa is not None and lnfa is not None and lnfa > self.max_log_nfa)
+            by_guide = g is not None and g.log_nfa <= self.guided_max_log_nfa
+            if not (plain or by_guide):
                 continue
-            if self.max_log_nfa is not None and lnfa is not None and lnfa > self.max_log_nfa:
-                continue
-            pts = fxy[inl]
+            pts = fxy[inl] if inl.size else np.zeros((0, 2))
+            if by_guide and not plain:
+                m, v, pts = g.m, g.view, g.points
             lo, hi = pts.min(0), pts.max(0)
             if m is not None and (int(o), v) in self._extent:
                 ext = self._extent[(int(o), v)]
@@ -876,16 +938,24 @@ class Recognizer:
             dets.append(
                 Detection(
                     object=self.names[o],
-                    score=float(inl.size),
-                    inliers=int(inl.size),
+                    score=float(inl.size) if plain else float(g.agree),
+                    inliers=int(inl.size) if plain else int(g.agree),
                     bbox=(float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])),
                     centroid=(float(c[0]), float(c[1])),
-                    matches=int(votes[o]),
-                    log_nfa=None if lnfa is None else float(lnfa),
+                    matches=int(ev["votes"]),
+                    log_nfa=(None if lnfa is None else float(lnfa)) if plain else float(g.log_nfa),
+                    guided_log_nfa=None if g is None else float(g.log_nfa),
                 )
             )
         dets.sort(key=lambda d: (-d.score, -d.matches, d.object))
         return Recognition(best=dets[0].object if dets else None, detections=dets, n_keypoints=n)
+
+
+def _gray(image: np.ndarray) -> np.ndarray:
+    """A frame as the contiguous uint8 gray image the guided descriptors are computed in."""
+    from wsrn.vision._features import _to_gray_u8
+
+    return _to_gray_u8(np.asarray(image))
 
 
 def _frame_features(records: list[dict]) -> dict:
