@@ -364,7 +364,7 @@ def test_render_then_cloud_then_stereo_distance(tmp_path, capsys):
                  "--out", str(cloud), *map(str, views)]) == 0
     capsys.readouterr()
     assert main(["stereo-distance", "--left", str(out / "left.png"), "--right", str(out / "right.png"),
-                 "--calib", str(out / "calib.toml"), "--cloud", str(cloud), "--spatial", "--json"]) == 0
+                 "--calib", str(out / "calib.toml"), "--cloud", str(cloud), "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
     # the features lie on the object's front surface, 0.1 m (half its width) before its axis
     assert obj["depth_m"] - obj["surface_depth_m"] == pytest.approx(0.1, abs=0.01)

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from wsrn.vision._blur import EgoMotion
-from wsrn.vision._features import Features, VisionError, extract
+from wsrn.vision._features import Features, VisionError
 from wsrn.vision._recognition import Recognizer
 from wsrn.vision._stereo import Rectifier, StereoCalibration, stereo_object_distance
 
@@ -187,10 +187,8 @@ def object_fix(
             if motion.principal_point is None:
                 p = rect.calib.K_left if rect.identity else rect.P_left
                 motion = replace(motion, principal_point=(float(p[0, 2]), float(p[1, 2])))
-            features = (recognizer.extract_frame(rl, motion=motion), recognizer.extract_frame(rr, motion=motion))
-        else:
-            features = (extract(rl, recognizer.method, **recognizer.feature_params),
-                        extract(rr, recognizer.method, **recognizer.feature_params))
+        # the recognizer's own extraction: what `Recognizer.recognize` (and `wsrn recognize`) sees in the frame
+        features = (recognizer.extract_frame(rl, motion=motion), recognizer.extract_frame(rr, motion=motion))
     fl, fr = features
     cloud = recognizer.clouds[recognizer.names.index(cloud_name)]
     det = next((d for d in recognizer.recognize_features(fl, shape).detections if d.object == cloud_name), None)
