@@ -1138,9 +1138,10 @@ def cmd_table1(args: argparse.Namespace) -> int:
 def cmd_sweep(args: argparse.Namespace) -> int:
     import shutil
 
+    from wsrn._json import json_safe
     from wsrn.config import atomic_write
     from wsrn.sweep import load_sweep, run_sweep, summarise
-    from wsrn.sweep._summary import format_summary, json_safe
+    from wsrn.sweep._summary import format_summary
 
     spec = load_sweep(input_file(args.spec, "sweep file"))
     out = Path(args.out) if args.out else Path("sweeps") / args.spec.stem

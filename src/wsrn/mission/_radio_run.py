@@ -12,7 +12,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
 import shutil
 import tempfile
 from collections.abc import Callable
@@ -336,16 +335,9 @@ def _json_default(o: Any) -> Any:
 
 
 def summary_json(summary: dict[str, Any]) -> str:
-    def clean(v: Any) -> Any:
-        if isinstance(v, float) and not math.isfinite(v):
-            return None
-        if isinstance(v, dict):
-            return {k: clean(x) for k, x in v.items()}
-        if isinstance(v, list):
-            return [clean(x) for x in v]
-        return v
+    from wsrn._json import json_safe
 
-    return json.dumps(clean(summary), indent=2, default=_json_default) + "\n"
+    return json.dumps(json_safe(summary), indent=2, default=_json_default) + "\n"
 
 
 def run_radio_to_dir(

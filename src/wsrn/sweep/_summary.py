@@ -9,7 +9,7 @@ import numpy as np
 
 from wsrn.sweep._spec import TRIAL_KEYS
 
-__all__ = ["summarise", "format_summary", "json_safe"]
+__all__ = ["summarise", "format_summary"]
 
 
 def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -59,14 +59,3 @@ def format_summary(summary: list[dict[str, Any]]) -> str:
         lines.append("")
         lines.append("(every trial: " + ", ".join(fixed) + ")")
     return "\n".join(lines)
-
-
-def json_safe(v: Any) -> Any:
-    """NaN and infinities as None (JSON has no NaN), recursively."""
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, dict):
-        return {k: json_safe(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [json_safe(x) for x in v]
-    return v
