@@ -869,7 +869,9 @@ def _cloud_text(info: dict[str, Any]) -> list[str]:
         f"{'checksum':>12}: {info['checksum']}",
     ]
     for k, v in (info.get("build") or {}).items():
-        lines.append(f"{'build ' + k if len(k) < 7 else k:>12}: {fmt_num(v)}")
+        # a table of the record (the frames' or photos' extraction) as 'key value, ...', not a dict's repr
+        text = ", ".join(f"{kk} {fmt_num(vv)}" for kk, vv in v.items()) if isinstance(v, dict) else fmt_num(v)
+        lines.append(f"{'build ' + k if len(k) < 7 else k:>12}: {text}")
     return lines
 
 
