@@ -470,3 +470,40 @@ def test_default_weighting_is_inverse_variance_and_the_papers_stays_an_option():
     assert make_mapper("mds").weighting == "inverse-variance"
     assert make_mapper("mds-internode").weighting == "inverse-variance"
     assert make_mapper("mds", **PAPER_PARAMS["mds"]).weighting == "paper"
+
+
+# ------------------------------------------------------------------------------------------
+# Sparse storage: only measured pairs
+# ------------------------------------------------------------------------------------------
+
+
+def test_sparse_factorisations_match_the_dense_ones(monkeypatch):
+    """Above DENSE_MAX objects the Jacobi V and the joint covariance use sparse LU: same numbers."""
+    import wsrn.mapping._mds as mds
+    from wsrn.mapping._synthetic import synthetic_problem
+
+    obs, _ = synthetic_problem(40, 60, seed=3, range_sigma_ln=0.1, odometry_noise=0.02, max_range_m=8.0)
+    dense = make_mapper("mds-internode", sweep="jacobi").locate(obs)
+    monkeypatch.setattr(mds, "DENSE_MAX", 0)
+    sparse = make_mapper("mds-internode", sweep="jacobi").locate(obs)
+    assert dense.info["iterations"] == sparse.info["iterations"]
+    np.testing.assert_allclose(sparse.positions, dense.positions, atol=1e-8, equal_nan=True)
+    np.testing.assert_allclose(sparse.covariances, dense.covariances, rtol=1e-6, atol=1e-12, equal_nan=True)
+
+
+def test_mapping_memory_grows_with_the_pairs_not_with_n_times_m():
+    """3,000 objects x 3,000 stations, a few ranges each: a dense (n, m) float array alone is 72 MB."""
+    import tracemalloc
+
+    from wsrn.mapping._synthetic import synthetic_problem
+
+    obs, truth = synthetic_problem(3000, 3000, seed=2, range_sigma_ln=0.05, odometry_noise=0.0, max_range_m=4.5)
+    assert len(obs.ranges) < 20 * 3000
+    for name, kw in (("mds", {}), ("mds-internode", {"sweep": "jacobi"})):
+        tracemalloc.start()
+        res = make_mapper(name, max_iter=30, **kw).locate(obs)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        assert peak < 40e6, (name, peak)
+        err = res.errors(truth)
+        assert np.nanmedian(np.abs(err)) < 0.5, name

@@ -57,6 +57,8 @@ __all__ = [
     "INIT_ROTATION_RAD",
     "VirtualBeacons",
     "virtual_beacons",
+    "BeaconPairs",
+    "beacon_pairs",
     "weight_paper",
     "weight_costa",
     "weight_inverse_variance",
@@ -146,25 +148,83 @@ def weight_inverse_variance(sigma_m: np.ndarray | float) -> np.ndarray:
 
 @dataclass
 class _Problem:
-    """Validated arrays in the form the update uses (one entry per unordered pair)."""
+    """Validated input in the form the update uses: only the measured pairs, as lists.
+
+    Object-beacon pairs ``(ob_i, ob_b)`` sorted by object then beacon; object-object pairs
+    ``(oo_i, oo_j)``, ``i < j``, one entry per unordered pair, sorted likewise. Memory and
+    every step are O(n + m + number of pairs), never O(n m) or O(n^2).
+    """
 
     beacons: np.ndarray  # (m, 2)
-    c_ob: np.ndarray  # (n, m): 2 w_ib, 0 where missing
-    d_ob: np.ndarray  # (n, m): d_hat, 0 where missing
-    c_oo: np.ndarray  # (n, n) symmetric, zero diagonal: (w_ij + w_ji) / 2
-    d_oo: np.ndarray  # (n, n) symmetric: weighted mean of d_hat_ij, d_hat_ji
+    n: int
+    ob_i: np.ndarray  # (E,) int
+    ob_b: np.ndarray  # (E,) int
+    ob_c: np.ndarray  # (E,): 2 w_ib > 0
+    ob_d: np.ndarray  # (E,): d_hat_ib
+    oo_i: np.ndarray  # (F,) int, oo_i < oo_j
+    oo_j: np.ndarray  # (F,) int
+    oo_c: np.ndarray  # (F,): (w_ij + w_ji) / 2 > 0
+    oo_d: np.ndarray  # (F,): weighted mean of d_hat_ij, d_hat_ji
     const_oo: float  # cost left over by the symmetrisation (0 for symmetric input)
     prior: np.ndarray  # (n, 2)
     r: np.ndarray  # (n,)
 
     @property
     def coupled(self) -> bool:
-        return bool(np.any(self.c_oo > 0))
+        return len(self.oo_c) > 0
 
     @property
     def a_inv(self) -> np.ndarray:
         """``1 / a_i`` of eq. (6) (with the prior's ``r_i``), (n,)."""
-        return self.c_ob.sum(axis=1) + self.c_oo.sum(axis=1) + self.r
+        n = self.n
+        return (
+            np.bincount(self.ob_i, self.ob_c, n)
+            + np.bincount(self.oo_i, self.oo_c, n)
+            + np.bincount(self.oo_j, self.oo_c, n)
+            + self.r
+        )
+
+    def n_links(self) -> np.ndarray:
+        n = self.n
+        return (np.bincount(self.ob_i, minlength=n) + np.bincount(self.oo_i, minlength=n)
+                + np.bincount(self.oo_j, minlength=n))
+
+
+def _ints(x: Any) -> np.ndarray:
+    return np.asarray(x, dtype=np.int64).reshape(-1)
+
+
+def _problem_from_pairs(
+    beacons: np.ndarray,
+    n: int,
+    ob: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    oo: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
+    const_oo: float = 0.0,
+    prior: np.ndarray | None = None,
+    r: np.ndarray | None = None,
+) -> _Problem:
+    """A :class:`_Problem` from pair lists ``(i, b, c, d)`` and ``(i, j, c, d)`` (``i < j``).
+
+    Pairs with ``c <= 0`` are dropped; the lists are sorted (object, then beacon or object).
+    """
+    oi, ob_b, oc, od = (_ints(ob[0]), _ints(ob[1]), np.asarray(ob[2], float), np.asarray(ob[3], float))
+    keep = oc > 0
+    oi, ob_b, oc, od = oi[keep], ob_b[keep], oc[keep], od[keep]
+    order = np.lexsort((ob_b, oi))
+    oi, ob_b, oc, od = oi[order], ob_b[order], oc[order], od[order]
+    if oo is None:
+        e = np.zeros(0, np.int64)
+        ii, jj, cc, dd = e, e, np.zeros(0), np.zeros(0)
+    else:
+        ii, jj, cc, dd = _ints(oo[0]), _ints(oo[1]), np.asarray(oo[2], float), np.asarray(oo[3], float)
+        keep = cc > 0
+        ii, jj, cc, dd = ii[keep], jj[keep], cc[keep], dd[keep]
+        order = np.lexsort((jj, ii))
+        ii, jj, cc, dd = ii[order], jj[order], cc[order], dd[order]
+    pr = np.zeros((n, 2)) if prior is None else np.asarray(prior, float)
+    rr = np.zeros(n) if r is None else np.asarray(r, float)
+    return _Problem(np.asarray(beacons, float).reshape(-1, 2), int(n), oi, ob_b, oc, od, ii, jj, cc, dd,
+                    float(const_oo), pr, rr)
 
 
 def _check_matrix(x: Any, shape: tuple[int, int], name: str) -> np.ndarray:
@@ -184,6 +244,7 @@ def _prepare(
     prior: Any = None,
     r: Any = None,
 ) -> tuple[np.ndarray, _Problem]:
+    """Validate the dense arrays of the public functions and keep only their measured pairs."""
     th = np.asarray(theta, float)
     if th.ndim != 2 or th.shape[1] != 2:
         raise MappingError(f"theta: expected an (n, 2) array, got shape {th.shape}")
@@ -201,16 +262,14 @@ def _prepare(
     used = w > 0
     if np.any(~np.isfinite(d[used])) or np.any(d[used] < 0):
         raise MappingError("d_ob: ranges with a positive weight must be finite and >= 0")
-    c_ob = np.where(used, 2.0 * w, 0.0)
-    d_ob_ = np.where(used, d, 0.0)
+    bi, bb = np.nonzero(used)
+    ob = (bi, bb, 2.0 * w[bi, bb], d[bi, bb])
 
     if (d_oo is None) != (w_oo is None):
         raise MappingError("d_oo and w_oo go together: give both or neither")
-    if w_oo is None:
-        c_oo = np.zeros((n, n))
-        dd_oo = np.zeros((n, n))
-        const = 0.0
-    else:
+    oo = None
+    const = 0.0
+    if w_oo is not None:
         wo = _check_matrix(w_oo, (n, n), "w_oo").copy()
         do = _check_matrix(d_oo, (n, n), "d_oo").copy()
         np.fill_diagonal(wo, 0.0)
@@ -221,10 +280,11 @@ def _prepare(
             raise MappingError("d_oo: ranges with a positive weight must be finite and >= 0")
         do = np.where(uo, do, 0.0)
         wsum = wo + wo.T
-        c_oo = 0.5 * wsum
         with np.errstate(invalid="ignore", divide="ignore"):
-            dd_oo = np.where(wsum > 0, (wo * do + wo.T * do.T) / wsum, 0.0)
-        const = float(0.5 * np.sum(wo * (do - dd_oo) ** 2))
+            dd = np.where(wsum > 0, (wo * do + wo.T * do.T) / wsum, 0.0)
+        const = float(0.5 * np.sum(wo * (do - dd) ** 2))
+        ii, jj = np.nonzero(np.triu(wsum > 0, 1))
+        oo = (ii, jj, 0.5 * wsum[ii, jj], dd[ii, jj])
 
     if (prior is None) != (r is None):
         raise MappingError("prior and r go together: give both or neither")
@@ -239,20 +299,30 @@ def _prepare(
         if np.any(~np.isfinite(pr[rr > 0])):
             raise MappingError("prior: positions with a positive r must be finite")
         pr = np.where(rr[:, None] > 0, pr, 0.0)
-    return th, _Problem(b, c_ob, d_ob_, c_oo, dd_oo, const, pr, rr)
+    return th, _problem_from_pairs(b, n, ob, oo, const, pr, rr)
 
 
-def _dist_ob(th: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    diff = th[:, None, :] - b[None, :, :]
-    return diff, np.sqrt(np.einsum("nmk,nmk->nm", diff, diff))
+def _scatter(idx: np.ndarray, v: np.ndarray, n: int) -> np.ndarray:
+    """``out[k] = sum of v[e] over the pairs e with idx[e] = k``, (n, 2) for ``v`` (E, 2)."""
+    return np.column_stack([np.bincount(idx, v[:, 0], n), np.bincount(idx, v[:, 1], n)])
+
+
+def _geom_ob(th: np.ndarray, p: _Problem) -> tuple[np.ndarray, np.ndarray]:
+    diff = th[p.ob_i] - p.beacons[p.ob_b]
+    return diff, np.sqrt(diff[:, 0] ** 2 + diff[:, 1] ** 2)
+
+
+def _geom_oo(th: np.ndarray, p: _Problem) -> tuple[np.ndarray, np.ndarray]:
+    diff = th[p.oo_i] - th[p.oo_j]
+    return diff, np.sqrt(diff[:, 0] ** 2 + diff[:, 1] ** 2)
 
 
 def _stress(th: np.ndarray, p: _Problem) -> float:
-    _, dist = _dist_ob(th, p.beacons)
-    s = float(np.sum(p.c_ob * (p.d_ob - dist) ** 2))
+    _, dist = _geom_ob(th, p)
+    s = float(np.sum(p.ob_c * (p.ob_d - dist) ** 2))
     if p.coupled:
-        _, do = _dist_ob(th, th)
-        s += 0.5 * float(np.sum(p.c_oo * (p.d_oo - do) ** 2)) + p.const_oo
+        _, do = _geom_oo(th, p)
+        s += float(np.sum(p.oo_c * (p.oo_d - do) ** 2)) + p.const_oo
     if np.any(p.r > 0):
         s += float(np.sum(p.r * np.sum((th - p.prior) ** 2, axis=1)))
     return s
@@ -293,6 +363,11 @@ def mds_stress(
     float
         ``sum 2 w_ib (d_hat_ib - d_ib)^2 + 1/2 sum_{i != j} w_ij (d_hat_ij - d_ij)^2
         + sum r_i ||theta_i - theta_bar_i||^2``.
+
+    Notes
+    -----
+    The dense arrays are a convenience of this interface; internally (and in the mappers,
+    which never build them) only the pairs with a positive weight are kept.
     """
     th, p = _prepare(theta, beacons, d_ob, w_ob, d_oo, w_oo, prior, r)
     return _stress(th, p)
@@ -300,16 +375,17 @@ def mds_stress(
 
 def _beacon_pull(th: np.ndarray, p: _Problem) -> np.ndarray:
     """``sum_b 2 w_ib [b + d_hat_ib (theta_i - b) / d_ib]`` for every object, (n, 2)."""
-    diff, dist = _dist_ob(th, p.beacons)
-    ratio = np.divide(p.c_ob * p.d_ob, dist, out=np.zeros_like(dist), where=dist > 0)
-    return p.c_ob @ p.beacons + np.einsum("nm,nmk->nk", ratio, diff)
+    diff, dist = _geom_ob(th, p)
+    ratio = np.divide(p.ob_c * p.ob_d, dist, out=np.zeros_like(dist), where=dist > 0)
+    return _scatter(p.ob_i, p.ob_c[:, None] * p.beacons[p.ob_b] + ratio[:, None] * diff, p.n)
 
 
 def _object_push(th: np.ndarray, p: _Problem) -> np.ndarray:
     """``sum_j w_ij d_hat_ij (theta_i - theta_j) / d_ij`` for every object, (n, 2)."""
-    diff, dist = _dist_ob(th, th)
-    ratio = np.divide(p.c_oo * p.d_oo, dist, out=np.zeros_like(dist), where=dist > 0)
-    return np.einsum("nm,nmk->nk", ratio, diff)
+    diff, dist = _geom_oo(th, p)
+    ratio = np.divide(p.oo_c * p.oo_d, dist, out=np.zeros_like(dist), where=dist > 0)
+    v = ratio[:, None] * diff
+    return _scatter(p.oo_i, v, p.n) - _scatter(p.oo_j, v, p.n)
 
 
 def _sweep_uncoupled(th: np.ndarray, p: _Problem, active: np.ndarray, a_inv: np.ndarray) -> np.ndarray:
@@ -320,11 +396,40 @@ def _sweep_uncoupled(th: np.ndarray, p: _Problem, active: np.ndarray, a_inv: np.
     return out
 
 
-def _sweep_jacobi(th: np.ndarray, p: _Problem, active: np.ndarray, v_pinv: np.ndarray) -> np.ndarray:
+#: Up to this many active objects the Jacobi sweep's ``V`` is pseudo-inverted densely (as
+#: before the sparse rewrite); above, it is factorised sparsely (LU).
+DENSE_MAX = 1500
+
+
+def _jacobi_solver(p: _Problem, active: np.ndarray, a_inv: np.ndarray):
+    """``x -> V^+ x`` for ``V = diag(1/a_i) - W_oo`` over the active objects."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    ia = np.flatnonzero(active)
+    pos = np.full(p.n, -1)
+    pos[ia] = np.arange(len(ia))
+    k = len(ia)
+    rows = np.concatenate([np.arange(k), pos[p.oo_i], pos[p.oo_j]])
+    cols = np.concatenate([np.arange(k), pos[p.oo_j], pos[p.oo_i]])
+    vals = np.concatenate([a_inv[ia], -p.oo_c, -p.oo_c])
+    v = sp.csc_matrix((vals, (rows, cols)), shape=(k, k))
+    if k <= DENSE_MAX:
+        v_pinv = np.linalg.pinv(v.toarray())
+        return lambda x: v_pinv @ x
+    # V is a weighted Laplacian plus a positive diagonal wherever an object has a beacon
+    # link or a prior: non-singular unless a group of objects floats; a tiny ridge keeps LU
+    # defined then (the floating group's translation is then fixed where it is).
+    lam = 1e-12 * float(np.max(a_inv[ia], initial=1.0))
+    lu = spla.splu((v + lam * sp.identity(k, format="csc")).tocsc())
+    return lu.solve
+
+
+def _sweep_jacobi(th: np.ndarray, p: _Problem, active: np.ndarray, solve) -> np.ndarray:
     """SMACOF Guttman transform: minimise the joint majoriser, ``V Theta = B(Theta_h)``."""
     rhs = _beacon_pull(th, p) + _object_push(th, p) + p.r[:, None] * p.prior
     out = th.copy()
-    out[active] = v_pinv @ rhs[active]
+    out[active] = solve(np.ascontiguousarray(rhs[active]))
     return out
 
 
@@ -332,9 +437,7 @@ def _sweep_jacobi(th: np.ndarray, p: _Problem, active: np.ndarray, v_pinv: np.nd
 class _Links:
     """Per-object neighbour lists for the Gauss-Seidel sweep."""
 
-    beacon_idx: list[np.ndarray]
     beacon_pos: list[np.ndarray]
-    beacon_c: list[np.ndarray]
     beacon_cd: list[np.ndarray]
     beacon_sum: np.ndarray  # (n, 2): sum_b c_ib b
     obj_idx: list[np.ndarray]
@@ -342,20 +445,25 @@ class _Links:
     obj_cd: list[np.ndarray]
 
 
+def _split(idx: np.ndarray, n: int, *arrays: np.ndarray) -> list[list[np.ndarray]]:
+    """Split arrays sorted by ``idx`` into one piece per value ``0..n-1``."""
+    cuts = np.searchsorted(idx, np.arange(1, n))
+    return [np.split(a, cuts) for a in arrays]
+
+
 def _links(p: _Problem) -> _Links:
-    n = p.c_ob.shape[0]
-    bi = [np.flatnonzero(p.c_ob[i] > 0) for i in range(n)]
-    oi = [np.flatnonzero(p.c_oo[i] > 0) for i in range(n)]
-    return _Links(
-        bi,
-        [p.beacons[k] for k in bi],
-        [p.c_ob[i, k] for i, k in enumerate(bi)],
-        [p.c_ob[i, k] * p.d_ob[i, k] for i, k in enumerate(bi)],
-        p.c_ob @ p.beacons,
-        oi,
-        [p.c_oo[i, k] for i, k in enumerate(oi)],
-        [p.c_oo[i, k] * p.d_oo[i, k] for i, k in enumerate(oi)],
-    )
+    n = p.n
+    bpos, bcd = _split(p.ob_i, n, p.beacons[p.ob_b], p.ob_c * p.ob_d)
+    # Each unordered pair in both directions, sorted by (object, neighbour).
+    src = np.concatenate([p.oo_i, p.oo_j])
+    dst = np.concatenate([p.oo_j, p.oo_i])
+    c = np.concatenate([p.oo_c, p.oo_c])
+    cd = np.concatenate([p.oo_c * p.oo_d] * 2)
+    order = np.lexsort((dst, src))
+    src, dst, c, cd = src[order], dst[order], c[order], cd[order]
+    oi, oc, ocd = _split(src, n, dst, c, cd)
+    bsum = _scatter(p.ob_i, p.ob_c[:, None] * p.beacons[p.ob_b], n)
+    return _Links(bpos, bcd, bsum, oi, oc, ocd)
 
 
 def _pull(x: np.ndarray, pos: np.ndarray, c: np.ndarray, cd: np.ndarray) -> np.ndarray:
@@ -372,7 +480,7 @@ def _sweep_gauss_seidel(th: np.ndarray, p: _Problem, active: np.ndarray, a_inv: 
     for i in np.flatnonzero(active):
         x = out[i]
         num = p.r[i] * p.prior[i]
-        if len(ln.beacon_idx[i]):
+        if len(ln.beacon_cd[i]):
             diff = x - ln.beacon_pos[i]
             dist = np.sqrt(diff[:, 0] ** 2 + diff[:, 1] ** 2)
             ratio = np.divide(ln.beacon_cd[i], dist, out=np.zeros_like(dist), where=dist > 0)
@@ -381,6 +489,26 @@ def _sweep_gauss_seidel(th: np.ndarray, p: _Problem, active: np.ndarray, a_inv: 
             num = num + _pull(x, out[ln.obj_idx[i]], ln.obj_c[i], ln.obj_cd[i])
         out[i] = num / a_inv[i]
     return out
+
+
+def _iterate(th: np.ndarray, p: _Problem, eps: float, max_iter: int, sweep: Sweep) -> tuple[np.ndarray, list[float]]:
+    a_inv = p.a_inv
+    active = a_inv > 0
+    if not p.coupled:
+        step = lambda x: _sweep_uncoupled(x, p, active, a_inv)  # noqa: E731
+    elif sweep == "jacobi":
+        solve = _jacobi_solver(p, active, a_inv)
+        step = lambda x: _sweep_jacobi(x, p, active, solve)  # noqa: E731
+    else:
+        ln = _links(p)
+        step = lambda x: _sweep_gauss_seidel(x, p, active, a_inv, ln)  # noqa: E731
+    history = [_stress(th, p)]
+    for _ in range(int(max_iter)):
+        th = step(th)
+        history.append(_stress(th, p))
+        if history[-2] - history[-1] < eps or history[-1] == 0.0:
+            break
+    return th, history
 
 
 def mds_iterate(
@@ -434,26 +562,7 @@ def mds_iterate(
     if sweep not in _SWEEPS:
         raise MappingError(f"sweep must be one of {_SWEEPS}, got {sweep!r}")
     th, p = _prepare(theta0, beacons, d_ob, w_ob, d_oo, w_oo, prior, r)
-    a_inv = p.a_inv
-    active = a_inv > 0
-    coupled = p.coupled
-    if not coupled:
-        step = lambda x: _sweep_uncoupled(x, p, active, a_inv)  # noqa: E731
-    elif sweep == "jacobi":
-        ia = np.flatnonzero(active)
-        v = np.diag(a_inv[ia]) - p.c_oo[np.ix_(ia, ia)]
-        v_pinv = np.linalg.pinv(v)
-        step = lambda x: _sweep_jacobi(x, p, active, v_pinv)  # noqa: E731
-    else:
-        ln = _links(p)
-        step = lambda x: _sweep_gauss_seidel(x, p, active, a_inv, ln)  # noqa: E731
-    history = [_stress(th, p)]
-    for _ in range(int(max_iter)):
-        th = step(th)
-        history.append(_stress(th, p))
-        if history[-2] - history[-1] < eps or history[-1] == 0.0:
-            break
-    return th, history
+    return _iterate(th, p, eps, max_iter, sweep)
 
 
 def mds_covariance(
@@ -502,55 +611,119 @@ def mds_covariance(
         NaN for an object with neither.
     """
     th, p = _prepare(theta, beacons, d_ob, w_ob, d_oo, w_oo, prior, r)
-    n = th.shape[0]
-    diff, dist = _dist_ob(th, p.beacons)
-    u = np.divide(diff, dist[..., None], out=np.zeros_like(diff), where=dist[..., None] > 0)
-    c = p.c_ob
-    res2 = c * (p.d_ob - dist) ** 2
-    s_num = res2.sum(axis=1)
-    n_links = (c > 0).sum(axis=1).astype(float)
+    n, m = th.shape[0], p.beacons.shape[0]
+    v_ob = v_oo = None
+    if var_ob is not None:
+        v = _check_matrix(var_ob, (n, m), "var_ob")
+        v_ob = v[p.ob_i, p.ob_b]
+    if var_oo is not None and p.coupled:
+        vo = _check_matrix(var_oo, (n, n), "var_oo")
+        v_oo = vo[p.oo_i, p.oo_j]
+    return _covariance(th, p, v_ob, v_oo)
+
+
+def _diag_blocks_of_inverse(h, k: int) -> np.ndarray:
+    """The ``k`` diagonal 2x2 blocks of ``h^-1`` for a sparse SPD ``h`` (2k x 2k).
+
+    Sparse LU once, then the block columns solved in batches: exact, O(k) solves against
+    the factor, memory O(fill + 2k x batch).
+    """
+    import scipy.sparse.linalg as spla
+
+    lu = spla.splu(h.tocsc())
+    out = np.empty((k, 2, 2))
+    batch = 64  # objects per batch: the right-hand sides take 2k x 128 floats
+    for s in range(0, k, batch):
+        e = min(k, s + batch)
+        rhs = np.zeros((2 * k, 2 * (e - s)))
+        cols = np.arange(2 * s, 2 * e)
+        rhs[cols, np.arange(len(cols))] = 1.0
+        x = lu.solve(rhs)
+        blk = x[cols].reshape(e - s, 2, e - s, 2)
+        out[s:e] = blk[np.arange(e - s), :, np.arange(e - s), :]
+    return out
+
+
+def _covariance(th: np.ndarray, p: _Problem, var_ob: np.ndarray | None = None,
+                var_oo: np.ndarray | None = None) -> np.ndarray:
+    """:func:`mds_covariance` on the pair lists; ``var_ob`` / ``var_oo`` per pair."""
+    import scipy.sparse as sp
+
+    n = p.n
+    diff, dist = _geom_ob(th, p)
+    u = np.divide(diff, dist[:, None], out=np.zeros_like(diff), where=dist[:, None] > 0)
+    c = p.ob_c
+    s_num = np.bincount(p.ob_i, c * (p.ob_d - dist) ** 2, n)
+    n_links = p.n_links().astype(float)
     vsum = np.zeros(n)
     if var_ob is not None:
-        v = _check_matrix(var_ob, c.shape, "var_ob")
-        vsum += np.sum(np.where(c > 0, c * np.nan_to_num(v), 0.0), axis=1)
-    blocks = np.einsum("nm,nmk,nml->nkl", c, u, u, optimize=True)  # H_ii from the beacons
-    h = None
+        vsum += np.bincount(p.ob_i, c * np.nan_to_num(var_ob), n)
+
+    def outer_blocks(idx: np.ndarray, cc: np.ndarray, uu: np.ndarray) -> np.ndarray:
+        b = np.zeros((n, 2, 2))
+        for k in range(2):
+            for l in range(2):
+                b[:, k, l] = np.bincount(idx, cc * uu[:, k] * uu[:, l], n)
+        return b
+
+    blocks = outer_blocks(p.ob_i, c, u)  # H_ii from the beacons
+    hoff = None
     if p.coupled:
-        diff_o, dist_o = _dist_ob(th, th)
-        uo = np.divide(diff_o, dist_o[..., None], out=np.zeros_like(diff_o), where=dist_o[..., None] > 0)
-        co = p.c_oo
-        outer = co[..., None, None] * uo[..., :, None] * uo[..., None, :]  # (n, n, 2, 2)
-        blocks = blocks + outer.sum(axis=1)
-        s_num += np.sum(co * (p.d_oo - dist_o) ** 2, axis=1)
-        n_links += (co > 0).sum(axis=1)
+        diff_o, dist_o = _geom_oo(th, p)
+        uo = np.divide(diff_o, dist_o[:, None], out=np.zeros_like(diff_o), where=dist_o[:, None] > 0)
+        co = p.oo_c
+        blocks = blocks + outer_blocks(p.oo_i, co, uo) + outer_blocks(p.oo_j, co, uo)
+        res = co * (p.oo_d - dist_o) ** 2
+        s_num += np.bincount(p.oo_i, res, n) + np.bincount(p.oo_j, res, n)
         if var_oo is not None:
-            vo = _check_matrix(var_oo, co.shape, "var_oo")
-            vsum += np.sum(np.where(co > 0, co * np.nan_to_num(vo), 0.0), axis=1)
-        h = -outer.transpose(0, 2, 1, 3).reshape(2 * n, 2 * n)
+            vv = co * np.nan_to_num(var_oo)
+            vsum += np.bincount(p.oo_i, vv, n) + np.bincount(p.oo_j, vv, n)
+        hoff = (uo, co)
     blocks = blocks + p.r[:, None, None] * np.eye(2)
     placed = (n_links > 0) | (p.r > 0)
 
     with np.errstate(invalid="ignore", divide="ignore"):
         s_post = np.where(n_links > 2, s_num / (n_links - 2), 0.0)
         s_prior = np.where(n_links > 0, vsum / n_links, 0.0)
-    positive = np.concatenate([c[c > 0], p.c_oo[p.c_oo > 0]])
+    positive = np.concatenate([c, p.oo_c, p.oo_c])
     scale = float(np.mean(positive)) if len(positive) else 1.0
     s2 = np.maximum(np.maximum(s_post, s_prior), 1e-12 * scale)
 
     cov = np.full((n, 2, 2), np.nan)
-    if h is None:
+    if hoff is None:
         lam = 1e-9 * np.max(np.einsum("nkk->nk", blocks), axis=1, initial=scale)
         inv = np.linalg.inv(blocks[placed] + lam[placed, None, None] * np.eye(2))
         cov[placed] = inv
     else:
-        for i in range(n):
-            h[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = blocks[i]
-        idx = np.flatnonzero(np.repeat(placed, 2))
-        hp = h[np.ix_(idx, idx)]
-        lam = 1e-9 * np.max(np.diag(hp), initial=scale)
-        inv = np.linalg.inv(hp + lam * np.eye(len(idx)))
-        k = np.arange(0, len(idx), 2)
-        cov[placed] = np.stack([inv[j : j + 2, j : j + 2] for j in k]) if len(k) else np.zeros((0, 2, 2))
+        # The joint information matrix over the placed objects: diagonal blocks ``blocks``,
+        # off-diagonal ``-c_ij u_ij u_ij^T`` for each measured pair; sparse.
+        uo, co = hoff
+        ip = np.flatnonzero(placed)
+        pos = np.full(n, -1)
+        pos[ip] = np.arange(len(ip))
+        k = len(ip)
+        lam = 1e-9 * float(np.max(np.einsum("nkk->nk", blocks[ip]), initial=scale))
+        kk, ll = np.meshgrid([0, 1], [0, 1], indexing="ij")
+        kk, ll = kk.ravel(), ll.ravel()
+        rows = [(2 * np.arange(k))[:, None] + kk]
+        cols = [(2 * np.arange(k))[:, None] + ll]
+        vals = [blocks[ip][:, kk, ll] + lam * (kk == ll)]
+        a, b = pos[p.oo_i], pos[p.oo_j]
+        off = -(co[:, None] * uo[:, kk] * uo[:, ll])
+        for x, y in ((a, b), (b, a)):
+            rows.append((2 * x)[:, None] + kk)
+            cols.append((2 * y)[:, None] + ll)
+            vals.append(off)
+        h = sp.csc_matrix((np.concatenate([v.ravel() for v in vals]),
+                           (np.concatenate([v.ravel() for v in rows]), np.concatenate([v.ravel() for v in cols]))),
+                          shape=(2 * k, 2 * k))
+        if k == 0:
+            pass
+        elif k <= DENSE_MAX:
+            inv = np.linalg.inv(h.toarray())
+            cov[ip] = np.stack([inv[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] for j in range(k)])
+        else:
+            cov[ip] = _diag_blocks_of_inverse(h, k)
     cov = cov * s2[:, None, None]
     return 0.5 * (cov + cov.transpose(0, 2, 1))
 
@@ -635,31 +808,54 @@ def mds_initial_guess(
     w = np.asarray(w_ob, float)
     n = d.shape[0]
     rs = np.full_like(d, np.nan) if rssi_ob is None else np.asarray(rssi_ob, float)
-    out = np.full((n, 2), np.nan)
-    fallback = 0
-    for i in range(n):
-        k = np.flatnonzero(w[i] > 0)
-        if not len(k):
-            continue
-        guess = _multilaterate(b[k], d[i, k], w[i, k]) if method == "multilateration" else None
-        if guess is None:
-            fallback += method == "multilateration"
-            guess = _loudest(b[k], d[i, k], w[i, k], rs[i, k])
-        out[i] = guess
+    bi, bb = np.nonzero(w > 0)
+    oo = None
     if w_oo is not None and d_oo is not None:
         wo = np.asarray(w_oo, float)
         wo = wo + wo.T
         do = np.asarray(d_oo, float)
         do = np.where(np.isfinite(do), do, do.T)
+        ii, jj = np.nonzero(wo > 0)
+        oo = (ii, jj, wo[ii, jj], do[ii, jj])
+    return _initial_guess(b, n, (bi, bb, w[bi, bb], d[bi, bb], rs[bi, bb]), oo, method)
+
+
+def _initial_guess(
+    b: np.ndarray,
+    n: int,
+    ob: tuple[np.ndarray, ...],
+    oo: tuple[np.ndarray, ...] | None,
+    method: str,
+) -> tuple[np.ndarray, int]:
+    """:func:`mds_initial_guess` on pair lists: ``ob = (i, b, w, d, rssi)`` sorted by (i, b);
+    ``oo = (i, j, w, d)`` with both directions of each pair, sorted by (i, j)."""
+    oi, ob_b, ow, od, ors = ob
+    out = np.full((n, 2), np.nan)
+    fallback = 0
+    cuts = np.searchsorted(oi, np.arange(n + 1))
+    for i in np.flatnonzero(np.diff(cuts)):
+        s = slice(cuts[i], cuts[i + 1])
+        k = ob_b[s]
+        guess = _multilaterate(b[k], od[s], ow[s]) if method == "multilateration" else None
+        if guess is None:
+            fallback += method == "multilateration"
+            guess = _loudest(b[k], od[s], ow[s], ors[s])
+        out[i] = guess
+    if oo is not None:
+        ii, jj, wo, do = oo
+        oc = np.searchsorted(ii, np.arange(n + 1))
         changed = True
         while changed:
             changed = False
-            for i in np.flatnonzero(np.isnan(out[:, 0])):
-                k = np.flatnonzero((wo[i] > 0) & np.isfinite(out[:, 0]))
-                if not len(k):
+            for i in np.flatnonzero(np.isnan(out[:, 0]) & (np.diff(oc) > 0)):
+                s = slice(oc[i], oc[i + 1])
+                nb = jj[s]
+                ok = np.isfinite(out[nb, 0])
+                if not ok.any():
                     continue
-                guess = _multilaterate(out[k], do[i, k], wo[i, k])
-                out[i] = guess if guess is not None else _loudest(out[k], do[i, k], wo[i, k], None)
+                k = nb[ok]
+                guess = _multilaterate(out[k], do[s][ok], wo[s][ok])
+                out[i] = guess if guess is not None else _loudest(out[k], do[s][ok], wo[s][ok], None)
                 changed = True
     return out, fallback
 
@@ -701,19 +897,40 @@ class VirtualBeacons:
         return len(self.time_s)
 
 
-def virtual_beacons(obs: Observations, bin_s: float = 5.0) -> VirtualBeacons:
-    """Aggregate ``obs.ranges`` into virtual beacons.
+@dataclass(frozen=True)
+class BeaconPairs:
+    """Robot-object ranges aggregated per virtual beacon, only the measured pairs (§3.2).
 
-    Readings with a station (``>= 0``) form one beacon per station; readings without
-    (``-1``, ranges taken while driving) are binned by time, ``bin_s`` wide from the first
-    such reading, one beacon per non-empty bin. Each beacon sits at the dead-reckoned robot
-    position (:meth:`Observations.poses_at`) at the mean time of its readings; per (object,
-    beacon) the ranges and RSSI values are averaged.
+    Attributes
+    ----------
+    positions, time_s, station
+        As in :class:`VirtualBeacons`, one per beacon.
+    obj, beacon : (E,) int arrays
+        The pairs (object, beacon) that have readings, sorted by object then beacon.
+    range_m, rssi_dbm, var_m2, count : (E,) arrays
+        Mean range, mean RSSI (NaN without), variance of the mean range, number of readings.
     """
+
+    positions: np.ndarray
+    time_s: np.ndarray
+    station: np.ndarray
+    obj: np.ndarray
+    beacon: np.ndarray
+    range_m: np.ndarray
+    rssi_dbm: np.ndarray
+    var_m2: np.ndarray
+    count: np.ndarray
+
+    @property
+    def n_beacons(self) -> int:
+        return len(self.time_s)
+
+
+def beacon_pairs(obs: Observations, bin_s: float = 5.0) -> BeaconPairs:
+    """:func:`virtual_beacons` without the dense (n, m) arrays: O(readings) memory."""
     if not (np.isfinite(bin_s) and bin_s > 0):
         raise MappingError(f"bin_s must be finite and > 0, got {bin_s!r}")
     rg = obs.ranges
-    n = obs.n_objects
     st = rg.station
     moving = st < 0
     key = np.where(moving, -1, st).astype(np.int64)
@@ -727,40 +944,61 @@ def virtual_beacons(obs: Observations, bin_s: float = 5.0) -> VirtualBeacons:
     cnt_b = np.bincount(beacon, minlength=m)
     t_b = np.bincount(beacon, weights=rg.time_s, minlength=m) / cnt_b
     pos = obs.poses_at(t_b)[:, :2]
-    flat = rg.object_index * m + beacon
-    cnt = np.bincount(flat, minlength=n * m).reshape(n, m)
-    rsum = np.bincount(flat, weights=rg.range_m, minlength=n * m).reshape(n, m)
-    vsum = np.bincount(flat, weights=rg.sigma_m**2, minlength=n * m).reshape(n, m)
+    flat = np.asarray(rg.object_index, np.int64) * m + beacon
+    pairs, inv = np.unique(flat, return_inverse=True)
+    e = len(pairs)
+    cnt = np.bincount(inv, minlength=e)
+    rsum = np.bincount(inv, weights=rg.range_m, minlength=e)
+    vsum = np.bincount(inv, weights=rg.sigma_m**2, minlength=e)
     fin = np.isfinite(rg.rssi_dbm)
-    psum = np.bincount(flat[fin], weights=rg.rssi_dbm[fin], minlength=n * m).reshape(n, m)
-    pcnt = np.bincount(flat[fin], minlength=n * m).reshape(n, m)
+    psum = np.bincount(inv[fin], weights=rg.rssi_dbm[fin], minlength=e)
+    pcnt = np.bincount(inv[fin], minlength=e)
     with np.errstate(invalid="ignore", divide="ignore"):
-        rng = np.where(cnt > 0, rsum / cnt, np.nan)
-        var = np.where(cnt > 0, vsum / cnt.astype(float) ** 2, np.nan)
         rssi = np.where(pcnt > 0, psum / pcnt, np.nan)
     station = np.where(keys >= 0, keys, -1)
-    return VirtualBeacons(pos, t_b, station, rng, rssi, var, cnt)
+    return BeaconPairs(pos, t_b, station, pairs // m, pairs % m, rsum / cnt, rssi,
+                       vsum / cnt.astype(float) ** 2, cnt)
 
 
-def _object_pairs(obs: Observations) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Object-object ranges averaged per unordered pair: range, RSSI, variance, (n, n) each."""
+def virtual_beacons(obs: Observations, bin_s: float = 5.0) -> VirtualBeacons:
+    """Aggregate ``obs.ranges`` into virtual beacons.
+
+    Readings with a station (``>= 0``) form one beacon per station; readings without
+    (``-1``, ranges taken while driving) are binned by time, ``bin_s`` wide from the first
+    such reading, one beacon per non-empty bin. Each beacon sits at the dead-reckoned robot
+    position (:meth:`Observations.poses_at`) at the mean time of its readings; per (object,
+    beacon) the ranges and RSSI values are averaged.
+
+    Dense (n, m) arrays, for inspection; the mappers use :func:`beacon_pairs`.
+    """
+    bp = beacon_pairs(obs, bin_s)
+    n, m = obs.n_objects, bp.n_beacons
+    rng, rssi, var = (np.full((n, m), np.nan) for _ in range(3))
+    cnt = np.zeros((n, m), np.int64)
+    for a, v in ((rng, bp.range_m), (rssi, bp.rssi_dbm), (var, bp.var_m2), (cnt, bp.count)):
+        a[bp.obj, bp.beacon] = v
+    return VirtualBeacons(bp.positions, bp.time_s, bp.station, rng, rssi, var, cnt)
+
+
+def _object_pairs(obs: Observations) -> tuple[np.ndarray, ...]:
+    """Object-object ranges averaged per unordered pair ``i < j``: (i, j, range, RSSI, variance)."""
     o = obs.object_ranges
     n = obs.n_objects
-    i = np.minimum(o.i, o.j)
-    j = np.maximum(o.i, o.j)
-    flat = i * n + j
-    cnt = np.bincount(flat, minlength=n * n).reshape(n, n).astype(float)
-    rsum = np.bincount(flat, weights=o.range_m, minlength=n * n).reshape(n, n)
-    vsum = np.bincount(flat, weights=o.sigma_m**2, minlength=n * n).reshape(n, n)
-    fin = np.isfinite(o.rssi_dbm)
-    psum = np.bincount(flat[fin], weights=o.rssi_dbm[fin], minlength=n * n).reshape(n, n)
-    pcnt = np.bincount(flat[fin], minlength=n * n).reshape(n, n)
-    cnt, rsum, vsum, psum, pcnt = (a + a.T for a in (cnt, rsum, vsum, psum, pcnt))
+    i = np.minimum(o.i, o.j).astype(np.int64)
+    j = np.maximum(o.i, o.j).astype(np.int64)
+    keep = i != j
+    flat = (i * n + j)[keep]
+    pairs, inv = np.unique(flat, return_inverse=True)
+    e = len(pairs)
+    cnt = np.bincount(inv, minlength=e).astype(float)
+    rsum = np.bincount(inv, weights=o.range_m[keep], minlength=e)
+    vsum = np.bincount(inv, weights=o.sigma_m[keep] ** 2, minlength=e)
+    fin = np.isfinite(o.rssi_dbm[keep])
+    psum = np.bincount(inv[fin], weights=o.rssi_dbm[keep][fin], minlength=e)
+    pcnt = np.bincount(inv[fin], minlength=e)
     with np.errstate(invalid="ignore", divide="ignore"):
-        rng = np.where(cnt > 0, rsum / cnt, np.nan)
-        var = np.where(cnt > 0, vsum / cnt**2, np.nan)
         rssi = np.where(pcnt > 0, psum / pcnt, np.nan)
-    return rng, rssi, var
+    return pairs // n, pairs % n, rsum / cnt, rssi, vsum / cnt**2
 
 
 # --------------------------------------------------------------------------------------------
@@ -768,15 +1006,17 @@ def _object_pairs(obs: Observations) -> tuple[np.ndarray, np.ndarray, np.ndarray
 # --------------------------------------------------------------------------------------------
 
 
-def _component_with_beacons(has_beacon: np.ndarray, w_oo: np.ndarray) -> np.ndarray:
-    """Objects with a beacon link or tied to one through object-object links."""
-    reach = has_beacon.copy()
-    adj = (w_oo + w_oo.T) > 0
-    while True:
-        new = reach | adj[:, reach].any(axis=1)
-        if np.array_equal(new, reach):
-            return reach
-        reach = new
+def _component_with_beacons(has_beacon: np.ndarray, ii: np.ndarray, jj: np.ndarray) -> np.ndarray:
+    """Objects with a beacon link or tied to one through object-object links (pairs ii-jj)."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(has_beacon)
+    if not len(ii):
+        return has_beacon.copy()
+    adj = sp.coo_matrix((np.ones(len(ii)), (ii, jj)), shape=(n, n))
+    _, label = connected_components(adj, directed=False)
+    return np.isin(label, np.unique(label[has_beacon]))
 
 
 class WeightedMds(Mapper):
@@ -857,57 +1097,63 @@ class WeightedMds(Mapper):
 
     # -- weights ---------------------------------------------------------------------------
     def _weights(self, d: np.ndarray, rssi: np.ndarray, var: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, int]:
-        """Weights for ranges ``d`` (NaN: missing) with scale ``h`` per row; (weights, #fallback)."""
-        have = np.isfinite(d)
+        """Weights of measured pairs (ranges ``d``, scale ``h`` per pair); (weights, #fallback)."""
         if self.weighting == "inverse-variance":
-            w = np.where(have, 1.0 / np.where(have, var, 1.0), 0.0)
-            return w, 0
-        costa = weight_costa(np.where(have, d, 0.0), h[:, None])
+            return 1.0 / var, 0
+        costa = weight_costa(d, h)
         if self.weighting == "costa":
-            return np.where(have, costa, 0.0), 0
-        fin = have & np.isfinite(rssi)
+            return costa, 0
+        fin = np.isfinite(rssi)
         w = np.where(fin, weight_paper(np.where(fin, rssi, 0.0), self.pth_dbm), costa)
-        return np.where(have, w, 0.0), int(np.sum(have & ~fin))
+        return w, int(np.sum(~fin))
 
     def _locate(self, obs: Observations) -> MapResult:
         n = obs.n_objects
-        vb = virtual_beacons(obs, self.bin_s)
-        d_ob = vb.range_m
+        bp = beacon_pairs(obs, self.bin_s)
+        empty_i = np.zeros(0, np.int64)
         if self._internode:
             if len(obs.object_ranges) == 0:
                 raise MappingError(
                     f"{self.name}: the observations carry no object-object ranges "
                     "(obs.object_ranges is empty); use 'mds' or supply ObjectRanges"
                 )
-            d_oo, rssi_oo, var_oo = _object_pairs(obs)
+            oi, oj, d_oo, rssi_oo, var_oo = _object_pairs(obs)
         else:
-            d_oo = np.full((n, n), np.nan)
-            rssi_oo = var_oo = d_oo
-        h = np.max(np.where(np.isfinite(d_ob), d_ob, 0.0), axis=1, initial=0.0)
-        h = np.maximum(h, np.max(np.where(np.isfinite(d_oo), d_oo, 0.0), axis=1, initial=0.0))
-        w_ob, fb1 = self._weights(d_ob, vb.rssi_dbm, vb.var_m2, h)
-        w_oo, fb2 = self._weights(d_oo, rssi_oo, var_oo, h)
-        w_oo = 0.5 * (w_oo + w_oo.T)  # the Costa weight uses each end's own h
-        positive = np.concatenate([w_ob[w_ob > 0], w_oo[w_oo > 0]])
-        if not len(positive):
+            oi, oj, d_oo, rssi_oo, var_oo = empty_i, empty_i, np.zeros(0), np.zeros(0), np.zeros(0)
+        h = np.zeros(n)
+        np.maximum.at(h, bp.obj, bp.range_m)
+        np.maximum.at(h, oi, d_oo)
+        np.maximum.at(h, oj, d_oo)
+        w_ob, fb1 = self._weights(bp.range_m, bp.rssi_dbm, bp.var_m2, h[bp.obj])
+        w_i, fb2 = self._weights(d_oo, rssi_oo, var_oo, h[oi])
+        w_j, _ = self._weights(d_oo, rssi_oo, var_oo, h[oj])
+        w_oo = 0.5 * (w_i + w_j)  # the Costa weight uses each end's own h
+        if not (np.all(np.isfinite(w_ob)) and np.all(np.isfinite(w_oo))):
+            raise MappingError(f"{self.name}: weights must be finite (a range with zero variance?)")
+        pos_ob, pos_oo = w_ob > 0, w_oo > 0
+        n_pos = int(pos_ob.sum()) + 2 * int(pos_oo.sum())  # each object pair in both directions
+        if not n_pos:
             raise MappingError(f"{self.name}: every range got a zero weight (check pth_dbm and the RSSI values)")
-        scale = float(np.mean(positive))
+        scale = float((np.sum(w_ob[pos_ob]) + 2.0 * np.sum(w_oo[pos_oo])) / n_pos)
         w_ob, w_oo = w_ob / scale, w_oo / scale
+        ob_i, ob_b, d_ob, rssi_ob, var_ob = (a[pos_ob] for a in (bp.obj, bp.beacon, bp.range_m, bp.rssi_dbm, bp.var_m2))
+        w_ob = w_ob[pos_ob]
+        oi, oj, d_oo, var_oo, w_oo = (a[pos_oo] for a in (oi, oj, d_oo, var_oo, w_oo))
 
-        has_beacon = (w_ob > 0).any(axis=1)
-        placed = _component_with_beacons(has_beacon, w_oo) if self._internode else has_beacon
-        n_links = (w_ob > 0).sum(axis=1) + (w_oo > 0).sum(axis=1)
+        has_beacon = np.bincount(ob_i, minlength=n) > 0
+        placed = _component_with_beacons(has_beacon, oi, oj) if self._internode else has_beacon
+        n_links = np.bincount(ob_i, minlength=n) + np.bincount(oi, minlength=n) + np.bincount(oj, minlength=n)
 
         method = self.init if isinstance(self.init, str) else "paper"
-        theta0, n_fallback = mds_initial_guess(
-            vb.positions,
-            d_ob,
-            w_ob,
-            vb.rssi_dbm,
-            d_oo if self._internode else None,
-            w_oo if self._internode else None,
-            method,
-        )
+        oo_guess = None
+        if self._internode:  # both directions, sorted by (object, neighbour), weight w_ij + w_ji
+            src, dst = np.concatenate([oi, oj]), np.concatenate([oj, oi])
+            order = np.lexsort((dst, src))
+            oo_guess = (src[order], dst[order], np.concatenate([w_oo, w_oo])[order] * 2.0,
+                        np.concatenate([d_oo, d_oo])[order])
+        vb_pos = bp.positions
+        theta0, n_fallback = _initial_guess(vb_pos, n, (ob_i, ob_b, w_ob, d_ob, rssi_ob), oo_guess,
+                                            method)
         if not isinstance(self.init, str):
             if self.init.shape != (n, 2):
                 raise MappingError(f"{self.name}: init array has shape {self.init.shape}, expected ({n}, 2)")
@@ -915,22 +1161,23 @@ class WeightedMds(Mapper):
             theta0[given] = self.init[given]
 
         ip = np.flatnonzero(placed)
-        kw: dict[str, Any] = {}
-        if self._internode:
-            kw = {"d_oo": d_oo[np.ix_(ip, ip)], "w_oo": w_oo[np.ix_(ip, ip)]}
-        r = None
+        new = np.full(n, -1)
+        new[ip] = np.arange(len(ip))
+        keep_oo = placed[oi] & placed[oj]
+        oo = (new[oi[keep_oo]], new[oj[keep_oo]], w_oo[keep_oo], d_oo[keep_oo]) if self._internode else None
+        ob = (new[ob_i], ob_b, 2.0 * w_ob, d_ob)  # every object with a beacon link is placed
+        prior = r = None
         if self.prior_weight > 0:
-            r = self.prior_weight * (2.0 * w_ob[ip].sum(axis=1) + w_oo[np.ix_(ip, ip)].sum(axis=1))
-            kw.update(prior=theta0[ip], r=r)
-        args = (vb.positions, d_ob[ip], w_ob[ip])
-        theta, hist = mds_iterate(
-            theta0[ip], *args, eps=self.eps, max_iter=self.max_iter, sweep=self._sweep_kind(), **kw
-        )
-        cov_kw = dict(kw)
-        cov_kw["var_ob"] = vb.var_m2[ip]
-        if self._internode:
-            cov_kw["var_oo"] = var_oo[np.ix_(ip, ip)]
-        cov_p = mds_covariance(theta, *args, **cov_kw)
+            r = self.prior_weight * (np.bincount(new[ob_i], 2.0 * w_ob, len(ip))
+                                     + np.bincount(oo[0], oo[2], len(ip)) + np.bincount(oo[1], oo[2], len(ip))
+                                     if oo is not None else np.bincount(new[ob_i], 2.0 * w_ob, len(ip)))
+            prior = theta0[ip]
+        p = _problem_from_pairs(vb_pos, len(ip), ob, oo, 0.0, prior, r)
+        theta, hist = _iterate(theta0[ip].copy(), p, self.eps, self.max_iter, self._sweep_kind())
+        # The variances in the problem's (sorted) pair order.
+        v_ob = var_ob[np.lexsort((ob_b, new[ob_i]))]
+        v_oo = var_oo[keep_oo][np.lexsort((oo[1], oo[0]))] if oo is not None else None
+        cov_p = _covariance(theta, p, v_ob, v_oo)
 
         positions = np.full((n, 2), np.nan)
         covariances = np.full((n, 2, 2), np.nan)
@@ -942,12 +1189,12 @@ class WeightedMds(Mapper):
             "stress": [float(hist[0]), float(hist[-1])],
             "weighting": self.weighting,
             "init": method if isinstance(self.init, str) else "given",
-            "n_beacons": vb.n_beacons,
+            "n_beacons": bp.n_beacons,
             "unplaced": [ids[i] for i in np.flatnonzero(~placed)],
             "underdetermined": [ids[i] for i in np.flatnonzero(placed & (n_links < 3))],
         }
         if self.weighting == "paper":
-            info["weight_fallback"] = fb1 + fb2 // 2
+            info["weight_fallback"] = fb1 + fb2
         if method == "multilateration":
             info["init_fallback"] = n_fallback
         return self._dead_reckoning_result(obs, positions, covariances, info=info)
