@@ -359,6 +359,14 @@ def test_render_then_cloud_then_stereo_distance(tmp_path, capsys):
     assert disp.shape == (360, 480) and calib.is_rectified()
     x0, y0, x1, y1 = obj["bbox_left"]
     assert np.median(disp[y0:y1, x0:x1]) == pytest.approx(450 * 0.12 / obj["surface_depth_m"], rel=0.01)
+    # the label PNG's pixels of this object carry truth.json's label_png, and lie in its box
+    import cv2
+
+    labels = cv2.imread(str(out / "labels_left.png"), cv2.IMREAD_UNCHANGED)
+    assert labels.dtype == np.uint16 and json.loads((out / "truth.json").read_text())["objects"][0]["label_png"] == 1
+    ys, xs = np.nonzero(labels == obj["label_png"])
+    assert len(xs) > 100 and obj["label_png"] == obj["label"] + 1
+    assert (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1) == (x0, y0, x1, y1)
     cloud = tmp_path / "obj1.cloud"
     assert main(["cloud", "build", "--name", "obj1", "--size", "0.2,0.2,0.3", "--per-view", "60",
                  "--out", str(cloud), *map(str, views)]) == 0

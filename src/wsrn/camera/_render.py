@@ -891,7 +891,7 @@ class ObjectTruth:
 
     def as_dict(self) -> dict[str, Any]:
         return {
-            "label": self.label, "name": self.name,
+            "label": self.label, "label_png": self.label + 1, "name": self.name,
             "bbox_left": None if self.bbox_left is None else list(self.bbox_left),
             "bbox_right": None if self.bbox_right is None else list(self.bbox_right),
             "visible_fraction": self.visible_fraction, "depth_m": self.depth_m,
