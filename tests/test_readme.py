@@ -103,7 +103,7 @@ def _argv(cmd: str, cwd: Path) -> list[str]:
 
 def test_the_vision_block_runs_as_written_and_recognises_what_is_there(tmp_path):
     commands = readme_commands("Vision (phase 3)", heading="")
-    assert len(commands) >= 7 and all("examples/vision/" in c or c.startswith("cloud info") or "../shared" in c
+    assert len(commands) >= 7 and all("examples/vision/" in c or c.startswith(("cloud info", "render"))
                                       for c in commands)
     home = _scratch_home(tmp_path)
     printed = {}
@@ -137,6 +137,9 @@ def test_the_vision_block_runs_as_written_and_recognises_what_is_there(tmp_path)
     assert st["recognised"] and st["object"] == "mug"
     assert st["detection"] == results["frame1"]["detections"][0]  # recognize's decision and box
     assert st["distance_m"] == pytest.approx(mug["surface_depth_m"], rel=0.03)
+    (render,) = [c for c in commands if c.startswith("render")]  # no dataset needed: the built-in looks
+    rendered = json.loads((home / "runs" / "frame1" / "truth.json").read_text())
+    assert rendered["looks"] == "built-in" and {o["name"] for o in rendered["objects"]} >= {"book", "mug"}
     (info,) = [c for c in commands if c.startswith("cloud info")]
     assert "name: mug" in printed[info] and "{" not in printed[info]  # no dict reprs in the build record
 

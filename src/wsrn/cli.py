@@ -267,9 +267,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pose", type=_pose, required=True, metavar="X,Y,HEADING",
                    help="robot pose at mid-exposure (m, m, rad)")
     p.add_argument("--coil", type=Path, default=None,
-                   help="folder of COIL-100 views (obj<N>__<A>.png); needed here or as [camera] coil_dir")
+                   help="dress the objects with COIL-100 views from this folder (obj<N>__<A>.png; or [camera] "
+                        "coil_dir in --config); default: the scenario's objects in their built-in looks")
     p.add_argument("--objects", default="5,7,9,13,14",
-                   help="COIL ids dressing the scenario's objects in order (cycled; default 5,7,9,13,14)")
+                   help="with --coil: the COIL ids dressing the scenario's objects in order (cycled; "
+                        "default 5,7,9,13,14)")
     p.add_argument("--object-height", type=float, default=0.25, help="objects' height in metres (default 0.25)")
     p.add_argument("--light", type=float, default=None, help="light level, 1 = a lit room (default 1)")
     p.add_argument("--speed", type=float, default=0.0, help="robot speed during the exposure (m/s)")
@@ -1050,9 +1052,9 @@ def cmd_render(args: argparse.Namespace) -> int:
         raise ConfigError("--objects: at least one COIL id is needed")
     data = read_config(args.config, "render", args.quiet)
     s = _render_settings(args, data)
-    if s["coil"] is None:
-        raise _usage("render needs the COIL-100 views: --coil DIR (or [camera] coil_dir in --config)")
-    inputs = [input_folder(s["coil"], "folder"), *_scenario_file(s["scenario"])]
+    inputs = [*_scenario_file(s["scenario"])]
+    if s["coil"] is not None:
+        inputs.append(input_folder(s["coil"], "folder"))
     if args.shake is not None:
         inputs.append(input_file(args.shake))
     if args.config is not None:
@@ -1076,13 +1078,19 @@ def cmd_render(args: argparse.Namespace) -> int:
     kernel = None if args.shake is None else load_blur_kernel(args.shake)
     with Progress(f"render {scenario.name}", enabled=not args.quiet) as bar:
         bar.update(what="loading the objects' views")
-        apps = [load_coil_appearance(s["coil"], i, args.object_height) for i in ids]
+        if s["coil"] is not None:
+            apps = [load_coil_appearance(s["coil"], i, args.object_height) for i in ids]
+        else:  # the scenario's own objects in their built-in looks, as the mission sees them
+            from wsrn.camera import appearances_for
+
+            apps = appearances_for(scenario)
         scene = Scene.from_scenario(scenario, apps, seed=args.seed, textures=s["textures"])
         bar.update(what=f"ray-casting {s['width']}x{s['height']} x 2")
         frame = render_stereo(scene, rig, args.pose, Lighting(level=s["light"]),
                               Motion(v_m_s=args.speed, omega_rad_s=args.turn, shake_kernel=kernel), rng=args.seed)
-    meta = {"scenario": scenario.name, "pose": list(args.pose), "seed": args.seed, "coil_ids": ids,
-            "textures": scene.textures}
+    meta = {"scenario": scenario.name, "pose": list(args.pose), "seed": args.seed,
+            "looks": "coil" if s["coil"] is not None else "built-in",
+            "coil_ids": ids if s["coil"] is not None else None, "textures": scene.textures}
     with FolderCommit(out) as tmp:
         files = save_frame(frame, rig, tmp, meta)
     files = [out / f.name for f in files]

@@ -389,6 +389,19 @@ def test_render_rejects_bad_arguments(tmp_path, capsys, monkeypatch):
     assert "no views" in capsys.readouterr().err
 
 
+def test_render_without_coil_dresses_the_scenario_in_its_built_in_looks(tmp_path, capsys):
+    from wsrn.world import builtin_scenario
+
+    out = tmp_path / "f"
+    assert main(["render", "--pose", "3.2,1.2,0.2", "--size", "240x180", "--f-px", "240", "--out", str(out),
+                 "--quiet"]) == 0
+    truth = json.loads((out / "truth.json").read_text())
+    assert truth["looks"] == "built-in" and truth["coil_ids"] is None
+    names = {o.name for o in builtin_scenario("indoor").objects}
+    seen = [o for o in truth["objects"] if o["bbox_left"] is not None]
+    assert seen and {o["name"] for o in truth["objects"]} <= names  # the scenario's own objects, by name
+
+
 def test_table1_same_seeds_same_bytes_and_the_wall_clock_apart(tmp_path, capsys):
     outs = []
     for name in ("a", "b"):
