@@ -46,6 +46,8 @@ CONFIG_TABLES = {
     "online": ("run",),
     "camera": ("run", "render"),
     "vision": ("run",),
+    "security": ("run",),
+    "attack": ("run",),
     "mapper": ("map",),
 }
 

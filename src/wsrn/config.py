@@ -43,6 +43,8 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
         if value is None and type(None) in args:
             return None
         others = [a for a in args if a is not type(None)]
+        if len(others) == 1:  # Optional[T]: T's own error, naming the field
+            return _convert(others[0], value, path)
         errors = []
         for a in others:
             try:

@@ -34,6 +34,16 @@ A config TOML file looks like::
     [vision]                       # recognition on the robot
     min_inliers = 6
 
+    [security]                     # IEEE 802.15.4 link-layer security (off without this table)
+    key_hex = "000102030405060708090a0b0c0d0e0f"
+    mic_bytes = 4                  # 4, 8 or 16
+    encrypt = true                 # ENC-MIC levels (false: MIC only, payload in the clear)
+
+    [attack]                       # hostile frames from an attacker node (docs/RELIABILITY.md)
+    spoof_hello = 3
+    forged_cloud = 1
+    replay = 3
+
 Every key is checked; a typo is an error that names it.
 """
 
@@ -51,8 +61,8 @@ from wsrn.protocol._params import ProtocolParams
 from wsrn.radio._loss import LossParams
 from wsrn.world import RadioParams, Scenario, resolve_scenario
 
-__all__ = ["RunConfig", "MissionParams", "CameraParams", "VisionParams", "load_run_config", "EXPLORE_POLICIES",
-           "PHASES"]
+__all__ = ["RunConfig", "MissionParams", "CameraParams", "VisionParams", "SecurityParams", "AttackParams",
+           "load_run_config", "EXPLORE_POLICIES", "PHASES"]
 
 #: Station policies: choose by expected information gain per metre, or follow the scenario's path.
 EXPLORE_POLICIES = ("information", "path")
@@ -203,6 +213,101 @@ class VisionParams:
 
 
 @dataclass(frozen=True)
+class SecurityParams:
+    """``[security]``: IEEE 802.15.4-2006 link-layer security on every wsrn frame (AES-CCM*).
+
+    The table's presence turns it on (``enabled = false`` keeps it and turns it off); without
+    it every frame is sent in the clear, as before. See ``docs/protocol.md``, "Link-layer
+    security".
+
+    Parameters
+    ----------
+    key_hex : str
+        The deployment's network key: 32 hexadecimal digits (AES-128), shared by the robot and
+        every object's mote.
+    mic_bytes : int
+        Length of the message integrity code, 4, 8 or 16 bytes.
+    encrypt : bool
+        Encrypt the payload (security levels 5-7, ENC-MIC) or only authenticate it (1-3, MIC).
+    key_index : int
+        Key identifier mode 1's key index, 1..255.
+    enabled : bool
+    """
+
+    key_hex: str
+    mic_bytes: int = 4
+    encrypt: bool = True
+    key_index: int = 1
+    enabled: bool = True
+
+    def __post_init__(self) -> None:
+        text = self.key_hex.strip()
+        if len(text) != 32 or any(c not in "0123456789abcdefABCDEF" for c in text):
+            raise ValueError(f"key_hex: must be 32 hexadecimal digits (a 128-bit AES key), got {len(text)} "
+                             "characters" + ("" if len(text) != 32 else " with a non-hexadecimal one"))
+        if self.mic_bytes not in (4, 8, 16):
+            raise ValueError(f"mic_bytes: must be 4, 8 or 16, got {self.mic_bytes!r}")
+        check_range("key_index", self.key_index, 1, 255, integer=True)
+
+    @property
+    def key(self) -> bytes:
+        return bytes.fromhex(self.key_hex.strip())
+
+    @property
+    def level(self) -> int:
+        """The 802.15.4 security level: 1-3 (MIC-32/64/128) or 5-7 (ENC-MIC-32/64/128)."""
+        from wsrn.radio._security import level_for
+
+        return int(level_for(self.mic_bytes, self.encrypt))
+
+
+#: The most hostile frames of one kind an ``[attack]`` may ask for.
+MAX_ATTACK_FRAMES = 10_000
+
+
+@dataclass(frozen=True)
+class AttackParams:
+    """``[attack]``: an attacker node injects hostile frames (without the network key).
+
+    Parameters
+    ----------
+    spoof_hello : int
+        HELLOs from invented objects (each a MAC of its own), one every ``interval_s`` from
+        ``start_s``.
+    forged_cloud : int
+        Descriptor clouds forged in answer to the robot's descriptor requests (a burst from the
+        requested object's MAC, sent before the object can answer).
+    replay : int
+        Copies of HELLOs the robot has already received, re-sent one every ``interval_s``.
+    start_s, interval_s : float
+        When the spoofed and replayed frames start, and their spacing (simulated seconds).
+    position : (x, y), optional
+        Where the attacker stands (default: 1 m from the robot's start, along x), antenna at
+        the robot's antenna height.
+    """
+
+    spoof_hello: int = 0
+    forged_cloud: int = 0
+    replay: int = 0
+    start_s: float = 1.0
+    interval_s: float = 2.0
+    position: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("spoof_hello", "forged_cloud", "replay"):
+            check_range(name, getattr(self, name), 0, MAX_ATTACK_FRAMES, integer=True)
+        check_range("start_s", self.start_s, 0, MAX_PHASE_TIMEOUT_S, unit="s")
+        check_range("interval_s", self.interval_s, 0, 3600, lo_open=True, unit="s")
+        if self.position is not None:
+            for i, v in enumerate(self.position):
+                check_range(f"position[{i}]", v, -1000, 1000, unit="m")
+
+    @property
+    def any(self) -> bool:
+        return bool(self.spoof_hello or self.forged_cloud or self.replay)
+
+
+@dataclass(frozen=True)
 class RunConfig:
     """Everything a run needs besides its seed."""
 
@@ -214,6 +319,8 @@ class RunConfig:
     online: OnlineMapParams = field(default_factory=lambda: OnlineMapParams(shadowing_corr_m=1.5, height_offset_m=0.4))
     camera: CameraParams = field(default_factory=CameraParams)
     vision: VisionParams = field(default_factory=VisionParams)
+    security: SecurityParams | None = None
+    attack: AttackParams | None = None
 
     def resolve_scenario(self) -> Scenario:
         """The scenario with this config's radio overrides applied."""

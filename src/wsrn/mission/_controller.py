@@ -163,6 +163,10 @@ class Mission:
         clouds = self._clouds() if self.params.until == "approach" else {}
         world = build_radio_world(self.scenario, self.config, ss, pcap=self.pcap, fault=self._fault, clouds=clouds)
         (self._camera_seq,) = ss.spawn(1)  # after the radio world's six: the camera's noise
+        from wsrn.mission._security import install_link_security
+
+        # [security] and [attack] (None without them: nothing installed, nothing drawn)
+        self.guard = install_link_security(world, self.scenario, self.config, ss)
         return world
 
     def _clouds(self) -> dict[str, bytes]:
@@ -523,8 +527,9 @@ class Mission:
         w.robot.true_path = w.body.true_path
         radio = RadioRun(self.scenario, self.config, self.seed, w.samples, w.robot.harvests, float(w.env.now),
                          w.motes, w.robot, w.medium, w.events)
+        security = self.guard.summary(w.robot) if self.guard is not None else None
         return MissionResult(radio, self.params.explore, self.params.until, self.station_budget, self.visits,
-                             self.phases, self.outcomes, self.model.to_dict())
+                             self.phases, self.outcomes, self.model.to_dict(), security=security)
 
 
 def run_mission(config: RunConfig, seed: int, **kwargs: Any) -> MissionResult:

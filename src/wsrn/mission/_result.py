@@ -126,6 +126,7 @@ class MissionResult:
     objects: dict[str, ObjectOutcome]
     ranging_model: dict[str, Any]
     complete: bool = True
+    security: dict[str, Any] | None = None  # link-layer security and attacks (only with [security]/[attack])
 
     def headline(self) -> dict[str, Any]:
         outs = list(self.objects.values())
@@ -164,5 +165,7 @@ class MissionResult:
             if out is not None:
                 o.update(out.as_dict())
         s["ranging_model"] = self.ranging_model
+        if self.security is not None:
+            s["security"] = self.security
         s["headline"] = self.headline()
         return s

@@ -629,12 +629,19 @@ def get_frame(seq: int, get: RssiGet) -> MacFrame:
     )
 
 
-def report_frame(seq: int, report: RssiReport) -> MacFrame:
+def report_frame(seq: int, report: RssiReport, src_mac: int | None = None) -> MacFrame:
     """RSSI_REPORT data frame: short address = reporter's tmp_addr → broadcast.
+
+    With ``src_mac`` the source is the reporter's extended MAC instead (what a secured network
+    sends: a receiver needs the sender's extended address for the CCM* nonce, and the other
+    objects cannot map a Temporary Address to a MAC; docs/protocol.md, "Link-layer security").
 
     Raises :class:`RadioError` when encoded if ``report.rssi_dbm`` exceeds
     :func:`max_report_entries`.
     """
+    if src_mac is not None:
+        return MacFrame.data(seq, WSRN_PAN_ID, src_mac, AddrMode.EXTENDED, BROADCAST_SHORT, AddrMode.SHORT,
+                             encode_message(report))
     return MacFrame.data(
         seq, WSRN_PAN_ID, report.tmp_addr, AddrMode.SHORT, BROADCAST_SHORT, AddrMode.SHORT,
         encode_message(report),
@@ -686,12 +693,11 @@ def frame_message(frame: MacFrame) -> Message:
         ok, rule = transfer_addressing(frame, msg)
     else:
         ok = (
-            frame.src_mode == short
-            and frame.src == msg.tmp_addr
+            (frame.src_mode == ext or (frame.src_mode == short and frame.src == msg.tmp_addr))
             and frame.dst_mode == short
             and frame.dst == BROADCAST_SHORT
         )
-        rule = "short source = tmp_addr → broadcast"
+        rule = "short source = tmp_addr (or the extended MAC) → broadcast"
     if not ok:
         raise DecodeError(
             f"{name} with wrong addressing: src {frame.src_mode.name} {frame.src!r} → "

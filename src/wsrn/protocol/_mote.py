@@ -377,7 +377,9 @@ class SmartObjectMote:
             next_channel=r.next_channel,
             rssi_dbm=tuple(r.heard),
         )
-        yield from self.radio.transmit(encode_frame(report_frame(self._next_seq(), report)))
+        sec = self.radio.security  # a secured network reports from the MAC (the nonce's address)
+        src_mac = self.obj.mac if sec is not None and sec.secured else None
+        yield from self.radio.transmit(encode_frame(report_frame(self._next_seq(), report, src_mac)))
         self.reports_sent += 1
         round_end = r.t0 + self.local(len(r.order) * r.slot_s)
         if self.env.now < round_end:

@@ -35,6 +35,7 @@ import simpy
 
 from wsrn.errors import DecodeError, ProtocolError
 from wsrn.protocol._messages import (
+    GET_MAC_HEADER_BYTES,
     TMP_ADDR_MAX,
     TMP_ADDR_WIDE_MAX,
     Hello,
@@ -50,7 +51,7 @@ from wsrn.protocol._messages import (
 )
 from wsrn.protocol._params import ProtocolParams
 from wsrn.protocol._transfer import TransferResult, _CloudFetch, fetch_cloud
-from wsrn.radio._frames import AddrMode, airtime_s, encode_frame
+from wsrn.radio._frames import AddrMode, airtime_s, encode_frame, mac_header_bytes
 from wsrn.radio._medium import TURNAROUND_S, Medium, Radio, csma_ca_send
 
 __all__ = [
@@ -68,10 +69,13 @@ ROBOT_SHORT_ADDR = 0x0000
 ROBOT_ID = "robot"
 
 
-def report_mpdu_bytes(n: int, wide: bool = False) -> int:
-    """MPDU length of the longest RSSI_REPORT of an ``n``-reporter round (the last slot's)."""
+def report_mpdu_bytes(n: int, wide: bool = False, extended: bool = False) -> int:
+    """MPDU length of the longest RSSI_REPORT of an ``n``-reporter round (the last slot's).
+
+    ``extended``: sent from the reporter's MAC (a secured network), else from its Temporary Address.
+    """
     probe = RssiReport(tmp_addr=TMP_ADDR_WIDE_MAX if wide else 1, round=0, next_channel=11, rssi_dbm=(None,) * n)
-    return len(encode_frame(report_frame(0, probe)))
+    return len(encode_frame(report_frame(0, probe, 1 if extended else None)))
 
 
 class RendezvousTime:
@@ -320,7 +324,7 @@ class RobotNode:
             def build() -> bytes:
                 # Stamped as the frame goes on air: RV counts from the frame's end.
                 probe = encode_frame(sync_frame(seq, ROBOT_SHORT_ADDR, e.mac, Sync(e.tmp_addr, 0)))
-                rv = self.rendezvous.interval_us(self.env.now + airtime_s(len(probe)))
+                rv = self.rendezvous.interval_us(self.env.now + airtime_s(len(probe) + self._link()[0]))
                 return encode_frame(sync_frame(seq, ROBOT_SHORT_ADDR, e.mac, Sync(e.tmp_addr, rv)))
 
             yield self.env.timeout(TURNAROUND_S)
@@ -353,11 +357,17 @@ class RobotNode:
         return (yield from fetch_cloud(self, mac, deadline_s))
 
     # -- harvesting ---------------------------------------------------------------------------
+    def _link(self) -> tuple[int, bool]:
+        """(bytes link-layer security adds to every frame, whether reports come from the MACs)."""
+        sec = self.radio.security
+        return (int(sec.overhead_bytes), bool(sec.secured)) if sec is not None else (0, False)
+
     def slot_s(self, n: int, wide: bool = False) -> float:
         """TDMA slot for ``n`` reporters: configured, or from the longest report's airtime."""
         h = self.params.harvest
         if h.slot_s == "airtime":
-            longest = airtime_s(report_mpdu_bytes(n, wide))
+            extra, ext = self._link()
+            longest = airtime_s(report_mpdu_bytes(n, wide, ext) + extra)
             return longest + TURNAROUND_S + h.slot_guard_s
         return float(h.slot_s)
 
@@ -377,10 +387,13 @@ class RobotNode:
         whose last HELLO was loudest (the objects nearest this station: one heard on the way
         from far behind would not answer here), the rest waiting for the next station.
         """
-        narrow = min(max_get_order(), max_report_entries())
+        extra, ext = self._link()  # security's aux header and MIC, a report's extended source
+        g_hdr = GET_MAC_HEADER_BYTES + extra
+        r_hdr = mac_header_bytes(AddrMode.SHORT, AddrMode.EXTENDED if ext else AddrMode.SHORT, True) + extra
+        narrow = min(max_get_order(g_hdr), max_report_entries(r_hdr) - 1)  # n reporters: n + 1 entries
         if len(members) <= narrow and (not members or members[-1] <= TMP_ADDR_MAX):
             return members
-        wide = min(max_get_order(wide=True), max_report_entries(wide=True))
+        wide = min(max_get_order(g_hdr, wide=True), max_report_entries(r_hdr, wide=True) - 1)
         if len(members) <= wide:
             return members
         loud = sorted(members, key=lambda a: (-self._by_addr[a].hello_rssi_dbm, a))

@@ -100,6 +100,7 @@ __all__ = [
     "link_limit_s",
     "max_request_bitmap_bytes",
     "request_frame",
+    "secured_fragment_bytes",
 ]
 
 #: macSIFSPeriod: 12 symbols, the spacing after a frame of at most aMaxSIFSFrameSize bytes.
@@ -400,6 +401,18 @@ def transfer_addressing(frame: MacFrame, msg: TransferMessage) -> tuple[bool, st
     return ok, "extended source → short unicast destination"
 
 
+def link_overhead_bytes(radio: Any) -> int:
+    """Bytes the radio's link-layer security adds to every frame (aux header + MIC), 0 without."""
+    sec = getattr(radio, "security", None)
+    return int(sec.overhead_bytes) if sec is not None else 0
+
+
+def secured_fragment_bytes(fragment_bytes: int, overhead_bytes: int) -> int:
+    """The chunk size actually sent: ``fragment_bytes``, at most what a 127-byte MPDU leaves
+    once security adds ``overhead_bytes`` (105 - 10 = 95 with ENC-MIC-32, 83 with a 16-byte MIC)."""
+    return max(1, min(int(fragment_bytes), MAX_FRAGMENT_BYTES - int(overhead_bytes)))
+
+
 def max_request_bitmap_bytes(mac_header_bytes: int = REQUEST_MAC_HEADER_BYTES) -> int:
     """Longest bitmap a DESCRIPTOR_REQUEST frame can carry (105 bytes = 840 fragments to a MAC)."""
     return max(0, min(max_payload_bytes(mac_header_bytes) - _REQUEST_FIXED_BYTES, _U8_MAX))
@@ -556,7 +569,8 @@ class CloudServer:
         if cloud is None:
             return
         self.requests += 1
-        self._header, self._chunks = cloud_fragments(cloud, m.params.transfer.fragment_bytes, m.cloud_crc32)
+        size = secured_fragment_bytes(m.params.transfer.fragment_bytes, link_overhead_bytes(m.radio))
+        self._header, self._chunks = cloud_fragments(cloud, size, m.cloud_crc32)
         wanted = request.indices(self._header.fragments)
         if not wanted:
             return
@@ -782,7 +796,7 @@ def fetch_cloud(robot: RobotNode, mac: int, deadline_s: float) -> Generator[simp
     interval = tp.request_timeout_s
     unanswered = 0
     data: bytes | None = None
-    bitmap_bytes = max_request_bitmap_bytes()
+    bitmap_bytes = max_request_bitmap_bytes(REQUEST_MAC_HEADER_BYTES + link_overhead_bytes(robot.radio))
     try:
         while True:
             if s.complete():

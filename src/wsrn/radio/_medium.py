@@ -287,6 +287,10 @@ class Radio:
         self.deaf_until = -1.0
         self.csma_attempts = 0
         self.csma_failures = 0
+        #: The node's link-layer security (:class:`wsrn.radio._security.LinkSecurity`), or None:
+        #: ``outgoing(mpdu)`` secures what is sent, ``incoming(mpdu)`` gives a received frame in
+        #: the clear or None (rejected).
+        self.security: Any = None
 
     # -- state and energy -------------------------------------------------------------------
     def _account(self) -> None:
@@ -357,6 +361,8 @@ class Radio:
         """
         if callable(mpdu):
             mpdu = mpdu()
+        if self.security is not None:
+            mpdu = self.security.outgoing(mpdu)
         if not self.is_on:
             raise RadioError(f"{self.name}: radio is off")
         if self.transmitting:
@@ -650,10 +656,15 @@ class Medium:
             if self.fault is not None and self.fault(signal.sender.name, r.name, signal.mpdu, signal.start):
                 self.fault_drops += 1
                 continue
+            mpdu = signal.mpdu
+            if r.security is not None:
+                mpdu = r.security.incoming(mpdu)
+                if mpdu is None:
+                    continue  # rejected by the link layer's security (counted there)
             r.frames_received += 1
             if r.on_frame is not None:
                 rssi = int(measured_rssi_dbm(rec.power_dbm, r.rssi_offset_db))
-                r.on_frame(signal.mpdu, rssi, signal.start, signal.end)
+                r.on_frame(mpdu, rssi, signal.start, signal.end)
 
 
 def csma_ca_send(

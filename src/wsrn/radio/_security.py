@@ -40,6 +40,7 @@ frame as if it had been sent in the clear, or ``None`` with the reason counted).
 
 from __future__ import annotations
 
+import functools
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -228,6 +229,12 @@ def _check_key(key: bytes) -> bytes:
     return bytes(key)
 
 
+@functools.lru_cache(maxsize=64)
+def _aesccm(key: bytes, mic_bytes: int) -> AESCCM:
+    """The AES-CCM context of a key (its key schedule made once, not per frame)."""
+    return AESCCM(key, tag_length=mic_bytes)
+
+
 def _ctr(key: bytes, nonce: bytes, data: bytes) -> bytes:
     """CCM* encryption without MIC: AES-CTR over the counter blocks A_1, A_2, ..."""
     enc = Cipher(algorithms.AES(key), modes.CTR(b"\x01" + nonce + b"\x00\x01")).encryptor()
@@ -247,7 +254,7 @@ def ccm_star_encrypt(key: bytes, nonce: bytes, a: bytes, m: bytes, mic_bytes: in
         return _ctr(key, nonce, bytes(m))
     if mic_bytes not in (4, 8, 16):
         raise RadioError(f"mic_bytes: must be 0, 4, 8 or 16, got {mic_bytes!r}")
-    return AESCCM(key, tag_length=mic_bytes).encrypt(nonce, bytes(m), bytes(a))
+    return _aesccm(key, mic_bytes).encrypt(nonce, bytes(m), bytes(a))
 
 
 def ccm_star_decrypt(key: bytes, nonce: bytes, a: bytes, c: bytes, mic_bytes: int) -> bytes:
@@ -264,7 +271,7 @@ def ccm_star_decrypt(key: bytes, nonce: bytes, a: bytes, c: bytes, mic_bytes: in
     if len(c) < mic_bytes:
         raise SecurityError("malformed", f"secured payload shorter than its {mic_bytes}-byte MIC")
     try:
-        return AESCCM(key, tag_length=mic_bytes).decrypt(nonce, bytes(c), bytes(a))
+        return _aesccm(key, mic_bytes).decrypt(nonce, bytes(c), bytes(a))
     except InvalidTag:
         raise SecurityError("mic", "MIC check failed") from None
 
