@@ -743,8 +743,11 @@ class FactorGraphMapper(Mapper):
         rr = p.obs.ranges
         anchors = p.chain.poses[p.chain.range_keyframe, :2]
         b0 = np.zeros(p.obs.n_objects)
+        # Each object's readings in their order, grouped once (a mask per object is O(n R)).
+        order = np.argsort(rr.object_index, kind="stable")
+        cuts = np.searchsorted(rr.object_index[order], np.arange(p.obs.n_objects + 1))
         for j in np.flatnonzero(p.has_ranges):
-            m = rr.object_index == j
+            m = order[cuts[j]:cuts[j + 1]]
             p.guess[j], b0[j] = self._search_robot(anchors[m], rr.range_m[m], rr.sigma_m[m], with_bias)
         self._place_by_object_ranges(p)
         return b0
