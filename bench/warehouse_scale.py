@@ -19,7 +19,6 @@ from bench._common import save, table
 from wsrn.mission import RunConfig
 from wsrn.mission._radio_run import _cull, simulate_radio
 
-
 #: Simulated seconds measured per size (None: the whole tour).
 UNTIL_S = {100: None, 1000: 60.0, 10_000: 20.0}
 
