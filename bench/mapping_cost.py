@@ -6,15 +6,16 @@ Two parts:
 
 * ``grid``: n in 5 / 50 / 500, m in 10 / 100 / 1000, every object within 15 m ranged from each
   station (the paper's O(m n^3) against O(n m L)).
-* ``scale``: n = m = 300 / 1,000 / 3,000 / 10,000 (``--quick``: 300 / 1,000), a sparse problem: every
-  object ranged from the ~6 stations within 4 m, object-object ranges within 4 m (~7 a
+* ``scale``: n = m = 300 / 1,000 / 3,000 / 10,000 (``--quick``: 300 / 1,000), a sparse
+  problem: every object ranged from the ~6 stations within 4 m, object-object ranges within 4 m (~7 a
   object). Each (mapper, n) runs in a fresh process (one at a time), which reports its wall
   time, the peak RSS of the process (``resource.getrusage``, so C++ allocations of GTSAM and
   SuperLU count) and how much the mapping raised it above the problem's own peak.
 
 A case is skipped (and marked) when the mapper's time measured on the previous, smaller case
 extrapolates beyond the budget with the mapper's nominal complexity (the EKF: O(R n^2) for R
-ranges, its covariance update per range; the other mappers: linear in the pairs).
+ranges, its covariance update per range; the other mappers: linear in the pairs, the graph
+(R + F)^1.2); in the scale part the two smallest sizes are always measured.
 """
 
 from __future__ import annotations
@@ -89,7 +90,7 @@ def scale(quick: bool = False, mappers: list[str] | None = None) -> list[dict]:
         prev = None
         for n in ns:
             r, f = sizes[n]
-            if prev is not None:
+            if prev is not None and n > ns[1]:  # the two smallest sizes are always measured
                 pn, pt = prev
                 est = pt * cost(n, r, f) / cost(pn, *sizes[pn])
                 if est > SCALE_BUDGET_S:
