@@ -87,7 +87,7 @@ def calibration_model(config: RunConfig, tour: str = "path", exclude_seed: int |
     if tour not in TOURS:
         raise ValueError(f"tour must be one of {TOURS}, got {tour!r}")
     base = replace(config, mission=type(config.mission)(), camera=type(config.camera)(),
-                   vision=type(config.vision)(), security=None, attack=None)  # the channel is the same
+                   vision=type(config.vision)(), security=None, attack=None, faults=None)  # the channel is the same
     sc = config.resolve_scenario()
     seeds = list(CALIBRATION_SEEDS)
     if exclude_seed in seeds:

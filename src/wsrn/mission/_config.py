@@ -44,6 +44,12 @@ A config TOML file looks like::
     forged_cloud = 1
     replay = 3
 
+    [faults]                       # motes that die or reboot, a robot reset (docs/RELIABILITY.md)
+    die_fraction = 0.2             # share of the motes that stop for good
+    reboot_fraction = 0.2          # share that reboots once, losing its state
+    robot_reset_at_s = 40.0        # the robot's mote resets: its table is lost
+    window_s = [5.0, 100.0]        # the motes' faults happen at random moments in this window
+
 Every key is checked; a typo is an error that names it.
 """
 
@@ -53,7 +59,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
-from wsrn._limits import MAX_PHASE_TIMEOUT_S, MAX_RENDER_SIDE, MAX_STATIONS, check_range
+from wsrn._limits import MAX_PHASE_TIMEOUT_S, MAX_RENDER_SIDE, MAX_SIM_TIME_S, MAX_STATIONS, check_range
 from wsrn.config import from_dict, load_toml, merge, to_dict
 from wsrn.errors import ConfigError
 from wsrn.mapping._online import OnlineMapParams
@@ -62,7 +68,7 @@ from wsrn.radio._loss import LossParams
 from wsrn.world import RadioParams, Scenario, resolve_scenario
 
 __all__ = ["RunConfig", "MissionParams", "CameraParams", "VisionParams", "SecurityParams", "AttackParams",
-           "load_run_config", "EXPLORE_POLICIES", "PHASES"]
+           "FaultParams", "load_run_config", "EXPLORE_POLICIES", "PHASES"]
 
 #: Station policies: choose by expected information gain per metre, or follow the scenario's path.
 EXPLORE_POLICIES = ("information", "path")
@@ -308,6 +314,57 @@ class AttackParams:
 
 
 @dataclass(frozen=True)
+class FaultParams:
+    """``[faults]``: the faults a real testbed meets, injected into the mission (off without the table).
+
+    Which motes fail and when is drawn from the run's seed (a random stream of its own, spawned
+    only with this table: a run without it is byte for byte what it was). See
+    ``docs/RELIABILITY.md``, "Faults".
+
+    Parameters
+    ----------
+    die_fraction : float
+        Share of the motes (rounded to a whole number of motes) that stop for good, each at a
+        random moment of ``window_s``: radio off, no more HELLOs or reports.
+    reboot_fraction : float
+        Share of the motes (others than the dying ones) that reboot once, each at a random
+        moment of ``window_s``: its Temporary Address, SYNC and rendezvous are lost, it is back
+        in Quiet after ``boot_s`` plus a random phase of its cycle.
+    robot_reset_at_s : float, optional
+        The robot's mote resets at this simulated time: its discovery table, Temporary
+        Addresses and planned rendezvous are lost; it rediscovers the objects from their HELLOs.
+    window_s : (start, end)
+        Simulated seconds between which the motes' faults happen (uniformly).
+    boot_s : float
+        A rebooted mote's boot time, before its Quiet cycle resumes.
+    """
+
+    die_fraction: float = 0.0
+    reboot_fraction: float = 0.0
+    robot_reset_at_s: float | None = None
+    window_s: tuple[float, float] = (5.0, 100.0)
+    boot_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        check_range("die_fraction", self.die_fraction, 0, 1)
+        check_range("reboot_fraction", self.reboot_fraction, 0, 1)
+        if self.die_fraction + self.reboot_fraction > 1:
+            raise ValueError(f"reboot_fraction: die_fraction + reboot_fraction must be <= 1 (a mote fails one "
+                             f"way), got {self.die_fraction!r} + {self.reboot_fraction!r}")
+        if self.robot_reset_at_s is not None:
+            check_range("robot_reset_at_s", self.robot_reset_at_s, 0, MAX_SIM_TIME_S, unit="s")
+        check_range("window_s[0]", self.window_s[0], 0, MAX_SIM_TIME_S, unit="s")
+        check_range("window_s[1]", self.window_s[1], 0, MAX_SIM_TIME_S, unit="s")
+        if self.window_s[1] < self.window_s[0]:
+            raise ValueError(f"window_s: must be [start, end] with start <= end, got {list(self.window_s)!r}")
+        check_range("boot_s", self.boot_s, 0, 60, unit="s")
+
+    @property
+    def any(self) -> bool:
+        return bool(self.die_fraction or self.reboot_fraction or self.robot_reset_at_s is not None)
+
+
+@dataclass(frozen=True)
 class RunConfig:
     """Everything a run needs besides its seed."""
 
@@ -321,6 +378,7 @@ class RunConfig:
     vision: VisionParams = field(default_factory=VisionParams)
     security: SecurityParams | None = None
     attack: AttackParams | None = None
+    faults: FaultParams | None = None
 
     def resolve_scenario(self) -> Scenario:
         """The scenario with this config's radio overrides applied."""

@@ -167,6 +167,10 @@ class Mission:
 
         # [security] and [attack] (None without them: nothing installed, nothing drawn)
         self.guard = install_link_security(world, self.scenario, self.config, ss)
+        from wsrn.mission._faults import install_faults
+
+        # [faults] (None without it: nothing installed, nothing drawn)
+        self.faults = install_faults(world, self.config, ss)
         return world
 
     def _clouds(self) -> dict[str, bytes]:
@@ -528,8 +532,9 @@ class Mission:
         radio = RadioRun(self.scenario, self.config, self.seed, w.samples, w.robot.harvests, float(w.env.now),
                          w.motes, w.robot, w.medium, w.events)
         security = self.guard.summary(w.robot) if self.guard is not None else None
+        faults = self.faults.summary(self.outcomes, w.samples) if self.faults is not None else None
         return MissionResult(radio, self.params.explore, self.params.until, self.station_budget, self.visits,
-                             self.phases, self.outcomes, self.model.to_dict(), security=security)
+                             self.phases, self.outcomes, self.model.to_dict(), security=security, faults=faults)
 
 
 def run_mission(config: RunConfig, seed: int, **kwargs: Any) -> MissionResult:

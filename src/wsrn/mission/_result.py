@@ -127,6 +127,7 @@ class MissionResult:
     ranging_model: dict[str, Any]
     complete: bool = True
     security: dict[str, Any] | None = None  # link-layer security and attacks (only with [security]/[attack])
+    faults: dict[str, Any] | None = None  # what the faults did and cost (only with [faults])
 
     def headline(self) -> dict[str, Any]:
         outs = list(self.objects.values())
@@ -167,5 +168,7 @@ class MissionResult:
         s["ranging_model"] = self.ranging_model
         if self.security is not None:
             s["security"] = self.security
+        if self.faults is not None:
+            s["faults"] = self.faults
         s["headline"] = self.headline()
         return s

@@ -62,6 +62,7 @@ class MoteState(enum.Enum):
     QUIET = "quiet"
     SYNCED = "synced"  # Quiet, rendezvous scheduled, radio off
     ACTIVE = "active"
+    OFF = "off"  # powered off by a fault ([faults]): dead, or rebooting
 
 
 @dataclass(frozen=True)
@@ -187,25 +188,59 @@ class SmartObjectMote:
         tc = self.local(d.tc_s)
         cycle_start = self.local(self.obj.clock_offset_s % d.tc_s)
         while True:
-            if self.state is MoteState.QUIET:
-                if self.env.now < cycle_start:
-                    yield self.env.timeout(cycle_start - self.env.now)
-                    continue
-                cycle_start += tc
-                yield from self._on_phase()
-                while cycle_start <= self.env.now:
+            try:
+                if self.state is MoteState.QUIET:
+                    if self.env.now < cycle_start:
+                        yield self.env.timeout(cycle_start - self.env.now)
+                        continue
                     cycle_start += tc
-            elif self.state is MoteState.SYNCED:
-                assert self.activation_at is not None
-                if self.env.now < self.activation_at:
-                    self._kick = self.env.event()
-                    yield self.env.timeout(self.activation_at - self.env.now) | self._kick
-                    continue
-                self._activate()
-            else:  # ACTIVE
-                yield from self._active_phase()
-                # Back to Quiet: resume the ON-OFF cycle from the current instant.
-                cycle_start = self.env.now + self.local(float(self.rng.uniform(0, d.tc_s)))
+                    yield from self._on_phase()
+                    while cycle_start <= self.env.now:
+                        cycle_start += tc
+                elif self.state is MoteState.SYNCED:
+                    assert self.activation_at is not None
+                    if self.env.now < self.activation_at:
+                        self._kick = self.env.event()
+                        yield self.env.timeout(self.activation_at - self.env.now) | self._kick
+                        continue
+                    self._activate()
+                else:  # ACTIVE
+                    yield from self._active_phase()
+                    # Back to Quiet: resume the ON-OFF cycle from the current instant.
+                    cycle_start = self.env.now + self.local(float(self.rng.uniform(0, d.tc_s)))
+            except simpy.Interrupt as stop:  # a fault (power_off): dead for good, or rebooting
+                if stop.cause is None:
+                    return
+                self.state = MoteState.QUIET
+                self._log("booted")
+                cycle_start = self.env.now + float(stop.cause)
+
+    def power_off(self, restart_in_s: float | None = None) -> None:
+        """A fault: the mote loses power now (its radio must not be transmitting).
+
+        ``restart_in_s`` None: it stays off for good (dead). Else it reboots: everything it
+        held (Temporary Address, SYNC, rendezvous, the round, a burst in progress) is lost and
+        its Quiet ON-OFF cycle resumes ``restart_in_s`` from now.
+        """
+        if self.radio.transmitting:
+            raise ProtocolError(f"{self.obj.id}: power_off while transmitting")
+        if self.state is MoteState.OFF:
+            return
+        if self._in_on_phase:
+            self._in_on_phase = False
+        self._leave_quiet()
+        self.state = MoteState.OFF
+        self.tmp_addr = None
+        self.activation_at = None
+        self._round = None
+        self._round_generation += 1
+        self._linger_until = -math.inf
+        if self.cloud_server is not None:
+            self.cloud_server.queue.clear()
+        self.radio.turn_off()
+        self.radio.set_channel(self.params.discovery.channel)
+        self._log("power-off", reboot=restart_in_s is not None)
+        self.process.interrupt(restart_in_s)
 
     def _on_phase(self) -> Generator[simpy.Event, Any, None]:
         d = self.params.discovery

@@ -185,6 +185,7 @@ class HarvestRecord:
     slot_s: float = 0.0
     channels: tuple[int, ...] = ()
     deleted: list[str] = field(default_factory=list)
+    reset: str = ""  # "skipped": its rendezvous was lost in a reset of the robot's mote; "cut": reset during it
 
     @property
     def duration_s(self) -> float:
@@ -246,7 +247,35 @@ class RobotNode:
         self.true_path: list[tuple[float, float, float, float]] = []  # time, x, y, heading
         self.station_times: list[float] = []
         self._cloud_fetch: _CloudFetch | None = None  # the descriptor transfer in progress (§4)
+        self.first_heard_after_reset: dict[str, float] = {}
+        self.resets: list[float] = []  # when the robot's mote was reset (a fault, [faults])
+        self._epoch = 0  # resets so far: what a reset cut short sees it changed
+        self._lost_target: float | None = None  # the rendezvous a reset made the robot forget
         self.env.process(self._expire_table())
+
+    # -- a fault ------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """The robot's mote resets: its table, Temporary Addresses and planned rendezvous are lost.
+
+        A harvest in progress stops at its next round; the harvest whose rendezvous was lost
+        (the objects SYNCed for it are unknown now) is skipped: the robot stays silent until
+        every object still Active or about to become Active has timed out to Quiet (``Ttimeout``
+        after the lost rendezvous), and rediscovers them from their HELLOs.
+        """
+        now = self.env.now
+        self.resets.append(now)
+        self._epoch += 1
+        lost = self.rendezvous.target_s
+        self._lost_target = max(lost, now) if lost is not None else now
+        for e in self.table.values():
+            self.deleted.append((now, e.id, "reset"))
+        self.table = {}
+        self._by_addr = {}
+        self.addresses = TemporaryAddresses()
+        self.rendezvous.target_s = None
+        self._round = None
+        if not self.radio.transmitting:
+            self.radio.set_channel(self.params.discovery.channel)
 
     # -- table --------------------------------------------------------------------------------
     def entry_by_addr(self, addr: int) -> TableEntry | None:
@@ -288,6 +317,8 @@ class RobotNode:
         self.hellos_heard += 1
         now = self.env.now
         self.first_heard.setdefault(f"{mac:016x}", now)
+        if self.resets:
+            self.first_heard_after_reset.setdefault(f"{mac:016x}", now)
         e = self.table.get(mac)
         if e is None:
             e = TableEntry(
@@ -312,8 +343,11 @@ class RobotNode:
         self.env.process(self._send_sync(e))
 
     def _send_sync(self, e: TableEntry) -> Generator[simpy.Event, Any, None]:
+        epoch = self._epoch
         with self.tx_lock.request() as req:
             yield req
+            if self._epoch != epoch:
+                return  # the robot's mote was reset meanwhile: this entry is gone
             if self.radio.channel != self.params.discovery.channel or self.env.now - e.last_heard_s > (
                 self.params.discovery.t_listen_s
             ):
@@ -323,6 +357,8 @@ class RobotNode:
 
             def build() -> bytes:
                 # Stamped as the frame goes on air: RV counts from the frame's end.
+                if self.rendezvous.target_s is None:  # a reset during the channel access
+                    return encode_frame(sync_frame(seq, ROBOT_SHORT_ADDR, e.mac, Sync(e.tmp_addr, 0)))
                 probe = encode_frame(sync_frame(seq, ROBOT_SHORT_ADDR, e.mac, Sync(e.tmp_addr, 0)))
                 rv = self.rendezvous.interval_us(self.env.now + airtime_s(len(probe) + self._link()[0]))
                 return encode_frame(sync_frame(seq, ROBOT_SHORT_ADDR, e.mac, Sync(e.tmp_addr, rv)))
@@ -406,9 +442,14 @@ class RobotNode:
         """Run the harvesting rounds at the current position (rendezvous must be planned)."""
         d, h = self.params.discovery, self.params.harvest
         target = self.rendezvous.target_s
+        if target is None and self.resets:  # the rendezvous was lost in a reset: no harvest here
+            return (yield from self._skip_lost_harvest(station))
         assert target is not None
+        epoch = self._epoch
         if self.env.now < target + d.rendezvous_guard_s:
             yield self.env.timeout(target + d.rendezvous_guard_s - self.env.now)
+        if self._epoch != epoch:
+            return (yield from self._skip_lost_harvest(station))
         rec = HarvestRecord(station=station, rendezvous_s=target, start_s=self.env.now)
         self.harvests.append(rec)
         self._harvest_rec = rec
@@ -418,6 +459,8 @@ class RobotNode:
         chans = h.channel_sequence(d.channel)
         rec.channels = chans
         for r, ch in enumerate(chans):
+            if self._epoch != epoch:
+                break  # reset mid-harvest: the table is gone
             members = [a for a in members if self.entry_by_addr(a) is not None]
             if not members:
                 break
@@ -442,6 +485,8 @@ class RobotNode:
             yield self.env.timeout(len(order) * slot)
             heard = self._round_heard
             self._round = None
+            if self._epoch != epoch:
+                break  # reset during the round: its reports went to a table that is gone
             for a in order:
                 e = self.entry_by_addr(a)
                 if e is None:
@@ -455,11 +500,31 @@ class RobotNode:
                         self.delete(e.mac, "silent")
             self.radio.retune(next_ch, h.switch_s)
             yield self.env.timeout(h.switch_s)
+        if self._epoch != epoch:
+            rec.reset = "cut"
+            yield from self._quiet_after_reset()
         rec.end_s = self.env.now
         for e in self.table.values():
             if e.target_s == target:
                 e.target_s = None
         self._harvest_rec = None
+        return rec
+
+    def _quiet_after_reset(self) -> Generator[simpy.Event, Any, None]:
+        """Stay silent until every object SYNCed before the reset has timed out to Quiet."""
+        d, h = self.params.discovery, self.params.harvest
+        assert self._lost_target is not None
+        until = self._lost_target + d.rendezvous_guard_s + h.t_timeout_s * (1 + 1e-3) + h.switch_s
+        if self.env.now < until:
+            yield self.env.timeout(until - self.env.now)
+        if not self.radio.transmitting:
+            self.radio.set_channel(d.channel)
+
+    def _skip_lost_harvest(self, station: int) -> Generator[simpy.Event, Any, HarvestRecord]:
+        rec = HarvestRecord(station=station, rendezvous_s=math.nan, start_s=self.env.now, reset="skipped")
+        self.harvests.append(rec)
+        yield from self._quiet_after_reset()
+        rec.end_s = self.env.now
         return rec
 
     def _on_report(self, msg: RssiReport, rssi: int, t_end: float) -> None:
