@@ -8,7 +8,7 @@ import importlib
 BENCHES = [
     "channel_fit", "harvest_time", "ranging", "discovery", "sim_speed", "plaza", "table1", "table1_bounds",
     "mapping_cost", "vision", "vision_robot", "blur", "render_threshold", "render", "visual_fix", "transfer",
-    "security", "stations", "mission", "sweep", "warehouse_scale",
+    "security", "faults", "stations", "mission", "sweep", "warehouse_scale",
     "sequence",
 ]
 
