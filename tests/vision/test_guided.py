@@ -2,27 +2,18 @@
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 import pytest
 
+from tests.vision.test_recognition import _rotations, _synthetic_object
 from wsrn.vision._cloud import build_cloud
 from wsrn.vision._features import VisionError
 from wsrn.vision._guided import GUIDED_P0, guided_log_nfa
 from wsrn.vision._recognition import Recognizer
 from wsrn.vision._synthetic import cluttered_background, paste_object
 
-
-def _object(seed: int) -> np.ndarray:
-    return np.maximum(cluttered_background((128, 128), seed), 70).astype(np.uint8)
-
-
-def _views(img: np.ndarray) -> list[np.ndarray]:
-    out = []
-    for ang in (-10.0, 0.0, 10.0):
-        m = cv2.getRotationMatrix2D((64.0, 64.0), ang, 1.0)
-        out.append(cv2.warpAffine(img, m, (128, 128), borderValue=(70, 70, 70)))
-    return out
+# the recognition tests' synthetic textured objects and their rotated views (one copy)
+_object, _views = _synthetic_object, _rotations
 
 
 @pytest.fixture(scope="module")
