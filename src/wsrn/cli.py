@@ -623,6 +623,12 @@ def _mapper_params(args: argparse.Namespace, data: dict[str, Any]) -> dict[str, 
     return params
 
 
+def _run_object_names(run: Path) -> dict[str, str]:
+    """Object id -> name, from a run folder's summary.json (what the HELLO profiles said)."""
+    summary = json.loads((run / "summary.json").read_text())
+    return {o["id"]: o["name"] for o in summary.get("objects", []) if "id" in o and "name" in o}
+
+
 def _map_look(args: argparse.Namespace, result: Any, truth: Any) -> dict[str, Any]:
     """The map plot's title (scenario, seed, mapper, mean error), object names and floor plan (a run's)."""
     from wsrn.report._plots import map_title
@@ -632,7 +638,7 @@ def _map_look(args: argparse.Namespace, result: Any, truth: Any) -> dict[str, An
     from wsrn.world import resolve_scenario
 
     summary = json.loads((args.run / "summary.json").read_text())
-    names = {o["id"]: o["name"] for o in summary.get("objects", []) if "id" in o and "name" in o}
+    names = _run_object_names(args.run)
     scen = args.run / "scenario.toml"
     scenario = resolve_scenario(str(scen)) if scen.is_file() else None
     title = map_title(result, truth, summary.get("scenario"), summary.get("seed"))
@@ -752,11 +758,14 @@ def cmd_map(args: argparse.Namespace) -> int:
         n = len(result.object_ids)
         print(f"{args.algorithm}: {n} object{'s' * (n != 1)} in {result.seconds:.2f} s"
               + (f"; written to {folder}/" if folder is not None else ""))
+        names = _run_object_names(args.run) if args.run is not None else {}
+        width = max((len(v) for v in names.values()), default=0)
         for o in out["objects"]:
             err = f"  error {o['error_m']:.2f} m" if o.get("error_m") is not None else ""
             x, y = o["x"], o["y"]
             pos = f"({x:7.2f}, {y:7.2f}) m" if x is not None else "(not placed)"
-            print(f"  {o['id']}  {pos}{err}")
+            who = f"{names.get(o['id'], ''):<{width}}  {o['id']}" if names else o["id"]
+            print(f"  {who}  {pos}{err}")
         if out.get("mean_error_m") is not None:
             print(f"  mean error {out['mean_error_m']:.2f} m")
         if "mean_error_aligned_m" in out:

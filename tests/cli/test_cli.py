@@ -199,6 +199,12 @@ def test_ranging_fit_then_map_a_run(indoor_run, tmp_path, capsys):
     for f in ("map.json", "map.svg", "map.png"):
         assert (tmp_path / "m" / f).read_bytes() == (tmp_path / "m2" / f).read_bytes(), f
     assert "seconds" not in out and json.loads((tmp_path / "m" / "timing.json").read_text())["mapper_s"] >= 0
+    # the human output names each object as its HELLO profile did (the run's summary.json), beside its id
+    text = capsys.readouterr().out
+    summary = json.loads((indoor_run[0] / "summary.json").read_text())
+    for o in summary["objects"]:
+        (line,) = [ln for ln in text.splitlines() if o["id"] in ln]
+        assert line.strip().startswith(o["name"] + " "), line
 
 
 def test_map_errors_are_one_line(tmp_path, capsys):
