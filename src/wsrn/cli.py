@@ -399,7 +399,6 @@ def _channel_list(text: str) -> tuple[int, ...]:
 
 
 # -- commands -------------------------------------------------------------------------------------
-# -- commands -------------------------------------------------------------------------------------
 def _usage(msg: str) -> ConfigError:
     """A usage error (exit status 2): options that do not go together."""
     return ConfigError(msg)

@@ -214,7 +214,7 @@ def test_cli_sweep_writes_resumes_and_refuses(tmp_path):
     r = _wsrn("sweep", str(spec), "--workers", "1", "--quiet", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "sweeps" / "s" / "results.parquet").is_file()
-    assert "| ekf |" in (tmp_path / "sweeps" / "s" / "summary.md").read_text() or "ekf" in r.stdout
+    assert "| ekf |" in (tmp_path / "sweeps" / "s" / "summary.md").read_text()
     assert "1 run now" in r.stdout
     r = _wsrn("sweep", str(spec), "--workers", "1", cwd=tmp_path)
     assert r.returncode == 0 and "0 run now, 1 found done" in r.stdout and "resuming" in r.stderr

@@ -55,7 +55,6 @@ PHOTO_SOURCES = (
     "middlebury/Motorcycle/im0.png",
     "middlebury/Piano/im0.png",
 )
-_POSTER_SOURCES = PHOTO_SOURCES  # posters: any of them, in their own colours
 
 
 def default_texture_dir() -> Path:

@@ -71,7 +71,7 @@ from wsrn.vision._features import VisionError
 from wsrn.vision._stereo import StereoCalibration, save_calibration_toml, write_pfm
 from wsrn.vision._synthetic import BACKGROUND_LEVEL, object_mask
 
-from ._materials import check_textures, resolve_textures, surface_texture
+from ._materials import resolve_textures, surface_texture
 
 __all__ = [
     "NO_OBJECT",
@@ -453,7 +453,7 @@ class Scene:
         texture_dir: str | Path | None = None,
         materials: dict[str, str] | None = None,
     ) -> None:
-        self.textures, self.texture_dir = resolve_textures(check_textures(textures), texture_dir)
+        self.textures, self.texture_dir = resolve_textures(textures, texture_dir)
         self.materials = {"floor": "concrete", "ceiling": "ceiling_board", "walls": "concrete", "ground": "concrete",
                           **(materials or {})}
         self.objects = list(objects)

@@ -717,12 +717,10 @@ def _covariance(th: np.ndarray, p: _Problem, var_ob: np.ndarray | None = None,
         h = sp.csc_matrix((np.concatenate([v.ravel() for v in vals]),
                            (np.concatenate([v.ravel() for v in rows]), np.concatenate([v.ravel() for v in cols]))),
                           shape=(2 * k, 2 * k))
-        if k == 0:
-            pass
-        elif k <= DENSE_MAX:
+        if 0 < k <= DENSE_MAX:
             inv = np.linalg.inv(h.toarray())
             cov[ip] = np.stack([inv[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] for j in range(k)])
-        else:
+        elif k:
             cov[ip] = _diag_blocks_of_inverse(h, k)
     cov = cov * s2[:, None, None]
     return 0.5 * (cov + cov.transpose(0, 2, 1))

@@ -35,7 +35,7 @@ def run_mission_to_dir(config: RunConfig, seed: int, out_dir: str | Path,
     """
     from wsrn.mission._controller import Mission
     from wsrn.mission._log import MissionLog
-    from wsrn.mission._radio_run import summary_json, write_radio_outputs
+    from wsrn.mission._radio_run import write_radio_outputs
     from wsrn.radio._pcap import LINKTYPE_IEEE802_15_4_TAP, PcapWriter
 
     out = Path(out_dir)
@@ -44,8 +44,7 @@ def run_mission_to_dir(config: RunConfig, seed: int, out_dir: str | Path,
         with PcapWriter(tmp / "radio.pcap", linktype=LINKTYPE_IEEE802_15_4_TAP) as pcap:
             result = Mission(config, seed, pcap=pcap, log=log, progress=progress).run()
         summary = result.summary()
-        write_radio_outputs(result.radio, summary, tmp)
-        (tmp / "summary.json").write_text(summary_json(summary))
+        write_radio_outputs(result.radio, summary, tmp)  # summary.json among them
         est = log.estimated_path()
         if len(est):
             from wsrn.mission._tum import tum_text

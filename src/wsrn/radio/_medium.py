@@ -514,10 +514,6 @@ class Medium:
         d2 = np.sum((self.positions()[mob, :2] - sender.position[:2]) ** 2, axis=1)
         return mob[d2 <= self.cull_range_m ** 2]  # type: ignore[operator]
 
-    def reach(self, sender: Radio) -> np.ndarray:
-        """Indices of the radios within the culling range of ``sender`` (itself excluded)."""
-        return np.union1d(self._static_reach(sender), self._mobile_reach(sender))
-
     def _culled_gains(self, sender: Radio, channel: int) -> tuple[np.ndarray, np.ndarray]:
         """(indices reached, their gains) from ``sender`` on ``channel``.
 

@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from wsrn._atomic import atomic_write
 from wsrn.errors import PathError, WsrnError
 from wsrn.sweep._spec import TRIAL_KEYS, SweepSpec, Trial
 from wsrn.sweep._trial import RESULT_COLUMNS, calibrate_for, run_batch
@@ -86,16 +86,10 @@ def _write_table(rows: list[dict[str, Any]], path: Path) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    schema = _schema()
-    cols = {c: [r.get(c) for r in rows] for c in COLUMNS}
-    table = pa.table(cols, schema=schema)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        pq.write_table(table, tmp, compression="zstd")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    table = pa.table({c: [r.get(c) for r in rows] for c in COLUMNS}, schema=_schema())
+    buf = pa.BufferOutputStream()
+    pq.write_table(table, buf, compression="zstd")
+    atomic_write(path, buf.getvalue().to_pybytes())
 
 
 def read_results(path: str | Path) -> list[dict[str, Any]]:
@@ -271,7 +265,7 @@ def run_sweep(
             raise PathError(f"{out_p}: exists and is not a sweep folder; name a new or a sweep's folder")
         (out_p / PARTS).mkdir(parents=True, exist_ok=True)
         done = _done_rows(out_p)
-        (out_p / "sweep.json").write_text(json.dumps(
+        atomic_write(out_p / "sweep.json", json.dumps(
             {"source": spec.source, "spec_id": spec.spec_id, "trials": len(spec),
              "columns": {"trial values": list(TRIAL_KEYS) + ["seed"], **RESULT_COLUMNS}}, indent=1) + "\n")
     todo = [t for t in spec.trials if t.trial_id not in done]
@@ -327,7 +321,7 @@ def run_sweep(
                   ("processes" if n_workers > 1 else "inline")}
     if out_p is not None:
         _write_table(ordered, out_p / RESULTS)
-        (out_p / "timing.json").write_text(json.dumps(res.timing, indent=1) + "\n")
+        atomic_write(out_p / "timing.json", json.dumps(res.timing, indent=1) + "\n")
     return res
 
 

@@ -36,18 +36,6 @@ from wsrn.errors import ConfigError
 
 __all__ = ["Trial", "SweepSpec", "load_sweep", "parse_sweep", "parse_seeds", "TRIAL_KEYS"]
 
-#: The values a trial varies, with their defaults (in the results table's column order).
-TRIAL_KEYS: dict[str, Any] = {
-    "scenario": "indoor",
-    "channels": "multi",
-    "mapper": "graph",
-    "settings": "default",
-    "explore": "path",
-    "stations": 0,
-    "loss": 0.0,
-    "loss_model": "independent",
-    "mean_burst": 1.0,
-}
 EXPLORE = ("path", "information")
 SETTINGS = ("default", "paper")
 LOSS_MODELS = ("independent", "gilbert-elliott")
@@ -85,6 +73,11 @@ class Trial:
     def calibration_key(self) -> tuple:
         """What the ranging calibration depends on: scenario, channels and loss."""
         return (self.scenario, self.channels, self.loss, self.loss_model, self.mean_burst)
+
+
+#: The values a trial varies, with their defaults (in the results table's column order): the
+#: fields of :class:`Trial` but the seed.
+TRIAL_KEYS: dict[str, Any] = {f.name: f.default for f in fields(Trial) if f.name != "seed"}
 
 
 def _digest(d: dict[str, Any]) -> str:
