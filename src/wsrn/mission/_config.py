@@ -49,6 +49,9 @@ A config TOML file looks like::
     reboot_fraction = 0.2          # share that reboots once, losing its state
     robot_reset_at_s = 40.0        # the robot's mote resets: its table is lost
     window_s = [5.0, 100.0]        # the motes' faults happen at random moments in this window
+    drift_ppm = 200.0              # each mote's crystal off by a value uniform in +-200 ppm
+    battery_mAh = 0.1              # charge left in each mote's battery at the start (mAh)
+    wifi_channels = [11, 16, 21]   # 802.15.4 channels under Wi-Fi-like bursts
 
 Every key is checked; a typo is an error that names it.
 """
@@ -337,6 +340,30 @@ class FaultParams:
         Simulated seconds between which the motes' faults happen (uniformly).
     boot_s : float
         A rebooted mote's boot time, before its Quiet cycle resumes.
+    drift_ppm : float, optional
+        Each mote's crystal error is drawn uniform in ``[-drift_ppm, +drift_ppm]`` (replacing the
+        scenario's ``clock_drift_ppm``), in [0, 1000] ppm. With ``size_guard`` the robot sizes
+        its rendezvous guard from it: ``rendezvous_guard_s + 2 * drift_ppm * 1e-6 * (T* - t_sync)``,
+        ``t_sync`` the end of the oldest SYNC for that rendezvous.
+    size_guard : bool
+        False: the robot keeps ``protocol.discovery.rendezvous_guard_s`` whatever the drift
+        (the deliberately too small guard of the tests and the figure).
+    battery_mAh : float, optional
+        Charge left in each mote's battery when the mission starts, in (0, 100000] mAh; drained
+        by the energy account (CC2420 and MSP430 currents); an empty mote stops for good.
+    battery_spread : float
+        Each mote's charge is ``battery_mAh * (1 + u)``, ``u`` uniform in ``[-spread, +spread]``, in [0, 1).
+    wifi_channels : list of int, optional
+        802.15.4 channels (11..26, not Wi-Fi numbers) under Wi-Fi-like traffic: bursts that
+        occupy the channel (CCA busy) and corrupt the frames they overlap
+        (:mod:`wsrn.radio._interference`).
+    wifi_duty : float
+        Share of the time a Wi-Fi channel is busy, in [0, 0.95].
+    wifi_burst_s : float
+        Mean length of a burst (exponential; idle gaps exponential of mean
+        ``wifi_burst_s * (1 - duty) / duty``), in [1e-5, 1] s.
+    wifi_power_dbm : float
+        The bursts' power at every radio, in [-100, 0] dBm.
     """
 
     die_fraction: float = 0.0
@@ -344,6 +371,14 @@ class FaultParams:
     robot_reset_at_s: float | None = None
     window_s: tuple[float, float] = (5.0, 100.0)
     boot_s: float = 0.5
+    drift_ppm: float | None = None
+    size_guard: bool = True
+    battery_mAh: float | None = None
+    battery_spread: float = 0.0
+    wifi_channels: tuple[int, ...] | None = None
+    wifi_duty: float = 0.5
+    wifi_burst_s: float = 0.002
+    wifi_power_dbm: float = -50.0
 
     def __post_init__(self) -> None:
         check_range("die_fraction", self.die_fraction, 0, 1)
@@ -358,10 +393,26 @@ class FaultParams:
         if self.window_s[1] < self.window_s[0]:
             raise ValueError(f"window_s: must be [start, end] with start <= end, got {list(self.window_s)!r}")
         check_range("boot_s", self.boot_s, 0, 60, unit="s")
+        if self.drift_ppm is not None:
+            check_range("drift_ppm", self.drift_ppm, 0, 1000, unit="ppm")
+        if self.battery_mAh is not None:
+            check_range("battery_mAh", self.battery_mAh, 0, 1e5, lo_open=True, unit="mAh")
+        check_range("battery_spread", self.battery_spread, 0, 1, hi_open=True)
+        if self.wifi_channels is not None:
+            if len(self.wifi_channels) > 16 or len(set(self.wifi_channels)) != len(self.wifi_channels):
+                raise ValueError(f"wifi_channels: at most 16 distinct 802.15.4 channels, got "
+                                 f"{list(self.wifi_channels)!r}")
+            for i, c in enumerate(self.wifi_channels):
+                check_range(f"wifi_channels[{i}]", c, 11, 26, integer=True)
+        check_range("wifi_duty", self.wifi_duty, 0, 0.95)
+        check_range("wifi_burst_s", self.wifi_burst_s, 1e-5, 1, unit="s")
+        check_range("wifi_power_dbm", self.wifi_power_dbm, -100, 0, unit="dBm")
 
     @property
     def any(self) -> bool:
-        return bool(self.die_fraction or self.reboot_fraction or self.robot_reset_at_s is not None)
+        return bool(self.die_fraction or self.reboot_fraction or self.robot_reset_at_s is not None
+                    or self.drift_ppm is not None or self.battery_mAh is not None
+                    or (self.wifi_channels and self.wifi_duty > 0))
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,20 @@ for byte what it was before faults existed.
   held (Temporary Address, SYNC, rendezvous). They recover through the soft state: their next
   HELLO refreshes (or re-creates) their table entry and is answered with a SYNC.
 * **robot reset** at ``robot_reset_at_s``: :meth:`~wsrn.protocol.RobotNode.reset`.
+* **drift** (``drift_ppm``): each mote's crystal error is drawn uniform in ``+-drift_ppm``
+  (replacing the scenario's); with ``size_guard`` the robot's rendezvous guard becomes
+  ``rendezvous_guard_s + 2 * drift_ppm * 1e-6 * (T* - t_sync)``, ``t_sync`` the end of the
+  oldest last SYNC of the harvest's members (the mote's rendezvous, timed by its crystal, is off
+  by at most ``drift * RV``; twice that covers a robot clock as bad as the motes'). A mote that
+  wakes after the first RSSI_GET missed its slot; it resynchronises on an overheard report
+  (the protocol's rule) or, hearing none, times out to Quiet and is re-SYNCed from its HELLO.
+* **flat batteries** (``battery_mAh``): each mote starts with that charge (times ``1 + u``, ``u``
+  uniform in ``+-battery_spread``), drained by its energy account (CC2420 RX/TX/off and MSP430
+  currents, :class:`~wsrn.radio.RadioEnergy`); when it is spent the mote stops for good, as a
+  dead one. The account is read every :data:`_BATTERY_STEP_S` at most, and at the predicted
+  instant the charge runs out in the present state.
+* **Wi-Fi** (``wifi_channels``): :class:`~wsrn.radio._interference.WifiInterference` on the
+  medium (bursts that occupy those channels and corrupt the frames they overlap).
 
 A fault never cuts a frame on air: it waits for the mote's radio to finish transmitting.
 :meth:`FaultBook.summary` is summary.json's ``"faults"`` section: what happened and its cost.
@@ -21,6 +35,7 @@ A fault never cuts a frame on air: it waits for the mote's radio to finish trans
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Generator
 from typing import Any
 
@@ -31,6 +46,8 @@ __all__ = ["FaultBook", "install_faults"]
 
 #: How often a pending fault looks again whether the mote's frame on air has ended.
 _POLL_S = 1e-4
+#: The longest interval between two readings of a mote's battery.
+_BATTERY_STEP_S = 0.1
 
 
 class FaultBook:
@@ -44,6 +61,45 @@ class FaultBook:
         self.restart_s: dict[str, float] = {}
         self.robot_reset_s: float | None = None
         self.robot_table_lost = 0
+        self.drift_ppm: dict[str, float] = {}  # mote id -> its drawn crystal error
+        self.resyncs: dict[str, int] = {}  # mote id -> resynchronisations on an overheard report
+        self.capacity_mah: dict[str, float] = {}
+        self.flat_s: dict[str, float] = {}  # mote id -> when its battery ran out
+        self.flat_charge_mah: dict[str, float] = {}
+        self.wifi: Any = None
+        self.robot_tx_s: list[float] = []  # starts of the robot's frames (drift: the first RSSI_GET)
+
+    def _on_signal(self, signal: Any) -> None:
+        if signal.sender.name == "robot":
+            self.robot_tx_s.append(float(signal.start))
+
+    def _on_event(self, ev: Any) -> None:
+        if ev.what == "resync":
+            self.resyncs[ev.mote] = self.resyncs.get(ev.mote, 0) + 1
+
+    def _battery(self, mote: Any, cap: float) -> Generator[simpy.Event, Any, None]:
+        from wsrn.radio._medium import (CC2420_OFF_A, CC2420_RX_A, CC2420_TX_0DBM_A, MSP430_ACTIVE_A,
+                                        MSP430_SLEEP_A)
+
+        env, radio = mote.env, mote.radio
+        while True:
+            used = radio.close_account().charge_mah()
+            if used >= cap:
+                break
+            if radio.transmitting:
+                amps = CC2420_TX_0DBM_A + MSP430_ACTIVE_A
+            elif radio.is_on:
+                amps = CC2420_RX_A + MSP430_ACTIVE_A
+            else:
+                amps = CC2420_OFF_A + MSP430_SLEEP_A
+            yield env.timeout(min(_BATTERY_STEP_S, max(1e-6, (cap - used) * 3.6 / amps)))
+        while radio.transmitting:
+            yield env.timeout(_POLL_S)
+        if mote.obj.id in self.happened and mote.obj.id not in self.restart_s:
+            return  # already dead (die_fraction)
+        self.flat_s[mote.obj.id] = float(env.now)
+        self.flat_charge_mah[mote.obj.id] = float(radio.close_account().charge_mah())
+        mote.power_off(None)
 
     def _power_off(self, mote: Any, t: float, restart: float | None) -> Generator[simpy.Event, Any, None]:
         env = mote.env
@@ -129,6 +185,86 @@ class FaultBook:
                 rec["harvests_skipped"] = sum(1 for h in robot.harvests if h.reset == "skipped")
                 rec["harvests_cut"] = sum(1 for h in robot.harvests if h.reset == "cut")
             out["robot_reset"] = rec
+        if p.drift_ppm is not None:
+            out["drift"] = self._drift_summary(samples, mapped)
+        if p.battery_mAh is not None:
+            out["battery"] = self._battery_summary(outcomes, last_sample, mapped)
+        if self.wifi is not None:
+            out["wifi"] = self._wifi_summary(samples)
+        return out
+
+    def _drift_summary(self, samples: list[Any], mapped: Any) -> dict[str, Any]:
+        """Who woke after the first RSSI_GET of a harvest (missed its slot) and how it recovered."""
+        p, w = self.params, self.world
+        motes = {m.obj.id: m for m in w.motes}
+        reported: dict[tuple[str, int], list[float]] = {}
+        for smp in samples:
+            if smp.rx == "robot" and smp.tx != "robot":
+                reported.setdefault((smp.tx, smp.station), []).append(smp.time_s)
+        late: list[dict[str, Any]] = []
+        for h in w.robot.harvests:
+            if h.reset or not h.members:
+                continue
+            for oid in h.members:
+                m = motes.get(oid)
+                if m is None:
+                    continue
+                acts = [a for a in m.activated_at if abs(a - h.rendezvous_s) < 1.0]
+                if not acts:
+                    continue
+                act = min(acts, key=lambda a: abs(a - h.rendezvous_s))
+                k = bisect.bisect_left(self.robot_tx_s, h.start_s)
+                get_s = self.robot_tx_s[k] if k < len(self.robot_tx_s) else h.start_s  # first RSSI_GET
+                if act <= get_s:
+                    continue  # listening when the RSSI_GET began: it got it
+                after = [t for t in reported.get((oid, h.station), []) if t > act]
+                resynced = next((t for t in m.synced_at if t > h.start_s), None)
+                later = [t for (i, st), ts in reported.items() if i == oid and st > h.station for t in ts]
+                late.append({"id": oid, "name": m.obj.name, "station": h.station, "activated_s": act,
+                             "late_by_s": act - h.rendezvous_s, "first_get_s": get_s,
+                             "recovered": "same-harvest" if after else (
+                                 "rediscovered" if resynced is not None and later else "not-yet"),
+                             "reported_after_s": min(after) if after else None,
+                             "resynchronised_at_s": None if after else resynced})
+        guards = list(w.robot.guards_s)
+        return {
+            "drift_ppm": p.drift_ppm,
+            "size_guard": p.size_guard,
+            "mote_drift_ppm": {m.obj.name: self.drift_ppm.get(m.obj.id) for m in w.motes},
+            "guard_s": {"min": min(guards), "max": max(guards)} if guards else
+                       w.robot.params.discovery.rendezvous_guard_s,
+            "slots_missed": len(late),
+            "recovered_in_same_harvest": sum(r["recovered"] == "same-harvest" for r in late),
+            "recovered_by_rediscovery": sum(r["recovered"] == "rediscovered" for r in late),
+            "not_recovered": sum(r["recovered"] == "not-yet" for r in late),
+            "resyncs_on_report": sum(self.resyncs.values()),
+            "late": late,
+        }
+
+    def _battery_summary(self, outcomes: dict[str, Any], last_sample: dict[str, float], mapped: Any) -> dict[str, Any]:
+        w = self.world
+        rows = []
+        for m in w.motes:
+            oid = m.obj.id
+            out = outcomes.get(oid)
+            rows.append({"id": oid, "name": m.obj.name, "capacity_mah": self.capacity_mah[oid],
+                         "used_mah": float(m.radio.energy.charge_mah()),
+                         "flat_at_s": self.flat_s.get(oid), "last_sample_s": last_sample.get(oid),
+                         "mapped": mapped(oid), "map_error_m": out.map_error_m if out is not None else None})
+        flat = [r for r in rows if r["flat_at_s"] is not None]
+        return {"battery_mAh": self.params.battery_mAh, "battery_spread": self.params.battery_spread,
+                "motes": rows, "flat": len(flat),
+                "flat_not_mapped": sorted(r["name"] for r in flat if not r["mapped"])}
+
+    def _wifi_summary(self, samples: list[Any]) -> dict[str, Any]:
+        out = self.wifi.summary(float(self.world.env.now))
+        by_ch: dict[int, int] = {}
+        for smp in samples:
+            if smp.rx == "robot":
+                by_ch[smp.channel] = by_ch.get(smp.channel, 0) + 1
+        out["reports_received_by_channel"] = {str(c): by_ch[c] for c in sorted(by_ch)}
+        jammed = set(self.wifi.channels)
+        out["samples_on_wifi_channels"] = sum(1 for smp in samples if smp.channel in jammed)
         return out
 
 
@@ -159,4 +295,49 @@ def install_faults(world: Any, config: Any, seeds: np.random.SeedSequence) -> Fa
             world.env.process(book._power_off(m, t, restart))
     if p.robot_reset_at_s is not None:
         world.env.process(book._reset(world.robot, float(p.robot_reset_at_s)))
+    # streams of their own (children of the faults' seed: the draws above are unchanged)
+    s_drift, s_battery, s_wifi = s_faults.spawn(3)
+    if p.drift_ppm is not None:
+        _install_drift(book, world, config, np.random.default_rng(s_drift))
+    if p.battery_mAh is not None:
+        rng_b = np.random.default_rng(s_battery)
+        for m in motes:
+            cap = p.battery_mAh * (1.0 + float(rng_b.uniform(-p.battery_spread, p.battery_spread)))
+            book.capacity_mah[m.obj.id] = cap
+            world.env.process(book._battery(m, cap))
+    if p.wifi_channels and p.wifi_duty > 0:
+        from wsrn.radio._interference import WifiInterference
+
+        book.wifi = WifiInterference(p.wifi_channels, p.wifi_duty, p.wifi_burst_s, p.wifi_power_dbm, s_wifi)
+        world.medium.interference = book.wifi
     return book
+
+
+def _install_drift(book: FaultBook, world: Any, config: Any, rng: np.random.Generator) -> None:
+    """Redraw every mote's crystal error; size the robot's rendezvous guard from the bound."""
+    from dataclasses import replace
+
+    p = config.faults
+    bound = float(p.drift_ppm)
+    for m in world.motes:
+        ppm = round(float(rng.uniform(-bound, bound)), 3)
+        m.obj = replace(m.obj, clock_drift_ppm=ppm)  # read by the mote's timers (SmartObjectMote.local)
+        book.drift_ppm[m.obj.id] = ppm
+        prev = m.trace
+
+        def trace(ev: Any, prev: Any = prev) -> None:
+            book._on_event(ev)
+            if prev is not None:
+                prev(ev)
+
+        m.trace = trace
+    world.medium.observers.append(book._on_signal)
+    if not p.size_guard:
+        return
+    base = config.protocol.discovery.rendezvous_guard_s
+
+    def guard(target_s: float, entries: list[Any]) -> float:
+        since = [target_s - e.sync_end_s for e in entries if e.sync_end_s is not None]
+        return base + 2.0 * bound * 1e-6 * max(since, default=0.0)
+
+    world.robot.guard_policy = guard

@@ -170,5 +170,8 @@ class MissionResult:
             s["security"] = self.security
         if self.faults is not None:
             s["faults"] = self.faults
+        avoid = getattr(self.radio.robot, "avoidance", None)
+        if avoid is not None:  # [protocol.harvest] avoid_loss_above (off by default)
+            s["channel_avoidance"] = avoid.summary()
         s["headline"] = self.headline()
         return s

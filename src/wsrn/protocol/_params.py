@@ -128,6 +128,15 @@ class HarvestParams:
         The robot deletes an object that failed to report this many consecutive rounds.
     slot_guard_s : float
         Guard inside each slot for clock drift when ``slot_s == "airtime"``.
+    avoid_loss_above : float, optional
+        Channel avoidance (off when None): the robot estimates each channel's report loss
+        (reports missing / reports expected, over the mission) and stops using a channel whose
+        loss exceeds this, in (0, 1), once ``avoid_min_reports`` reports were expected on it;
+        its rounds move to the unused channel of lowest estimated loss, farthest from the
+        avoided ones (:class:`wsrn.protocol._avoid.ChannelAvoidance`). The discovery channel is
+        never avoided (the objects wake up on it).
+    avoid_min_reports : int, optional
+        Reports expected on a channel before its estimate counts, 1..10000 (None: 10).
     """
 
     n_channels: int = 4
@@ -139,6 +148,8 @@ class HarvestParams:
     t_timeout_s: float = 2.0
     silent_rounds_to_delete: int = 2
     slot_guard_s: float = 200e-6
+    avoid_loss_above: float | None = None
+    avoid_min_reports: int | None = None
 
     def __post_init__(self) -> None:
         check_range("n_channels", self.n_channels, 1, 16, integer=True)
@@ -156,6 +167,10 @@ class HarvestParams:
             raise ValueError(f"t_timeout_s: must exceed switch_s = {self.switch_s:g} s, got {self.t_timeout_s!r}")
         check_range("silent_rounds_to_delete", self.silent_rounds_to_delete, 1, 1000, integer=True)
         check_range("slot_guard_s", self.slot_guard_s, 0, 0.1, unit="s")
+        if self.avoid_loss_above is not None:
+            check_range("avoid_loss_above", self.avoid_loss_above, 0, 1, lo_open=True, hi_open=True)
+        if self.avoid_min_reports is not None:
+            check_range("avoid_min_reports", self.avoid_min_reports, 1, 10_000, integer=True)
 
     def channel_sequence(self, discovery_channel: int) -> tuple[int, ...]:
         """Channels of the rounds at one station (each repeated ``repeats`` times)."""

@@ -156,6 +156,7 @@ class TableEntry:
     hello_rssi_dbm: int = -128  # RSSI of the last HELLO heard
     silent_rounds: int = 0
     syncs_sent: int = 0
+    sync_end_s: float | None = None  # end of the last SYNC sent to it (the drift guard counts from it)
 
     @property
     def id(self) -> str:
@@ -251,6 +252,17 @@ class RobotNode:
         self.resets: list[float] = []  # when the robot's mote was reset (a fault, [faults])
         self._epoch = 0  # resets so far: what a reset cut short sees it changed
         self._lost_target: float | None = None  # the rendezvous a reset made the robot forget
+        #: ``guard_policy(target_s, entries) -> s``: the rendezvous guard of a harvest (None: the
+        #: configured ``rendezvous_guard_s``); set by ``[faults] drift_ppm`` (wsrn.mission._faults).
+        self.guard_policy: Callable[[float, list[TableEntry]], float] | None = None
+        self.guards_s: list[float] = []  # the guard of each harvest, when guard_policy sized it
+        h = params.harvest
+        self.avoidance: Any = None  # per-channel loss estimate and the channels avoided
+        if h.avoid_loss_above is not None:
+            from wsrn.protocol._avoid import ChannelAvoidance
+
+            self.avoidance = ChannelAvoidance(h.avoid_loss_above, h.avoid_min_reports or 10,
+                                              params.discovery.channel)
         self.env.process(self._expire_table())
 
     # -- a fault ------------------------------------------------------------------------------
@@ -368,6 +380,7 @@ class RobotNode:
             if ok:
                 self.syncs_sent += 1
                 e.syncs_sent += 1
+                e.sync_end_s = self.env.now
             else:
                 self.syncs_failed += 1
 
@@ -446,8 +459,14 @@ class RobotNode:
             return (yield from self._skip_lost_harvest(station))
         assert target is not None
         epoch = self._epoch
-        if self.env.now < target + d.rendezvous_guard_s:
-            yield self.env.timeout(target + d.rendezvous_guard_s - self.env.now)
+        guard = d.rendezvous_guard_s
+        if self.guard_policy is not None:  # sized from the drift: once every SYNC for it is sent
+            if self.env.now < target:
+                yield self.env.timeout(target - self.env.now)
+            guard = self.guard_policy(target, [e for e in self.table.values() if e.target_s == target])
+            self.guards_s.append(guard)
+        if self.env.now < target + guard:
+            yield self.env.timeout(target + guard - self.env.now)
         if self._epoch != epoch:
             return (yield from self._skip_lost_harvest(station))
         rec = HarvestRecord(station=station, rendezvous_s=target, start_s=self.env.now)
@@ -457,6 +476,8 @@ class RobotNode:
         members = self._schedule(members)
         rec.members = [self.entry_by_addr(a).id for a in members]  # type: ignore[union-attr]
         chans = h.channel_sequence(d.channel)
+        if self.avoidance is not None:
+            chans = self.avoidance.plan(chans)
         rec.channels = chans
         for r, ch in enumerate(chans):
             if self._epoch != epoch:
@@ -485,6 +506,8 @@ class RobotNode:
             yield self.env.timeout(len(order) * slot)
             heard = self._round_heard
             self._round = None
+            if self.avoidance is not None:
+                self.avoidance.observe(ch, len(order), len(heard), self.env.now)
             if self._epoch != epoch:
                 break  # reset during the round: its reports went to a table that is gone
             for a in order:

@@ -456,6 +456,8 @@ class Medium:
         self.missed_half_duplex = 0  # frames a radio missed because it was transmitting itself
         self.observers: list[Callable[[_Signal], None]] = []
         self._sniffer_at: tuple[int, Radio | None] | None = None  # (radios seen, the sniffer's radio)
+        #: External interference (:class:`wsrn.radio._interference.WifiInterference`), None: none.
+        self.interference: Any = None
 
     def _sniffer_radio(self) -> Radio | None:
         """The radio the capture's RSS is measured at (looked up once per set of radios)."""
@@ -568,6 +570,8 @@ class Medium:
         for s in self._active:
             if s.channel == radio.channel and s.sender is not radio:
                 total += float(_mw(s.rx_dbm[radio.index]))
+        if self.interference is not None:
+            total += self.interference.power_mw(radio.channel, self.env.now)
         return float(10.0 * np.log10(total))
 
     def _start(self, sender: Radio, mpdu: bytes, duration: float) -> _Signal:
@@ -639,12 +643,16 @@ class Medium:
             r.reception = None
             if rec.aborted or not r._listening_on(signal.channel):
                 continue
+            own = bool(rec.interferers)  # other 802.15.4 frames
+            hit = self.interference is not None and self.interference.corrupt(rec)
             clean = not rec.interferers and rec.power_dbm >= CLEAN_RECEPTION_DBM
             p = 1.0 if clean else rec.success_probability()
             if p < 1.0 and self.rng.random() >= p:
                 self.phy_losses += 1
-                if rec.interferers:
+                if own:
                     self.collisions += 1
+                if hit:
+                    self.interference.lost(signal.channel)
                 continue
             if self.loss is not None and self.loss.lost((signal.sender.index, r.index), self.loss_rng):
                 self.model_losses += 1
