@@ -402,8 +402,10 @@ class FaultParams:
             if len(self.wifi_channels) > 16 or len(set(self.wifi_channels)) != len(self.wifi_channels):
                 raise ValueError(f"wifi_channels: at most 16 distinct 802.15.4 channels, got "
                                  f"{list(self.wifi_channels)!r}")
-            for i, c in enumerate(self.wifi_channels):
-                check_range(f"wifi_channels[{i}]", c, 11, 26, integer=True)
+            for c in self.wifi_channels:
+                if isinstance(c, bool) or not isinstance(c, int) or not 11 <= c <= 26:
+                    raise ValueError(f"wifi_channels: {c!r} is not an 802.15.4 channel (11..26; Wi-Fi channels 1, 6, "
+                                     "11 cover 802.15.4 channels 11-14, 16-19, 21-24)")
         check_range("wifi_duty", self.wifi_duty, 0, 0.95)
         check_range("wifi_burst_s", self.wifi_burst_s, 1e-5, 1, unit="s")
         check_range("wifi_power_dbm", self.wifi_power_dbm, -100, 0, unit="dBm")

@@ -249,7 +249,8 @@ class FaultBook:
             out = outcomes.get(oid)
             rows.append({"id": oid, "name": m.obj.name, "capacity_mah": self.capacity_mah[oid],
                          "used_mah": float(m.radio.energy.charge_mah()),
-                         "flat_at_s": self.flat_s.get(oid), "last_sample_s": last_sample.get(oid),
+                         "flat_at_s": self.flat_s.get(oid), "charge_at_flat_mah": self.flat_charge_mah.get(oid),
+                         "last_sample_s": last_sample.get(oid),
                          "mapped": mapped(oid), "map_error_m": out.map_error_m if out is not None else None})
         flat = [r for r in rows if r["flat_at_s"] is not None]
         return {"battery_mAh": self.params.battery_mAh, "battery_spread": self.params.battery_spread,
