@@ -39,6 +39,7 @@ def test_with_drift_and_a_sized_guard_every_object_is_harvested_at_every_station
     assert max(abs(v) for v in d["mote_drift_ppm"].values()) > 500.0  # the draw is a real test
     assert d["guard_s"]["min"] > 0.005 and d["guard_s"]["max"] > 0.02  # sized: 2 * drift * time since SYNC
     assert d["slots_missed"] == 0 and d["late"] == []
+    assert 0 < d["slot_drift_max_s"] < d["slot_spare_min_s"]  # in-round drift: within the slot's spare time
     assert s["complete"] and s["samples"] == plain["samples"]
     for h in s["harvest"]:
         assert len(h["members"]) == 5 and h["reports_received"] == h["reports_expected"] == 20

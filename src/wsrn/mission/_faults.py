@@ -227,12 +227,27 @@ class FaultBook:
                              "reported_after_s": min(after) if after else None,
                              "resynchronised_at_s": None if after else resynced})
         guards = list(w.robot.guards_s)
+        # inside a round a mote times its slot from the RSSI_GET's end: off by <= n * T * drift by
+        # the last slot, against the slot's spare time (slot - longest report - turnaround)
+        from wsrn.protocol._robot import report_mpdu_bytes
+        from wsrn.radio._frames import airtime_s
+        from wsrn.radio._medium import TURNAROUND_S
+
+        worst, spare = 0.0, None
+        for h in w.robot.harvests:
+            n = len(h.members)
+            if n and h.slot_s:
+                worst = max(worst, n * h.slot_s * p.drift_ppm * 1e-6)
+                sp = h.slot_s - airtime_s(report_mpdu_bytes(n)) - TURNAROUND_S
+                spare = sp if spare is None else min(spare, sp)
         return {
             "drift_ppm": p.drift_ppm,
             "size_guard": p.size_guard,
             "mote_drift_ppm": {m.obj.name: self.drift_ppm.get(m.obj.id) for m in w.motes},
             "guard_s": {"min": min(guards), "max": max(guards)} if guards else
                        w.robot.params.discovery.rendezvous_guard_s,
+            "slot_drift_max_s": worst,
+            "slot_spare_min_s": spare,
             "slots_missed": len(late),
             "recovered_in_same_harvest": sum(r["recovered"] == "same-harvest" for r in late),
             "recovered_by_rediscovery": sum(r["recovered"] == "rediscovered" for r in late),
