@@ -48,6 +48,7 @@ CONFIG_TABLES = {
     "vision": ("run",),
     "security": ("run",),
     "attack": ("run",),
+    "faults": ("run",),
     "mapper": ("map",),
 }
 

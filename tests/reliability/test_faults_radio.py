@@ -145,3 +145,19 @@ def test_the_new_fields_are_validated_naming_the_users_field(tmp_path):
     cfg = load_run_config(p)
     assert cfg.faults == FaultParams(drift_ppm=100.0, battery_mAh=0.2, wifi_channels=(11, 16))
     assert cfg.protocol.harvest.avoid_loss_above == 0.3
+
+
+def test_wsrn_run_reads_the_faults_table(tmp_path):
+    """``[faults]`` through the command line (it was refused as an unknown table)."""
+    import json
+
+    from wsrn.cli import main
+
+    cfg = tmp_path / "run.toml"
+    cfg.write_text('scenario = "indoor"\n[mission]\nuntil = "map"\n[faults]\ndrift_ppm = 1000.0\nsize_guard = false\n'
+                   'battery_mAh = 0.1\nwifi_channels = [11, 16]\n[protocol.harvest]\navoid_loss_above = 0.3\n')
+    assert main(["run", "--config", str(cfg), "--out", str(tmp_path / "r"), "--seed", "1", "--quiet"]) == 0
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert {"drift", "battery", "wifi"} <= set(s["faults"]) and "channel_avoidance" in s
+    b = s["faults"]["battery"]
+    assert b["flat"] == sum(r["flat_at_s"] is not None for r in b["motes"]) > 0 and s["complete"]
