@@ -87,3 +87,14 @@ def test_a_burst_makes_cca_busy_and_corrupts_the_frames_it_overlaps():
     assert log == [pytest.approx(gap + 1e-5)]
     assert w.frames_hit[20] == 1 and w.frames_lost[20] == 1
     assert med.phy_losses == 1 and med.collisions == 0  # no 802.15.4 frame collided
+
+
+def test_old_bursts_are_forgotten_but_counted_in_the_busy_share():
+    a, b = _wifi(duty=0.4), _wifi(duty=0.4)
+    for t in np.arange(0.0, 60.0, 0.001):  # the medium's questions: the present, in time order
+        a.power_mw(20, float(t))
+    kept = len(a._bursts[20].starts)
+    assert kept < 2000 and a._bursts[20].forgotten_until > 50.0  # not the ~12,000 bursts of 60 s
+    assert a.busy_share(20, 60.0) == pytest.approx(b.busy_share(20, 60.0), abs=1e-12)
+    with pytest.raises(ValueError, match="forgotten"):
+        a.busy_share(20, 1.0)

@@ -81,7 +81,7 @@ def test_flat_batteries_stop_the_motes_and_the_summary_says_so(plain):
     assert all(0.025 <= c <= 0.075 for c in caps) and len(set(caps)) == 5
     for r in b["motes"]:
         assert r["flat_at_s"] is not None
-        assert r["capacity_mah"] <= r["charge_at_flat_mah"] <= r["capacity_mah"] + 6e-4  # read every 0.1 s at most
+        assert r["capacity_mah"] - 1e-6 <= r["charge_at_flat_mah"] <= r["capacity_mah"] + 1e-4  # to 1 uAh (+ a frame)
         assert r["last_sample_s"] is None or r["last_sample_s"] < r["flat_at_s"]  # silent once flat
     # the motes do about the same work: the bigger the battery, the later it runs flat
     by_cap = sorted(b["motes"], key=lambda r: r["capacity_mah"])

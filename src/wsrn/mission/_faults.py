@@ -24,8 +24,9 @@ for byte what it was before faults existed.
 * **flat batteries** (``battery_mAh``): each mote starts with that charge (times ``1 + u``, ``u``
   uniform in ``+-battery_spread``), drained by its energy account (CC2420 RX/TX/off and MSP430
   currents, :class:`~wsrn.radio.RadioEnergy`); when it is spent the mote stops for good, as a
-  dead one. The account is read every :data:`_BATTERY_STEP_S` at most, and at the predicted
-  instant the charge runs out in the present state.
+  dead one. The account is read at the earliest instant the charge left could be spent (at the
+  highest current, RX), again and again, until less than :data:`_FLAT_MAH` is left: exact to
+  1 µAh, and a few dozen readings per mote rather than one per time step.
 * **Wi-Fi** (``wifi_channels``): :class:`~wsrn.radio._interference.WifiInterference` on the
   medium (bursts that occupy those channels and corrupt the frames they overlap).
 
@@ -46,8 +47,8 @@ __all__ = ["FaultBook", "install_faults"]
 
 #: How often a pending fault looks again whether the mote's frame on air has ended.
 _POLL_S = 1e-4
-#: The longest interval between two readings of a mote's battery.
-_BATTERY_STEP_S = 0.1
+#: A battery with less than this left (mAh) is flat (0.19 ms of listening).
+_FLAT_MAH = 1e-6
 
 
 class FaultBook:
@@ -78,21 +79,16 @@ class FaultBook:
             self.resyncs[ev.mote] = self.resyncs.get(ev.mote, 0) + 1
 
     def _battery(self, mote: Any, cap: float) -> Generator[simpy.Event, Any, None]:
-        from wsrn.radio._medium import (CC2420_OFF_A, CC2420_RX_A, CC2420_TX_0DBM_A, MSP430_ACTIVE_A,
-                                        MSP430_SLEEP_A)
+        from wsrn.radio._medium import CC2420_RX_A, CC2420_TX_0DBM_A, MSP430_ACTIVE_A
 
         env, radio = mote.env, mote.radio
+        peak_a = max(CC2420_RX_A, CC2420_TX_0DBM_A) + MSP430_ACTIVE_A  # the most a mote can draw
         while True:
-            used = radio.close_account().charge_mah()
-            if used >= cap:
+            left = cap - radio.close_account().charge_mah()
+            if left <= _FLAT_MAH:
                 break
-            if radio.transmitting:
-                amps = CC2420_TX_0DBM_A + MSP430_ACTIVE_A
-            elif radio.is_on:
-                amps = CC2420_RX_A + MSP430_ACTIVE_A
-            else:
-                amps = CC2420_OFF_A + MSP430_SLEEP_A
-            yield env.timeout(min(_BATTERY_STEP_S, max(1e-6, (cap - used) * 3.6 / amps)))
+            # the earliest instant the charge could be spent: nothing runs out between readings
+            yield env.timeout(left * 3.6 / peak_a)
         while radio.transmitting:
             yield env.timeout(_POLL_S)
         if mote.obj.id in self.happened and mote.obj.id not in self.restart_s:

@@ -21,7 +21,9 @@ The model, stated so that a result can be checked against it:
   four 802.15.4 channels; here each listed channel has its own bursts (a stated simplification).
 
 Nothing here runs as a SimPy process: the bursts of a channel are drawn lazily, in time order,
-from the channel's own random stream, so the same seed gives the same bursts whatever is asked.
+from the channel's own random stream, so the same seed gives the same bursts whatever is asked;
+bursts more than a second older than the latest question are forgotten (memory stays bounded
+over long missions; their busy time is kept for :meth:`WifiInterference.busy_share`).
 """
 
 from __future__ import annotations
@@ -43,6 +45,11 @@ def wifi_overlap(wifi_channel: int, width_mhz: float = 22.0) -> tuple[int, ...]:
     return tuple(k for k in range(11, 27) if 2405.0 + 5.0 * (k - 11) + 1.0 > lo and 2405.0 + 5.0 * (k - 11) - 1.0 < hi)
 
 
+#: Bursts that ended this long before the latest question are forgotten (their busy time is kept):
+#: the medium asks about the present only (CCA now, a frame of at most 4.3 ms that just ended).
+_KEEP_S = 1.0
+
+
 class _Bursts:
     """One channel's bursts, drawn on demand."""
 
@@ -52,7 +59,17 @@ class _Bursts:
         self.off_mean = burst_s * (1.0 - duty) / duty
         self.starts: list[float] = []
         self.ends: list[float] = []
+        self.forgotten_busy_s = 0.0  # total length of the bursts forgotten
+        self.forgotten_until = 0.0  # every burst ending before this is forgotten
         self.t = 0.0 if rng.random() < duty else float(rng.exponential(self.off_mean))  # next burst start
+
+    def forget_before(self, t: float) -> None:
+        """Drop the bursts that ended before ``t - _KEEP_S`` (in blocks, so that it costs O(1) a burst)."""
+        k = bisect.bisect_left(self.ends, t - _KEEP_S)
+        if k >= 1024:
+            self.forgotten_busy_s += sum(e - s for s, e in zip(self.starts[:k], self.ends[:k]))
+            self.forgotten_until = self.ends[k - 1]
+            del self.starts[:k], self.ends[:k]
 
     def until(self, t: float) -> None:
         while self.t <= t:
@@ -63,11 +80,15 @@ class _Bursts:
 
     def busy(self, t: float) -> bool:
         self.until(t)
+        self.forget_before(t)
         i = bisect.bisect_right(self.starts, t) - 1
         return i >= 0 and self.ends[i] > t
 
     def overlapping(self, a: float, b: float) -> list[tuple[float, float]]:
+        if a < self.forgotten_until:
+            raise ValueError(f"bursts before {self.forgotten_until:.6f} s are forgotten; asked from {a:.6f} s")
         self.until(b)
+        self.forget_before(b)
         i = max(0, bisect.bisect_right(self.starts, a) - 1)
         out = []
         while i < len(self.starts) and self.starts[i] < b:
@@ -128,8 +149,11 @@ class WifiInterference:
         b = self._bursts.get(channel)
         if b is None or t_end <= 0:
             return 0.0
+        if t_end < b.forgotten_until:
+            raise ValueError(f"bursts before {b.forgotten_until:.6f} s are forgotten; asked until {t_end:.6f} s")
         b.until(t_end)
-        return sum(max(0.0, min(e, t_end) - s) for s, e in zip(b.starts, b.ends) if s < t_end) / t_end
+        kept = sum(max(0.0, min(e, t_end) - s) for s, e in zip(b.starts, b.ends) if s < t_end)
+        return (b.forgotten_busy_s + kept) / t_end
 
     def summary(self, t_end: float) -> dict[str, Any]:
         return {
