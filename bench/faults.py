@@ -44,7 +44,8 @@ FAULTS: dict[str, tuple[tuple[float, ...], Any, str]] = {
     "drift-small-guard": ((0.0, 100.0, 300.0, 1000.0), lambda x: ({"drift_ppm": x, "size_guard": False}, None),
                           "drift (ppm)"),
     "battery": ((0.0, 10.0, 1 / 0.07, 20.0, 1 / 0.03),
-                lambda x: ({"battery_mAh": 1.0 / x} if x else {}, None), "1 / charge at the start (1/mAh; 0: no limit)"),
+                lambda x: ({"battery_mAh": 1.0 / x} if x else {}, None),
+                "1 / charge at the start (1/mAh; 0: no limit)"),
     "wifi": ((0.0, 0.3, 0.6, 0.9), lambda x: ({"wifi_channels": WIFI, "wifi_duty": x}, None), "Wi-Fi duty"),
     "wifi+avoid": ((0.0, 0.3, 0.6, 0.9), lambda x: ({"wifi_channels": WIFI, "wifi_duty": x}, 0.3), "Wi-Fi duty"),
 }
