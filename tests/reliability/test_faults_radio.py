@@ -59,12 +59,22 @@ def test_with_a_guard_too_small_slots_are_missed_recovered_and_counted(plain):
     assert d["recovered_in_same_harvest"] > 0 and d["recovered_by_rediscovery"] > 0
     assert d["recovered_in_same_harvest"] + d["recovered_by_rediscovery"] == d["slots_missed"]
     assert d["resyncs_on_report"] > 0
+    cost = s["faults"]["cost"]
+    assert cost["drift_slots_missed"] == d["slots_missed"] and cost["drift_not_recovered"] == 0
     assert s["losses"]["reports_received"] < s["losses"]["reports_expected"]
     assert s["samples"] < plain["samples"]
     assert s["complete"] and s["faults"]["cost"]["objects_mapped"] == 5
     for r in d["late"]:
         if r["recovered"] == "rediscovered":
             assert r["resynchronised_at_s"] > r["first_get_s"]
+
+
+def test_drift_and_a_robot_reset_together_still_rediscover_and_harvest_everything():
+    s = _mission(FaultParams(drift_ppm=1000.0, robot_reset_at_s=16.2))
+    r = s["faults"]["robot_reset"]
+    assert s["complete"] and r["rediscovered"] == 5 and s["faults"]["drift"]["slots_missed"] == 0
+    after = [h for h in s["harvest"] if h["start_s"] > r["rediscovered_by_s"]]
+    assert after and all(h["reports_received"] == h["reports_expected"] == 20 for h in after)
 
 
 def test_drift_leaves_the_other_faults_draws_alone():
@@ -88,6 +98,7 @@ def test_flat_batteries_stop_the_motes_and_the_summary_says_so(plain):
     assert by_cap[0]["flat_at_s"] < by_cap[-1]["flat_at_s"]
     assert s["samples"] < plain["samples"] and s["complete"]
     assert b["flat_not_mapped"] == sorted(r["name"] for r in b["motes"] if not r["mapped"])
+    assert s["faults"]["cost"]["flat"] == 5 and s["faults"]["cost"]["flat_not_mapped"] == b["flat_not_mapped"]
     # a battery big enough for the mission changes nothing but the summary
     big = _mission(FaultParams(battery_mAh=2500.0))
     assert big["faults"]["battery"]["flat"] == 0 and big["samples"] == plain["samples"]
@@ -97,7 +108,7 @@ def test_wifi_bursts_corrupt_frames_on_their_channels_only():
     s = _mission(FaultParams(wifi_channels=WIFI_1_6_11, wifi_duty=0.6))
     w = s["faults"]["wifi"]
     assert all(abs(v - 0.6) < 0.05 for v in w["busy_share"].values())
-    assert sum(w["frames_lost"].values()) > 0
+    assert sum(w["frames_lost"].values()) == s["faults"]["cost"]["wifi_frames_lost"] > 0
     assert all(w["frames_lost"][str(c)] <= w["frames_hit"][str(c)] for c in WIFI_1_6_11)
     got = {int(c): n for c, n in w["reports_received_by_channel"].items()}
     # the discovery channel 26 is clean: every report of its rounds arrives; the jammed ones lose many

@@ -181,12 +181,18 @@ class FaultBook:
                 rec["harvests_skipped"] = sum(1 for h in robot.harvests if h.reset == "skipped")
                 rec["harvests_cut"] = sum(1 for h in robot.harvests if h.reset == "cut")
             out["robot_reset"] = rec
+        cost = out["cost"]
         if p.drift_ppm is not None:
             out["drift"] = self._drift_summary(samples, mapped)
+            cost["drift_slots_missed"] = out["drift"]["slots_missed"]
+            cost["drift_not_recovered"] = out["drift"]["not_recovered"]
         if p.battery_mAh is not None:
             out["battery"] = self._battery_summary(outcomes, last_sample, mapped)
+            cost["flat"] = out["battery"]["flat"]
+            cost["flat_not_mapped"] = out["battery"]["flat_not_mapped"]
         if self.wifi is not None:
             out["wifi"] = self._wifi_summary(samples)
+            cost["wifi_frames_lost"] = sum(out["wifi"]["frames_lost"].values())
         return out
 
     def _drift_summary(self, samples: list[Any], mapped: Any) -> dict[str, Any]:

@@ -252,6 +252,7 @@ class RobotNode:
         self.resets: list[float] = []  # when the robot's mote was reset (a fault, [faults])
         self._epoch = 0  # resets so far: what a reset cut short sees it changed
         self._lost_target: float | None = None  # the rendezvous a reset made the robot forget
+        self._lost_guard_s: float | None = None  # and its guard
         #: ``guard_policy(target_s, entries) -> s``: the rendezvous guard of a harvest (None: the
         #: configured ``rendezvous_guard_s``); set by ``[faults] drift_ppm`` (wsrn.mission._faults).
         self.guard_policy: Callable[[float, list[TableEntry]], float] | None = None
@@ -279,6 +280,9 @@ class RobotNode:
         self._epoch += 1
         lost = self.rendezvous.target_s
         self._lost_target = max(lost, now) if lost is not None else now
+        self._lost_guard_s = self.params.discovery.rendezvous_guard_s
+        if self.guard_policy is not None and lost is not None:  # drift: as late as the lost harvest's guard
+            self._lost_guard_s = self.guard_policy(lost, [e for e in self.table.values() if e.target_s == lost])
         for e in self.table.values():
             self.deleted.append((now, e.id, "reset"))
         self.table = {}
@@ -537,7 +541,8 @@ class RobotNode:
         """Stay silent until every object SYNCed before the reset has timed out to Quiet."""
         d, h = self.params.discovery, self.params.harvest
         assert self._lost_target is not None
-        until = self._lost_target + d.rendezvous_guard_s + h.t_timeout_s * (1 + 1e-3) + h.switch_s
+        guard = self._lost_guard_s if self._lost_guard_s is not None else d.rendezvous_guard_s
+        until = self._lost_target + guard + h.t_timeout_s * (1 + 1e-3) + h.switch_s
         if self.env.now < until:
             yield self.env.timeout(until - self.env.now)
         if not self.radio.transmitting:
