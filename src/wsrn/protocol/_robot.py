@@ -17,6 +17,10 @@ Rules implemented (each one has a test in ``tests/protocol``):
   ``S``. The last round announces the discovery channel.
 * An object that fails to report in ``silent_rounds_to_delete`` (2) consecutive rounds is
   deleted and its Temporary Address released.
+* The first RSSI_GET waits ``rendezvous_guard_s`` after ``T*`` (or, under ``[faults] drift_ppm``,
+  a guard sized from the drift: :attr:`RobotNode.guard_policy`). With ``avoid_loss_above`` the
+  robot estimates each channel's report loss and moves the rounds of a lossy channel to another
+  (:mod:`wsrn.protocol._avoid`).
 * When harvesting is complete, the robot moves to the next station (answering HELLOs on the
   way, with the next station's rendezvous) and repeats. Where the robot goes is the mission's
   (:mod:`wsrn.mission`: the body drives, the node keeps the radio).
