@@ -348,6 +348,9 @@ def main(quick: bool = False) -> dict:
            "cloud_build": clouds[0].build}
     rows = [{"method": "wsrn defaults", **evaluate(rec, kf, af)}]
     print(rows[-1], flush=True)
+    rows.append({"method": "wsrn defaults without the colour (Recognizer(colour=False))",
+                 **evaluate(Recognizer(clouds, colour=False), kf, af)})
+    print(rows[-1], flush=True)
     rows.append({"method": "wsrn defaults + guided matching (Recognizer(guided=True))",
                  **evaluate(Recognizer(clouds, guided=True), kf, af)})
     print(rows[-1], flush=True)
@@ -360,7 +363,8 @@ def main(quick: bool = False) -> dict:
     t_sift = sift_time(kf)
     res["speed"] = {"opencv_sift_s": t_sift, "recognize_s": rows[0]["s_per_frame"],
                     "recognize_over_sift": rows[0]["s_per_frame"] / t_sift,
-                    "guided_s": rows[1]["s_per_frame"], "guided_over_sift": rows[1]["s_per_frame"] / t_sift}
+                    "no_colour_s": rows[1]["s_per_frame"], "no_colour_over_sift": rows[1]["s_per_frame"] / t_sift,
+                    "guided_s": rows[2]["s_per_frame"], "guided_over_sift": rows[2]["s_per_frame"] / t_sift}
     res["robot"] = rows
     res["blurred_half"] = blurred_half(clouds, kf, kp, af, ap)
     res["size_curve"] = size_curve(rec, angles)

@@ -209,6 +209,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--blur-directions", type=_positive_int, default=cl.DEFAULT_BLUR_DIRECTIONS,
                    help=f"blur directions per length and view (default {cl.DEFAULT_BLUR_DIRECTIONS}, turning by "
                         "the golden angle)")
+    q.add_argument("--no-colour", dest="colour", action="store_false",
+                   help="leave the object's colour model out of the cloud (default: recorded for colour photos "
+                        "on a plain background; recognition then also uses the object's colours)")
     _out(q, "file", "the cloud (default <name>.cloud in the current folder)")
     _json(q)
     _quiet(q)
@@ -353,6 +356,10 @@ def _recognizer_options(p: argparse.ArgumentParser, min_inliers_extra: str) -> N
                    help="the frames' features (default: the clouds' method)")
     p.add_argument("--contrast-threshold", type=_positive_float, default=None, metavar="T",
                    help="SIFT contrast threshold of the frames (default: the clouds' build records', else 0.04)")
+    p.add_argument("--no-colour", dest="colour", action="store_false",
+                   help="ignore the clouds' colour models (default: used on colour frames where a cloud has one)")
+    p.add_argument("--guided", action="store_true",
+                   help="guided matching besides the plain pose fit (slower; docs/BENCHMARKS.md)")
 
 
 def _size_pair(text: str) -> tuple[int, int]:
@@ -852,7 +859,8 @@ def cmd_cloud_build(args: argparse.Namespace) -> int:
         cloud = build_cloud(views, args.name, size_m=args.size or DEFAULT_SIZE_M, per_view=args.per_view,
                             budget_bytes=args.budget, selection=args.selection,
                             background_level=args.plain_background, virtual_blur_px=args.virtual_blur,
-                            virtual_blur_directions=args.blur_directions, distances=args.distances)
+                            virtual_blur_directions=args.blur_directions, distances=args.distances,
+                            colour=args.colour)
     out.parent.mkdir(parents=True, exist_ok=True)
     cloud.save(out)
     info = {"path": str(out), **cloud_info(cloud)}
@@ -963,17 +971,17 @@ def _recognizer(args: argparse.Namespace, clouds: Sequence[Path]) -> Any:
 
     fp = None if args.contrast_threshold is None else {"contrast_threshold": args.contrast_threshold}
     return Recognizer([DescriptorCloud.load(c) for c in clouds], min_inliers=args.min_inliers, method=args.method,
-                      feature_params=fp)
+                      feature_params=fp, colour=args.colour, guided=args.guided)
 
 
 def _detection_json(d: Any) -> dict[str, Any]:
     """One detection as `recognize --json` and `stereo-distance --json` print it (the box in frame pixels)."""
-    return {"object": d.object, "score": d.score, "inliers": d.inliers, "bbox": [round(v, 2) for v in d.bbox]}
+    return {"object": d.object, "score": d.score, "inliers": d.inliers, "bbox": [round(v, 2) for v in d.bbox],
+            "log_nfa": None if d.log_nfa is None else round(d.log_nfa, 3),
+            "colour_llr": None if d.colour_llr is None else round(d.colour_llr, 3)}
 
 
 def cmd_stereo_distance(args: argparse.Namespace) -> int:
-    from types import SimpleNamespace
-
     from wsrn.vision import Rectifier, object_fix
     from wsrn.vision._stereo import load_calibration
 
@@ -993,13 +1001,12 @@ def cmd_stereo_distance(args: argparse.Namespace) -> int:
         target = args.object or (rec.names[0] if len(rec.names) == 1 else None)
         if target is None:  # several clouds: the best detection, as `recognize` decides it
             bar.update(what="recognising")
-            target = rec.recognize_features(feats[0], rl.shape).best
+            target = rec.recognize_features(feats[0], rl.shape, image=rl).best
         fix = None
         if target is not None:
             bar.update(what=f"measuring {target}")
             fix = object_fix(left, right, rect, rec, target, features=feats)
-    det = None if fix is None or not fix.recognised else SimpleNamespace(
-        object=target, score=fix.score, inliers=fix.inliers, bbox=fix.bbox_left)
+    det = None if fix is None or not fix.recognised else fix.detection
     counts = fix.counts() if fix is not None else {"both": 0, "left_only": 0, "right_only": 0,
                                                    "background": len(feats[0]) + len(feats[1])}
     out: dict[str, Any] = {

@@ -114,6 +114,7 @@ from wsrn._cloud_defaults import (  # noqa: F401  (re-exported: the defaults' ho
 )
 from wsrn.config import atomic_write
 from wsrn.errors import WsrnError
+from wsrn.vision._features import VisionError
 from wsrn.vision._synthetic import (
     SILHOUETTE_CLOSE_FRACTION,
     cluttered_background,
@@ -327,6 +328,7 @@ class DescriptorCloud:
             raise CloudError("name is longer than 65535 UTF-8 bytes")
         if len(self._record()) > _U16_MAX:
             raise CloudError("build record is longer than 65535 bytes")
+        self.colour  # noqa: B018  (raises CloudError on a malformed colour model)
         d = self.descriptors
         if d.ndim != 2 or d.shape[1] != DESCRIPTOR_LENGTH:
             raise CloudError(f"inconsistent counts: descriptors must be (N, {DESCRIPTOR_LENGTH}), got {d.shape}")
@@ -353,6 +355,23 @@ class DescriptorCloud:
 
     def __len__(self) -> int:
         return int(self.descriptors.shape[0])
+
+    @property
+    def colour(self) -> np.ndarray | None:
+        """The object's colour model (:mod:`wsrn.vision._colour`: ``N_BINS`` probabilities)
+        from the build record, ``None`` when the cloud has none.
+
+        Raises
+        ------
+        CloudError
+            A malformed ``"colour"`` entry.
+        """
+        from wsrn.vision._colour import model_from_record
+
+        try:
+            return model_from_record(self.build.get("colour"))
+        except VisionError as exc:
+            raise CloudError(str(exc)) from None
 
     def _record(self) -> bytes:
         if not self.build:
@@ -1061,6 +1080,7 @@ def build_cloud(
     virtual_blur_directions: int = DEFAULT_BLUR_DIRECTIONS,
     seed: int = 0,
     train_frames: int = TRAIN_FRAMES_PER_VIEW,
+    colour: bool = True,
 ) -> DescriptorCloud:
     """Build an object's descriptor cloud from photos of it.
 
@@ -1135,6 +1155,11 @@ def build_cloud(
         ``"trained"`` selection: scoring frames per view.
     min_side_px : int
         Smallest shorter side of a rescaled view that is still used.
+    colour : bool
+        Record the object's colour model (:mod:`wsrn.vision._colour`, about 120 bytes of the
+        budget) when the photos are in colour and have a plain background (which tells the
+        object's pixels); :class:`~wsrn.vision.Recognizer` then also uses the object's
+        colour. Default on (``bench.vision_robot``, docs/BENCHMARKS.md "Colour").
 
     Returns
     -------
@@ -1335,6 +1360,13 @@ def build_cloud(
                       seed=int(seed))
     if trained:
         record.update(train_frames=int(train_frames), candidate_frames=int(TRAIN_CANDIDATE_FRAMES), seed=int(seed))
+    if colour and background_level is not None:
+        from wsrn.vision._colour import colour_model, model_to_record
+
+        arrs = [np.asarray(v) for v in views]
+        model = colour_model(arrs, [object_mask(v, int(background_level)) for v in arrs])
+        if model is not None:
+            record["colour"] = model_to_record(model)
     rec_len = len(json.dumps(record, sort_keys=True, separators=(",", ":")).encode("utf-8"))
     while n and cloud_nbytes(n, name_len, len(dist), keep_keypoints, rec_len) > budget_bytes:
         n -= 1  # the record's bytes come out of the budget

@@ -41,7 +41,7 @@ import numpy as np
 
 from wsrn.vision._blur import EgoMotion
 from wsrn.vision._features import Features, VisionError
-from wsrn.vision._recognition import Recognizer
+from wsrn.vision._recognition import Detection, Recognizer
 from wsrn.vision._stereo import Rectifier, StereoCalibration, stereo_object_distance
 
 __all__ = ["CENTROID_SPREAD_FRACTION", "DISPARITY_RESOLUTION_PX", "MIN_DEPTH_M", "VisualFix", "object_fix"]
@@ -82,6 +82,9 @@ class VisualFix:
         ``(n, 2)`` keypoint positions of the rectified left and right images.
     class_left, class_right : numpy.ndarray
         ``(n,)`` str: ``"both"``, ``"left"`` (``"right"``) or ``"background"``.
+    detection : Detection or None
+        The recognizer's detection of the target in the rectified left image (``None`` when
+        not recognised): its significance and colour evidence besides score and box.
     """
 
     recognised: bool
@@ -98,6 +101,7 @@ class VisualFix:
     class_left: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype="<U10"), repr=False)
     kp_right: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
     class_right: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype="<U10"), repr=False)
+    detection: Detection | None = None
 
     def counts(self) -> dict[str, int]:
         """Table 2's counts: ``both`` (pairs), ``left_only``, ``right_only``, ``background`` (both images)."""
@@ -177,6 +181,7 @@ def object_fix(
     if tuple(shape[::-1]) != tuple(rect.size) or np.asarray(right).shape[:2] != shape:
         raise VisionError(f"images must be {rect.size[0]}x{rect.size[1]} (the calibration's), got "
                           f"{shape[1]}x{shape[0]} and {np.asarray(right).shape[1]}x{np.asarray(right).shape[0]}")
+    rl = None
     if features is None:
         rl, rr = rect.rectify(left, right)
         if motion is not None:
@@ -191,7 +196,10 @@ def object_fix(
         features = (recognizer.extract_frame(rl, motion=motion), recognizer.extract_frame(rr, motion=motion))
     fl, fr = features
     cloud = recognizer.clouds[recognizer.names.index(cloud_name)]
-    det = next((d for d in recognizer.recognize_features(fl, shape).detections if d.object == cloud_name), None)
+    if recognizer.colour and rl is None:  # the object's colour is judged in the rectified left image
+        rl = rect.rectify(left, right)[0]
+    det = next((d for d in recognizer.recognize_features(fl, shape, image=rl).detections
+                if d.object == cloud_name), None)
     kp_l, kp_r = fl.keypoints[:, :2].astype(np.float64), fr.keypoints[:, :2].astype(np.float64)
     if det is None:  # not seen: no feature is the object's
         return VisualFix(recognised=False, score=0.0, inliers=0, bbox_left=None, distance_m=None, bearing_rad=None,
@@ -205,7 +213,7 @@ def object_fix(
     classes = dict(kp_left=kp_l, class_left=_classes(len(fl), st.object_left, st.pairs[:, 0], "left"),
                    kp_right=kp_r, class_right=_classes(len(fr), st.object_right, st.pairs[:, 1], "right"))
     if not st.recognised or st.distance_m is None:
-        return VisualFix(recognised=True, score=det.score, inliers=det.inliers, bbox_left=det.bbox, distance_m=None,
+        return VisualFix(detection=det, recognised=True, score=det.score, inliers=det.inliers, bbox_left=det.bbox, distance_m=None,
                          bearing_rad=None, range_m=None, sigma_range_m=None, sigma_bearing_rad=None,
                          n_both=int(st.pair_inliers.sum()), **classes)
     f, b = rect.f_px, rect.baseline_m
@@ -220,6 +228,6 @@ def object_fix(
     s_u = math.sqrt(float(np.var(u)) * (1.0 / n + CENTROID_SPREAD_FRACTION ** 2) + disparity_resolution_px ** 2)
     s_bearing = s_u * f / (f * f + (u_mean - cx) ** 2)
     cos_b = math.cos(bearing)
-    return VisualFix(recognised=True, score=det.score, inliers=det.inliers, bbox_left=det.bbox, distance_m=z,
+    return VisualFix(detection=det, recognised=True, score=det.score, inliers=det.inliers, bbox_left=det.bbox, distance_m=z,
                      bearing_rad=bearing, range_m=z / cos_b, sigma_range_m=s_z / cos_b,
                      sigma_bearing_rad=s_bearing, n_both=n, **classes)

@@ -39,8 +39,11 @@ partly occluded and motion-blurred. The pipeline of :class:`Recognizer`:
    3 inliers, NFA ≤ 0.1), the fit is significant: :func:`log_nfa`, the expected number of
    such fits in this frame by chance, at most ``10 ** max_log_nfa``;
    ``score`` is the inlier count (a float, so that a normalised score could replace it
-   without changing the interface). Detections are sorted by score (then name), ``best``
-   is the first one's object, or ``None``.
+   without changing the interface). With the object's colour (clouds with a colour
+   model, a colour frame; :mod:`wsrn.vision._colour`) an object is also detected when its
+   fit has at least 2 inliers and the colours of its box favour it (``colour_llr`` > 0).
+   Detections are sorted by ``colour_llr`` where they have one, then by score (then name);
+   ``best`` is the first one's object, or ``None``.
 
 The region of a detection: ``bbox`` is the bounding box of the inlier frame keypoints,
 united with the projection (through the fitted transform) of the bounding box of all the
@@ -62,6 +65,9 @@ import numpy as np
 
 from wsrn.vision._blur import EgoMotion
 from wsrn.vision._cloud import CloudError, DescriptorCloud
+from wsrn.vision._colour import MIN_INLIERS as COLOUR_MIN_INLIERS
+from wsrn.vision._colour import MIN_LLR as COLOUR_MIN_LLR
+from wsrn.vision._colour import FrameColour
 from wsrn.vision._features import METHODS, Features, VisionError, extract
 
 __all__ = [
@@ -339,6 +345,12 @@ class Detection:
         ``log10`` of the number of false alarms of the pose fit (:func:`log_nfa`: how many
         fits this good the frame's correspondences would give by chance; below 0 it is
         significant); ``None`` without the pose verification.
+    guided_log_nfa : float or None
+        The best guided hypothesis' ``log10`` NFA (``guided=True``), else ``None``.
+    colour_llr : float or None
+        Mean log-likelihood ratio of the object's colour model in its box against the
+        frame's colours (:mod:`wsrn.vision._colour`; > 0: the box looks like the object);
+        ``None`` without a colour model or a colour frame.
     """
 
     object: str
@@ -349,6 +361,7 @@ class Detection:
     matches: int
     log_nfa: float | None = None
     guided_log_nfa: float | None = None
+    colour_llr: float | None = None
 
 
 @dataclass(frozen=True)
@@ -418,6 +431,16 @@ class Recognizer:
     guided_max_log_nfa : float, optional
         The guided decision's ``log10`` NFA threshold (default
         :data:`~wsrn.vision._guided.DEFAULT_GUIDED_MAX_LOG_NFA`).
+    colour : bool
+        Use the clouds' colour models (:mod:`wsrn.vision._colour`; recorded by
+        :func:`~wsrn.vision.build_cloud` for colour photos on a plain background) on colour
+        frames: an object whose pose fit has at least
+        :data:`~wsrn.vision._colour.MIN_INLIERS` inliers is also detected when the colours of
+        its box favour it (``colour_llr`` > :data:`~wsrn.vision._colour.MIN_LLR`), and the
+        detections are ranked by ``colour_llr`` (those without one after, by score). Default
+        on: ``bench.vision_robot`` measured it best (docs/BENCHMARKS.md "Colour"). Clouds
+        without a model, grey frames and ``recognize_features`` without the ``image`` are
+        decided as without it.
 
     Raises
     ------
@@ -440,6 +463,7 @@ class Recognizer:
         max_log_nfa: float | str | None = "auto",
         guided: bool = False,
         guided_max_log_nfa: float | None = None,
+        colour: bool = True,
     ) -> None:
         clouds = list(clouds)
         records = [c.build for c in clouds if isinstance(getattr(c, "build", None), dict) and c.build]
@@ -507,6 +531,12 @@ class Recognizer:
             raise VisionError(f"guided_max_log_nfa must be finite, got {guided_max_log_nfa!r}")
         #: A guided detection's ``log10`` NFA must not exceed this.
         self.guided_max_log_nfa = g
+        if not isinstance(colour, (bool, np.bool_)):
+            raise VisionError(f"colour must be True or False, got {colour!r}")
+        #: The clouds' colour models (``None`` where a cloud has none, or with ``colour=False``).
+        self.colour_models = [c.colour if colour else None for c in clouds]
+        #: Whether any cloud's colour is used.
+        self.colour = any(m is not None for m in self.colour_models)
         self._n_groups = max(1, sum(max(1, int(c.n_views)) for c in clouds))
         px = [float(r["view_px"]) for r in records if isinstance(r.get("view_px"), (int, float))]
         #: The object size (frame pixels) the clouds' virtual distances are centred on.
@@ -686,6 +716,18 @@ class Recognizer:
         inl = rows[near[centre]]
         _, first = np.unique(np.round(fxy[inl], 1), axis=0, return_index=True)
         return inl[np.sort(first)]
+
+    def _fit_box(self, o: int, m: np.ndarray | None, v: int, pts: np.ndarray) -> tuple[float, float, float, float]:
+        """The frame box ``(x0, y0, x1, y1)`` of a fit: its points and, with a transform, the
+        view's keypoint extent projected by it (not clipped)."""
+        lo, hi = pts.min(0), pts.max(0)
+        if m is not None and (o, v) in self._extent:
+            ext = self._extent[(o, v)]
+            corners = np.array([[ext[0, 0], ext[0, 1]], [ext[1, 0], ext[0, 1]], [ext[0, 0], ext[1, 1]], ext[1]])
+            proj = corners @ m[:, :2].T + m[:, 2]
+            lo = np.minimum(lo, proj.min(0))
+            hi = np.maximum(hi, proj.max(0))
+        return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
 
     # ------------------------------------------------------------------ public
 
@@ -914,26 +956,37 @@ class Recognizer:
         if n == 0:
             return Recognition(best=None, detections=[], n_keypoints=0)
         fxy = feats.keypoints[:, :2].astype(np.float64)
+        fc = None
+        if self.colour and image is not None:
+            img = np.asarray(image)
+            if img.ndim == 3 and img.shape[2] == 3:
+                fc = FrameColour(img)
+        u, mx0, my0 = (float(v) for v in image_map)
         dets: list[Detection] = []
         for ev in self._evidence(feats, (h, w), image, image_map):
             o, inl, m, v, lnfa, g = ev["object"], ev["inliers"], ev["m"], ev["view"], ev["log_nfa"], ev["guided"]
             plain = inl.size >= self.min_inliers and not (
                 self.max_log_nfa is not None and lnfa is not None and lnfa > self.max_log_nfa)
             by_guide = g is not None and g.log_nfa <= self.guided_max_log_nfa
+            box = self._fit_box(int(o), m, v, fxy[inl]) if m is not None and inl.size else None
+            llr = None
+            model = self.colour_models[o]
+            if fc is not None and model is not None and box is not None:
+                llr = fc.llr(int(o), model, ((box[0] - mx0) * u, (box[1] - my0) * u,
+                                             (box[2] - mx0) * u, (box[3] - my0) * u))
+            by_colour = llr is not None and inl.size >= COLOUR_MIN_INLIERS and llr > COLOUR_MIN_LLR
+            if by_colour and not plain:
+                plain = True
             if not (plain or by_guide):
                 continue
             pts = fxy[inl] if inl.size else np.zeros((0, 2))
             if by_guide and not plain:
                 m, v, pts = g.m, g.view, g.points
-            lo, hi = pts.min(0), pts.max(0)
-            if m is not None and (int(o), v) in self._extent:
-                ext = self._extent[(int(o), v)]
-                corners = np.array([[ext[0, 0], ext[0, 1]], [ext[1, 0], ext[0, 1]], [ext[0, 0], ext[1, 1]], ext[1]])
-                proj = corners @ m[:, :2].T + m[:, 2]
-                lo = np.minimum(lo, proj.min(0))
-                hi = np.maximum(hi, proj.max(0))
-            lo = np.clip(lo, 0.0, [w, h])
-            hi = np.clip(hi, 0.0, [w, h])
+                box = self._fit_box(int(o), m, v, pts)
+            if box is None:
+                box = (*pts.min(0), *pts.max(0))
+            lo = np.clip(np.asarray(box[:2], dtype=np.float64), 0.0, [w, h])
+            hi = np.clip(np.asarray(box[2:], dtype=np.float64), 0.0, [w, h])
             c = pts.mean(0)
             dets.append(
                 Detection(
@@ -945,9 +998,10 @@ class Recognizer:
                     matches=int(ev["votes"]),
                     log_nfa=(None if lnfa is None else float(lnfa)) if plain else float(g.log_nfa),
                     guided_log_nfa=None if g is None else float(g.log_nfa),
+                    colour_llr=llr,
                 )
             )
-        dets.sort(key=lambda d: (-d.score, -d.matches, d.object))
+        dets.sort(key=lambda d: (d.colour_llr is None, -(d.colour_llr or 0.0), -d.score, -d.matches, d.object))
         return Recognition(best=dets[0].object if dets else None, detections=dets, n_keypoints=n)
 
 

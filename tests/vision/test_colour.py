@@ -1,0 +1,166 @@
+"""The object's colour beside its descriptors: bins, the model's record, the box likelihood
+ratio and the recognizer's colour decision."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from wsrn.vision import Recognizer, build_cloud
+from wsrn.vision._cloud import CloudError, DescriptorCloud
+from wsrn.vision._colour import (
+    EPS,
+    N_BINS,
+    VALUE_BINS,
+    FrameColour,
+    colour_bins,
+    colour_model,
+    model_from_record,
+    model_to_record,
+)
+from wsrn.vision._features import VisionError
+from wsrn.vision._synthetic import cluttered_background
+
+
+def _bgr(h: int, s: int, v: int, shape=(8, 8)) -> np.ndarray:
+    hsv = np.zeros((*shape, 3), np.uint8)
+    hsv[...] = (h, s, v)
+    return cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)
+
+
+def test_bins_separate_hues_and_put_greys_by_brightness():
+    red, green, blue = (colour_bins(_bgr(h, 255, 255)) for h in (0, 60, 120))
+    assert len({int(red[0, 0]), int(green[0, 0]), int(blue[0, 0])}) == 3
+    assert all(int(b[0, 0]) >= VALUE_BINS for b in (red, green, blue))  # chromatic bins
+    black, grey, white = (colour_bins(np.full((4, 4, 3), v, np.uint8)) for v in (0, 128, 255))
+    assert [int(black[0, 0]), int(grey[0, 0]), int(white[0, 0])] == [0, VALUE_BINS // 2, VALUE_BINS - 1]
+    assert colour_bins(cluttered_background((40, 50), 3)).max() < N_BINS
+    with pytest.raises(VisionError, match="BGR"):
+        colour_bins(np.zeros((4, 4), np.uint8))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(0, 1), min_size=N_BINS, max_size=N_BINS).filter(lambda v: sum(v) > 1e-3))
+def test_record_round_trip(values):
+    p = np.asarray(values) / np.sum(values)
+    q = model_from_record(model_to_record(p))
+    assert q.shape == (N_BINS,) and abs(q.sum() - 1) < 1e-9
+    assert np.all((q > 0) == (p > 0))  # a colour present stays present
+    # one byte a bin on sqrt(p): within half a step of sqrt(p), so close in total variation
+    r = np.maximum(np.round(255 * np.sqrt(p)), (p > 0).astype(float))
+    assert np.allclose(q, r**2 / np.sum(r**2))
+    assert 0.5 * np.abs(q - p).sum() <= np.sqrt(N_BINS) / 255 + 1e-9
+
+
+@pytest.mark.parametrize("bad", [{"model": "rgb8", "q": ""}, {"model": "hsv72"}, {"model": "hsv72", "q": "!!"},
+                                 {"model": "hsv72", "q": "AAAA"}, {"model": "hsv72", "q": model_to_record(
+                                     np.full(N_BINS, 1 / N_BINS))["q"][:-4]}, [1, 2],
+                                 {"model": "hsv72", "q": "A" * 96}])
+def test_malformed_colour_record_is_a_cloud_error(bad):
+    with pytest.raises(CloudError, match="colour model"):
+        DescriptorCloud(name="x", size_m=(0.1, 0.1, 0.1), descriptors=np.zeros((1, 128), np.uint8),
+                        view_index=np.zeros(1), distance_tag=np.zeros(1), build={"colour": bad})
+
+
+def test_llr_against_a_direct_computation():
+    frame = np.concatenate([_bgr(0, 255, 200, (40, 30)), _bgr(120, 255, 200, (40, 50))], axis=1)
+    frame[::7, ::5] = (255, 255, 255)
+    red = colour_model([_bgr(0, 255, 200, (10, 10))], [np.ones((10, 10), bool)])
+    fc = FrameColour(frame)
+    b = colour_bins(frame)
+    f = np.bincount(b.ravel(), minlength=N_BINS) / b.size
+    ratio = np.log((red + EPS) / (f + EPS))
+    for box in ((0, 0, 30, 40), (30, 0, 80, 40), (10.4, 3.2, 55.7, 38.9)):
+        x0, y0, x1, y1 = int(np.floor(box[0])), int(np.floor(box[1])), int(np.ceil(box[2])), int(np.ceil(box[3]))
+        assert fc.llr(0, red, box) == pytest.approx(ratio[b[y0:y1, x0:x1]].mean(), rel=1e-9)
+    assert fc.llr(0, red, (0, 0, 30, 40)) > 0 > fc.llr(0, red, (30, 0, 80, 40))
+    assert fc.llr(0, red, (78, 0, 200, 40)) is None  # clipped to under 4 px
+    assert colour_model([np.zeros((4, 4), np.uint8)], [np.ones((4, 4), bool)]) is None  # grey photos
+
+
+def _plain_object(seed: int) -> np.ndarray:
+    """A textured object on a black background (a COIL-style photo)."""
+    img = np.zeros((128, 128, 3), np.uint8)
+    img[24:104, 24:104] = np.maximum(cluttered_background((80, 80), seed), 70)
+    return img
+
+
+def test_build_records_the_colour_of_the_object_only():
+    views = [_plain_object(5)]
+    cloud = build_cloud(views, "o", virtual_blur_px=0.0, selection="spread")
+    m = cloud.colour
+    assert m is not None and m.shape == (N_BINS,)
+    expected = colour_model(views, [np.any(views[0] > 55, axis=2)])
+    assert np.abs(m - expected).max() < 0.01  # the black background is not in it
+    assert m[0] < 0.01
+    back = DescriptorCloud.from_bytes(cloud.to_bytes())
+    assert np.array_equal(back.colour, m)
+    assert build_cloud(views, "o", virtual_blur_px=0.0, selection="spread", colour=False).colour is None
+    grey = [cv2.cvtColor(views[0], cv2.COLOR_BGR2GRAY)]
+    assert build_cloud(grey, "o", virtual_blur_px=0.0, selection="spread").colour is None
+    textured = [np.maximum(cluttered_background((128, 128), 5), 70)]  # no plain background: no mask
+    assert build_cloud(textured, "o", virtual_blur_px=0.0).colour is None
+
+
+@pytest.fixture(scope="module")
+def two_clouds():
+    objs = [_plain_object(11), _plain_object(12)]
+    objs[1][24:104, 24:104, 0] = 250  # a bluer object
+    return objs, [build_cloud([im], f"o{i}", virtual_blur_px=0.0, selection="spread") for i, im in enumerate(objs)]
+
+
+def _fake_evidence(rec, obj: int, box_px: float, n_inliers: int):
+    """One plain fit of ``obj``: ``n_inliers`` frame rows, the view's extent mapped to a box at
+    ``box_px`` (identity scale), not significant."""
+    ext = rec._extent[(obj, 0)]
+    m = np.array([[1.0, 0.0, box_px - ext[0, 0]], [0.0, 1.0, box_px - ext[0, 1]]])
+
+    def evidence(feats, shape, image=None, image_map=(1.0, 0.0, 0.0)):
+        xy = feats.keypoints[:, :2]
+        lo, hi = ext @ m[:, :2].T + m[:, 2]
+        inside = np.flatnonzero(((xy >= lo) & (xy <= hi)).all(1))[:n_inliers]  # frame rows in the fit's box
+        assert inside.size == n_inliers
+        return [{"object": obj, "inliers": inside, "m": m, "view": 0, "log_nfa": 2.0,
+                 "votes": n_inliers, "guided": None}]
+
+    return evidence
+
+
+def test_a_two_inlier_fit_is_detected_where_the_colours_agree(two_clouds):
+    objs, clouds = two_clouds
+    from wsrn.vision._features import extract
+
+    frame = cv2.cvtColor(cv2.cvtColor(cluttered_background((240, 320), 4), cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
+    frame[40:120, 40:120] = objs[0][24:104, 24:104]  # the only colourful patch
+    feats = extract(frame, "sift")
+    for colour, where, n, expected in ((True, 40.0, 2, "o0"), (True, 180.0, 2, None), (False, 40.0, 2, None),
+                                       (True, 40.0, 1, None)):
+        rec = Recognizer(clouds, colour=colour)
+        rec._evidence = _fake_evidence(rec, 0, where, n)
+        r = rec.recognize_features(feats, frame.shape, image=frame)
+        assert r.best == expected, (colour, where, n)
+        if expected:
+            d = r.detections[0]
+            assert d.inliers == 2 and d.colour_llr > 0
+    rec = Recognizer(clouds)
+    rec._evidence = _fake_evidence(rec, 0, 40.0, 2)
+    assert rec.recognize_features(feats, frame.shape).best is None  # no image: no colour
+    assert rec.recognize_features(feats, frame.shape, image=cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)).best is None
+    with pytest.raises(VisionError, match="colour"):
+        Recognizer(clouds, colour="yes")
+
+
+def test_real_detections_carry_their_colour_and_rank_by_it(two_clouds):
+    objs, clouds = two_clouds
+    frame = cluttered_background((240, 320), 9)
+    frame[60:188, 100:228] = np.where(objs[0] > 0, objs[0], frame[60:188, 100:228])
+    r = Recognizer(clouds).recognize(frame)
+    assert r.best == "o0"
+    assert r.detections[0].colour_llr is not None and r.detections[0].colour_llr > 0
+    assert [d.colour_llr for d in Recognizer(clouds, colour=False).recognize(frame).detections] == \
+        [None] * len(Recognizer(clouds, colour=False).recognize(frame).detections)
+    llrs = [d.colour_llr for d in r.detections if d.colour_llr is not None]
+    assert llrs == sorted(llrs, reverse=True)
