@@ -213,7 +213,8 @@ def object_fix(
     classes = dict(kp_left=kp_l, class_left=_classes(len(fl), st.object_left, st.pairs[:, 0], "left"),
                    kp_right=kp_r, class_right=_classes(len(fr), st.object_right, st.pairs[:, 1], "right"))
     if not st.recognised or st.distance_m is None:
-        return VisualFix(detection=det, recognised=True, score=det.score, inliers=det.inliers, bbox_left=det.bbox, distance_m=None,
+        return VisualFix(detection=det, recognised=True, score=det.score, inliers=det.inliers, bbox_left=det.bbox,
+                         distance_m=None,
                          bearing_rad=None, range_m=None, sigma_range_m=None, sigma_bearing_rad=None,
                          n_both=int(st.pair_inliers.sum()), **classes)
     f, b = rect.f_px, rect.baseline_m
@@ -228,6 +229,7 @@ def object_fix(
     s_u = math.sqrt(float(np.var(u)) * (1.0 / n + CENTROID_SPREAD_FRACTION ** 2) + disparity_resolution_px ** 2)
     s_bearing = s_u * f / (f * f + (u_mean - cx) ** 2)
     cos_b = math.cos(bearing)
-    return VisualFix(detection=det, recognised=True, score=det.score, inliers=det.inliers, bbox_left=det.bbox, distance_m=z,
+    return VisualFix(detection=det, recognised=True, score=det.score, inliers=det.inliers, bbox_left=det.bbox,
+                     distance_m=z,
                      bearing_rad=bearing, range_m=z / cos_b, sigma_range_m=s_z / cos_b,
                      sigma_bearing_rad=s_bearing, n_both=n, **classes)
