@@ -927,7 +927,7 @@ def cmd_recognize(args: argparse.Namespace) -> int:
                 r = rec.recognize(_read_image(p), roi=args.roi, upsample=args.upsample,
                                   expected_size_px=args.expected_size)
                 results.append({"image": str(p), "best": r.best,
-                                "detections": [_detection_json(d) for d in r.detections]})
+                                "detections": [d.as_json() for d in r.detections]})
             bar.update(len(images))
         out: dict[str, Any] = {"results": results}
     else:
@@ -974,13 +974,6 @@ def _recognizer(args: argparse.Namespace, clouds: Sequence[Path]) -> Any:
                       feature_params=fp, colour=args.colour, guided=args.guided)
 
 
-def _detection_json(d: Any) -> dict[str, Any]:
-    """One detection as `recognize --json` and `stereo-distance --json` print it (the box in frame pixels)."""
-    return {"object": d.object, "score": d.score, "inliers": d.inliers, "bbox": [round(v, 2) for v in d.bbox],
-            "log_nfa": None if d.log_nfa is None else round(d.log_nfa, 3),
-            "colour_llr": None if d.colour_llr is None else round(d.colour_llr, 3)}
-
-
 def cmd_stereo_distance(args: argparse.Namespace) -> int:
     from wsrn.vision import Rectifier, object_fix
     from wsrn.vision._stereo import load_calibration
@@ -1013,7 +1006,7 @@ def cmd_stereo_distance(args: argparse.Namespace) -> int:
         "image": str(args.left),
         "object": target,
         "recognised": det is not None,
-        "detection": None if det is None else _detection_json(det),
+        "detection": None if det is None else det.as_json(),
         "distance_m": None if fix is None else fix.distance_m,
         "range_m": None if fix is None else fix.range_m,
         "bearing_rad": None if fix is None else fix.bearing_rad,

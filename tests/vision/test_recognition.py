@@ -143,7 +143,7 @@ def test_recognize_images_json(synth, tmp_path):
     assert r0["image"] == str(f1) and r0["best"] == "syn0"
     assert set(r0) == {"image", "best", "detections"}
     det = r0["detections"][0]
-    assert set(det) == {"object", "score", "inliers", "bbox"} and det["object"] == "syn0"
+    assert set(det) == {"object", "score", "inliers", "bbox", "log_nfa", "colour_llr"} and det["object"] == "syn0"
     assert len(det["bbox"]) == 4 and isinstance(det["inliers"], int)
     assert r1["image"] == str(f2) and r1["best"] is None
     with pytest.raises(VisionError):

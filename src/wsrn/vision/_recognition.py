@@ -363,6 +363,14 @@ class Detection:
     guided_log_nfa: float | None = None
     colour_llr: float | None = None
 
+    def as_json(self) -> dict:
+        """What ``wsrn recognize --json`` and ``stereo-distance --json`` print of it (the box
+        in frame pixels)."""
+        return {"object": self.object, "score": self.score, "inliers": self.inliers,
+                "bbox": [round(v, 2) for v in self.bbox],
+                "log_nfa": None if self.log_nfa is None else round(self.log_nfa, 3),
+                "colour_llr": None if self.colour_llr is None else round(self.colour_llr, 3)}
+
 
 @dataclass(frozen=True)
 class Recognition:
@@ -1026,11 +1034,16 @@ def _frame_features(records: list[dict]) -> dict:
 
 
 def _read_image(path: str | Path) -> np.ndarray:
-    p = Path(path)
-    img = cv2.imread(str(p), cv2.IMREAD_COLOR) if p.is_file() else None
-    if img is None or img.size == 0:
-        raise VisionError(f"{path}: cannot read the image (missing, unreadable or not an image)")
-    return img
+    """An image file, its header's size checked before decoding (:func:`~wsrn.vision._image_io.read_image`)."""
+    from wsrn.errors import WsrnError
+    from wsrn.vision._image_io import read_image
+
+    try:
+        return read_image(path)
+    except VisionError:
+        raise
+    except WsrnError as exc:
+        raise VisionError(str(exc)) from None
 
 
 def recognize_images(
@@ -1062,7 +1075,8 @@ def recognize_images(
     -------
     dict
         ``{"results": [{"image": PATH, "best": NAME or None, "detections": [{"object",
-        "score", "inliers", "bbox": [x0, y0, x1, y1]}, ...]}, ...]}``, one result per image.
+        "score", "inliers", "bbox": [x0, y0, x1, y1], "log_nfa", "colour_llr"}, ...]}, ...]}``,
+        one result per image (:meth:`Detection.as_json`).
 
     Raises
     ------
@@ -1076,14 +1090,5 @@ def recognize_images(
     results = []
     for p in paths:
         r = rec.recognize(_read_image(p), roi=roi, upsample=upsample, expected_size_px=expected_size_px)
-        results.append(
-            {
-                "image": str(p),
-                "best": r.best,
-                "detections": [
-                    {"object": d.object, "score": d.score, "inliers": d.inliers, "bbox": [round(v, 2) for v in d.bbox]}
-                    for d in r.detections
-                ],
-            }
-        )
+        results.append({"image": str(p), "best": r.best, "detections": [d.as_json() for d in r.detections]})
     return {"results": results}

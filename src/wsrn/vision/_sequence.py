@@ -722,8 +722,7 @@ def recognize_sequence(
         results.append({
             "image": str(p),
             "best": dets[0].object if dets else None,
-            "detections": [{"object": d.object, "score": d.score, "inliers": d.inliers,
-                            "bbox": [round(v, 2) for v in d.bbox]} for d in dets],
+            "detections": [d.as_json() for d in dets],
         })
     return {
         "results": results,
