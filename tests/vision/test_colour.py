@@ -155,7 +155,7 @@ def test_a_two_inlier_fit_is_detected_where_the_colours_agree(two_clouds):
 
 def test_real_detections_carry_their_colour_and_rank_by_it(two_clouds):
     objs, clouds = two_clouds
-    frame = cluttered_background((240, 320), 9)
+    frame = cv2.cvtColor(cv2.cvtColor(cluttered_background((240, 320), 9), cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
     frame[60:188, 100:228] = np.where(objs[0] > 0, objs[0], frame[60:188, 100:228])
     r = Recognizer(clouds).recognize(frame)
     assert r.best == "o0"

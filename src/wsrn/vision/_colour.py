@@ -17,9 +17,9 @@ distribution (Swain and Ballard's colour indexing, as a likelihood ratio):
 
 with ``b(p)`` the pixel's bin, ``m_o`` the model, ``f`` the frame's histogram and ``ε`` =
 :data:`EPS`. It is positive when the object's colours explain the region better than the
-frame's do on average: a threshold that needs no calibration (:data:`MIN_LLR`).
-:class:`~wsrn.vision.Recognizer` detects an object whose best pose fit has at least
-:data:`MIN_INLIERS` inliers and a positive LLR, and ranks detections by it
+frame's do on average. :class:`~wsrn.vision.Recognizer` detects an object whose best pose
+fit has at least :data:`MIN_INLIERS` inliers and an LLR above :data:`MIN_LLR` (chosen on
+held-out rendered frames), and ranks detections by it
 (docs/vision.md, docs/BENCHMARKS.md "Colour").
 """
 
@@ -63,9 +63,13 @@ EPS = 1e-3
 #: A model is stored as one byte a bin: ``round(255 * sqrt(p))`` (fine steps for the rare
 #: colours, whose ratio matters most), base64 in the record (96 characters).
 _LEVELS = 255
-#: Colour detection: inliers of the pose fit, and the LLR it must exceed.
+#: Colour detection: inliers of the pose fit, and the LLR it must exceed. 0 (the ratio's
+#: natural zero) gave 2 false detections of 40 on ``bench.render_threshold``'s held-out
+#: rendered frames (an unknown object whose colours resemble a known one's, LLR 0.27 and 0.54);
+#: 0.75 gives none there at the same top-1 (0.90, against 0.80 without the colour) and costs
+#: ≤ 0.06 of the gain on ``bench.vision_robot``'s frames (docs/BENCHMARKS.md "Colour").
 MIN_INLIERS = 2
-MIN_LLR = 0.0
+MIN_LLR = 0.75
 
 
 def colour_bins(image: np.ndarray) -> np.ndarray:

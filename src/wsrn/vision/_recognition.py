@@ -41,7 +41,7 @@ partly occluded and motion-blurred. The pipeline of :class:`Recognizer`:
    ``score`` is the inlier count (a float, so that a normalised score could replace it
    without changing the interface). With the object's colour (clouds with a colour
    model, a colour frame; :mod:`wsrn.vision._colour`) an object is also detected when its
-   fit has at least 2 inliers and the colours of its box favour it (``colour_llr`` > 0).
+   fit has at least 2 inliers and the colours of its box favour it (``colour_llr`` > 0.75).
    Detections are sorted by ``colour_llr`` where they have one, then by score (then name);
    ``best`` is the first one's object, or ``None``.
 
