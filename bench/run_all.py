@@ -9,7 +9,7 @@ BENCHES = [
     "channel_fit", "harvest_time", "ranging", "discovery", "sim_speed", "plaza", "table1", "table1_bounds",
     "mapping_cost", "vision", "vision_robot", "blur", "render_threshold", "render", "visual_fix", "transfer",
     "security", "faults", "stations", "mission", "sweep", "warehouse_scale",
-    "sequence",
+    "sequence", "fuzz",
 ]
 
 

@@ -13,7 +13,9 @@ import numbers
 __all__ = [
     "MAX_IMAGE_PIXELS", "MAX_IMAGE_SIDE", "MAX_SIFT_PIXELS", "MAX_MOBIF_PIXELS", "MAX_RENDER_SIDE",
     "MAX_OBJECTS", "MAX_STATIONS", "MAX_OBSTACLES", "MAX_SIDE_M", "MAX_FLOOR_AREA_M2", "MAX_REPEATS",
-    "MAX_SIM_TIME_S", "MAX_PHASE_TIMEOUT_S", "MAX_RENDEZVOUS_S", "MAX_CLOUD_KEYPOINTS", "check_range",
+    "MAX_SIM_TIME_S", "MAX_PHASE_TIMEOUT_S", "MAX_RENDEZVOUS_S", "MAX_CLOUD_KEYPOINTS", "MAX_FEATURES",
+    "MAX_SWEEP_TRIALS",
+    "check_range",
 ]
 
 #: An image read from a file: at most this many pixels (4096 x 4096), each side at most MAX_IMAGE_SIDE.
@@ -42,6 +44,11 @@ MAX_PHASE_TIMEOUT_S = MAX_SIM_TIME_S
 MAX_RENDEZVOUS_S = (2**32 - 1) * 1e-6
 #: Keypoints in one descriptor cloud.
 MAX_CLOUD_KEYPOINTS = 65_535
+#: Features in one file read by load_features (``wsrn features`` output): 148 MB of arrays.
+MAX_FEATURES = 1_000_000
+#: Trials of one sweep (combinations times seeds, every family), and seeds of one family: checked
+#: before the lists are made (``seeds = "0-99999999999"`` asked for 10^11 of them).
+MAX_SWEEP_TRIALS = 100_000
 
 
 def check_range(name: str, value: object, lo: float | None = None, hi: float | None = None, *,

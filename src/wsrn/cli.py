@@ -562,7 +562,7 @@ def _ranging_for_run(args: argparse.Namespace, run_dir: Path) -> Any:
     if args.ranging is not None:
         try:
             data = json.loads(args.ranging.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        except (OSError, ValueError, RecursionError) as exc:  # ValueError: not UTF-8, not JSON, a 4300-digit int
             raise DataFileError(f"{args.ranging}: cannot read the ranging model ({exc})") from None
         if isinstance(data, dict) and "ranging_model" in data:
             data = data["ranging_model"]

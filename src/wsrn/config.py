@@ -75,7 +75,10 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             _fail(path, f"expected a number, got {value!r}")
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:  # an integer beyond the float range
+            _fail(path, f"expected a finite number, got an integer of {len(str(abs(value)))} digits")
         if not math.isfinite(value):
             _fail(path, f"expected a finite number, got {value!r}")
         return value
@@ -210,6 +213,8 @@ def load_toml(path: str | Path) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: invalid TOML: {exc}") from None
+    except ValueError as exc:  # tomllib's int(): an integer of more than 4300 digits
+        raise ConfigError(f"{p}: invalid TOML: {str(exc).split(';')[0]}") from None
     except RecursionError:
         raise ConfigError(f"{p}: invalid TOML: nested too deeply") from None
 

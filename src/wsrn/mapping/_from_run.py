@@ -92,6 +92,9 @@ def _read_csv(path: Path, columns: tuple[str, ...], kinds: tuple[type, ...]) -> 
                         ) from None
                     if kind is float and not math.isfinite(v):
                         raise DataFileError(f"{path}, line {lineno}, column {col} ({name}): {val!r} is not finite")
+                    if kind is int and not -2**31 <= v < 2**31:  # held in int64 arrays afterwards
+                        raise DataFileError(f"{path}, line {lineno}, column {col} ({name}): {val!r} is out of "
+                                            "range (a 32-bit integer)")
                     out.append(v)
                 rows.append(out)
     except UnicodeDecodeError as exc:
@@ -107,16 +110,25 @@ def _fail(path: Path, key: str, msg: str) -> typing.NoReturn:
     raise DataFileError(f"{path}: {key}: {msg}")
 
 
+def _finite(v: object) -> bool:
+    """A JSON number within the float range (an integer of 400 digits is not)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
 def _numbers(path: Path, key: str, value: object, n: int) -> None:
-    if (not isinstance(value, list) or len(value) != n
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)):
+    if not isinstance(value, list) or len(value) != n or not all(_finite(v) for v in value):
         _fail(path, key, f"expected {n} finite numbers, got {value!r}")
 
 
 def _number(path: Path, key: str, value: object, optional: bool = False) -> None:
     if optional and value is None:
         return
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+    if not _finite(value):
         _fail(path, key, f"expected a finite number, got {value!r}")
 
 
@@ -175,8 +187,8 @@ def load_run(run_dir: str | Path) -> RunData:
         raise DataFileError(f"{sp}: no such file") from None
     except OSError as exc:
         raise DataFileError(f"{sp}: cannot be read ({exc.strerror or exc})") from None
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
-        raise DataFileError(f"{sp}: not a wsrn run summary ({exc})") from None
+    except (ValueError, RecursionError) as exc:  # not UTF-8, not JSON, an integer of more than 4300 digits
+        raise DataFileError(f"{sp}: not a wsrn run summary ({str(exc).split(';')[0]})") from None
     tp_file = d / "truth_path.csv"
     truth = (np.array(_read_csv(tp_file, ("time_s", "x_m", "y_m", "heading_rad"), (float,) * 4), float)
              if tp_file.is_file() else None)

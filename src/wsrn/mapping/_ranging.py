@@ -112,7 +112,11 @@ class PathLossModel:
         def num(key: str, value: object, lo: float, hi: float) -> float:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise RangingModelError(f"{source}: {key}: expected a number, got {value!r}")
-            v = float(value)
+            try:
+                v = float(value)
+            except OverflowError:
+                raise RangingModelError(f"{source}: {key}: must be in [{lo:g}, {hi:g}], got an integer of "
+                                        f"{len(str(abs(value)))} digits") from None
             if not (math.isfinite(v) and lo <= v <= hi):
                 raise RangingModelError(f"{source}: {key}: must be in [{lo:g}, {hi:g}], got {value!r}")
             return v

@@ -28,10 +28,12 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
+from wsrn._limits import MAX_SWEEP_TRIALS
 from wsrn.errors import ConfigError
 
 __all__ = ["Trial", "SweepSpec", "load_sweep", "parse_sweep", "parse_seeds", "TRIAL_KEYS"]
@@ -115,12 +117,18 @@ def parse_seeds(value: Any, where: str) -> list[int]:
                     a, b = (int(x) for x in part.split("-", 1))
                     if b < a:
                         raise ValueError
+                    if b - a + 1 + len(out) > MAX_SWEEP_TRIALS:  # before the list is made
+                        raise ConfigError(f"{where}: {part!r}: more than {MAX_SWEEP_TRIALS:,} seeds")
                     out.extend(range(a, b + 1))
                 else:
                     out.append(int(part))
-            except ValueError:
+            except ValueError as exc:
+                if isinstance(exc, ConfigError):
+                    raise
                 raise ConfigError(f"{where}: {part!r} is not a seed or a range like \"1-30\"") from None
     elif isinstance(value, list):
+        if len(value) > MAX_SWEEP_TRIALS:
+            raise ConfigError(f"{where}: more than {MAX_SWEEP_TRIALS:,} seeds")
         for v in value:
             if isinstance(v, bool) or not isinstance(v, int):
                 raise ConfigError(f"{where}: seeds must be ints, got {v!r}")
@@ -162,7 +170,10 @@ def _check_value(key: str, v: Any, where: str) -> Any:
     if key in ("loss", "mean_burst"):
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise fail("expected a number")
-        v = float(v)
+        try:
+            v = float(v)
+        except OverflowError:
+            raise fail("must be a finite number") from None
         if key == "loss" and not 0.0 <= v < 1.0:
             raise fail("must be in [0, 1)")
         if key == "mean_burst" and not v >= 1.0:
@@ -202,6 +213,9 @@ def _family(table: dict[str, Any], where: str, base: Path | None) -> list[dict[s
         values[key] = checked
     keys = list(TRIAL_KEYS)
     lists = [values.get(k, [TRIAL_KEYS[k]]) for k in keys]
+    n = math.prod(len(v) for v in lists)
+    if n > MAX_SWEEP_TRIALS:  # before the product is made
+        raise ConfigError(f"{where}: {n:,} combinations; a sweep runs at most {MAX_SWEEP_TRIALS:,} trials")
     return [dict(zip(keys, combo)) for combo in itertools.product(*lists)]
 
 
@@ -237,6 +251,10 @@ def parse_sweep(data: dict[str, Any], source: str = "sweep", base: Path | None =
         families.append((_family(t, where, base), s))
     if not families:
         raise ConfigError(f"{source}: no trials: give a [grid] table or [[trials]] tables")
+    n = sum(len(combos) * len(ss) for combos, ss in families)
+    if n > MAX_SWEEP_TRIALS:
+        raise ConfigError(f"{source}: {n:,} trials (combinations times seeds); a sweep runs at most "
+                          f"{MAX_SWEEP_TRIALS:,}")
     out: list[Trial] = []
     seen: set[str] = set()
     for combos, ss in families:

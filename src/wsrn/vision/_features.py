@@ -15,14 +15,17 @@ MoBIF here is a reconstruction (the paper's full text was not available); see
 from __future__ import annotations
 
 import io
+import math
+import struct
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from wsrn._limits import MAX_MOBIF_PIXELS, MAX_SIFT_PIXELS
+from wsrn._limits import MAX_FEATURES, MAX_MOBIF_PIXELS, MAX_SIFT_PIXELS
 from wsrn.config import atomic_write
 from wsrn.errors import WsrnError
 from wsrn.vision import _blur
@@ -550,21 +553,65 @@ def save_features(path: str | Path, features: Features) -> None:
     atomic_write(path, buf.getvalue())
 
 
+def _npz_array(zf: zipfile.ZipFile, p: Path, name: str) -> np.ndarray:
+    """Array ``name`` of an ``.npz``, its ``.npy`` header checked against what the member holds first.
+
+    ``np.load`` allocates what a member's header claims (a 1 kB file can claim terabytes) and lets
+    zipfile's NotImplementedError and RuntimeError (encrypted members) through.
+    """
+    try:
+        info = zf.getinfo(f"{name}.npy")
+    except KeyError:
+        raise VisionError(f"{p}: cannot read features: no array {name!r}") from None
+    if info.flag_bits & 0x1:
+        raise VisionError(f"{p}: cannot read features: {name}.npy is encrypted")
+    if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+        raise VisionError(f"{p}: cannot read features: {name}.npy is compressed with zip method "
+                          f"{info.compress_type}, not stored or deflated")
+    limit = MAX_FEATURES * (128 + 5 * 8) + 4096
+    if info.file_size > limit or (info.compress_type == zipfile.ZIP_DEFLATED
+                                  and info.file_size > 1100 * info.compress_size + 4096):
+        raise VisionError(f"{p}: cannot read features: {name}.npy claims {info.file_size:,} bytes "
+                          f"({info.compress_size:,} stored); at most {MAX_FEATURES:,} features")
+    with zf.open(info) as fh:
+        version = np.lib.format.read_magic(fh)
+        if version == (1, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+        elif version == (2, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+        else:
+            raise ValueError(f"unsupported .npy version {version}")
+        if dtype.hasobject:
+            raise ValueError(f"{name}: an object array")
+        n = math.prod(shape) * dtype.itemsize
+        if n > info.file_size:
+            raise ValueError(f"{name}: the header claims {shape} {dtype} ({n:,} bytes), the member holds "
+                             f"{info.file_size:,}")
+        raw = fh.read(n)
+    if len(raw) != n:
+        raise ValueError(f"{name}: {len(raw):,} data bytes, the header claims {n:,}")
+    return np.frombuffer(raw, dtype).reshape(shape, order="F" if fortran else "C")
+
+
 def load_features(path: str | Path) -> Features:
     """Read features written by :func:`save_features`.
 
     Raises
     ------
     VisionError
-        Missing, unreadable or malformed file (the message names it).
+        Missing, unreadable or malformed file (the message names it), or one whose arrays claim
+        more than the file holds or more than :data:`~wsrn._limits.MAX_FEATURES` features.
     """
     p = Path(path)
     try:
-        with np.load(p, allow_pickle=False) as z:
-            k = np.asarray(z["keypoints"], dtype=np.float32)
-            d = np.asarray(z["descriptors"])
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-        raise VisionError(f"{p}: cannot read features: {exc}") from exc
+        with zipfile.ZipFile(p) as zf:
+            k = np.asarray(_npz_array(zf, p, "keypoints"), dtype=np.float32)
+            d = np.asarray(_npz_array(zf, p, "descriptors"))
+    except VisionError:
+        raise
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, NotImplementedError, RuntimeError, zlib.error,
+            struct.error, SyntaxError) as exc:
+        raise VisionError(f"{p}: cannot read features: {exc}") from None
     if k.ndim != 2 or k.shape[1] != 5 or d.dtype != np.uint8 or d.shape != (k.shape[0], 128):
         raise VisionError(f"{p}: malformed features: keypoints {k.shape}, descriptors {d.shape} {d.dtype}")
     return Features(keypoints=k, descriptors=d)

@@ -206,7 +206,7 @@ def _number(value: object, path: Path, key: str, *, positive: bool = False, inte
         raise StereoError(f"{path}: field {key!r}: expected a number, got {value!r}")
     try:
         v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise StereoError(f"{path}: field {key!r}: expected a number, got {value!r}") from None
     if not math.isfinite(v):
         raise StereoError(f"{path}: field {key!r}: must be finite, got {value!r}")
@@ -257,7 +257,7 @@ def _toml_camera(data: dict, path: Path, side: str) -> tuple[np.ndarray, np.ndar
     if "dist" in cam:
         try:
             dist = np.asarray(cam["dist"], dtype=np.float64).ravel()
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise StereoError(f"{path}: field '{side}.dist': expected a list of numbers") from None
         if dist.size not in (4, 5, 8, 12, 14) or not np.all(np.isfinite(dist)):
             raise StereoError(f"{path}: field '{side}.dist': expected 4, 5, 8, 12 or 14 finite coefficients")
@@ -267,8 +267,8 @@ def _toml_camera(data: dict, path: Path, side: str) -> tuple[np.ndarray, np.ndar
 def _load_toml(path: Path, text: str) -> StereoCalibration:
     try:
         data = tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, RecursionError) as exc:
-        raise StereoError(f"{path}: neither a Middlebury calib.txt nor valid TOML ({exc})") from None
+    except (ValueError, RecursionError) as exc:  # TOMLDecodeError, or an integer of more than 4300 digits
+        raise StereoError(f"{path}: neither a Middlebury calib.txt nor valid TOML ({str(exc).split(';')[0]})") from None
     kl, dl = _toml_camera(data, path, "left")
     kr, dr = _toml_camera(data, path, "right")
     for key in ("baseline_m", "width", "height"):
@@ -288,7 +288,7 @@ def _load_toml(path: Path, text: str) -> StereoCalibration:
                 rot = _as_matrix(ext["R"], (3, 3), "extrinsics.R")
             if "T" in ext:
                 trans = _as_matrix(np.ravel(np.asarray(ext["T"], dtype=np.float64)), (3,), "extrinsics.T")
-        except (StereoError, TypeError, ValueError) as exc:
+        except (StereoError, TypeError, ValueError, OverflowError) as exc:
             raise StereoError(f"{path}: {exc}") from None
     try:
         return StereoCalibration(
