@@ -335,6 +335,27 @@ def _ranging_seeds() -> list[bytes]:
             json.dumps(PathLossModel(-40.0, 2.0, 3.0, 1.0, 10, {"a": 1.5}, 0.0, -90.0).to_dict()).encode()]
 
 
+def _kernel_seeds() -> list[bytes]:
+    import numpy as np
+
+    from wsrn.vision._features import motion_blur_kernel
+
+    out = []
+    for length, angle in ((5.0, 0.3), (9.0, 1.2)):
+        buf = io.StringIO()
+        np.savetxt(buf, motion_blur_kernel(length, angle), delimiter=",", fmt="%.6g")
+        out.append(buf.getvalue().encode())
+    return out
+
+
+def _evidence_seeds() -> list[bytes]:
+    from wsrn.vision._sequence import DEFAULT_MODEL
+
+    p = scratch() / "seed-evidence.json"
+    DEFAULT_MODEL.save(p)
+    return [p.read_bytes()]
+
+
 # -- the targets ------------------------------------------------------------------------------
 
 class UnexplainedError(AssertionError):
@@ -472,6 +493,18 @@ def t_ranging_json(data: bytes) -> None:
     _try(_ranging_for_run, argparse.Namespace(ranging=_file(data, "ranging.json")), scratch())
 
 
+def t_blur_kernel(data: bytes) -> None:
+    from wsrn.camera import load_blur_kernel
+
+    _try(load_blur_kernel, _file(data, "kernel.csv"))
+
+
+def t_evidence_model(data: bytes) -> None:
+    from wsrn.vision._sequence import EvidenceModel
+
+    _try(EvidenceModel.load, _file(data, "evidence.json"))
+
+
 TARGETS: dict[str, Target] = {t.name: t for t in (
     Target("frame", t_frame, _frame_seeds, "radio.decode_frame (802.15.4 MPDU)"),
     Target("frame_secured", t_frame_secured, _secured_seeds,
@@ -491,4 +524,7 @@ TARGETS: dict[str, Target] = {t.name: t for t in (
     Target("pfm", t_pfm, _pfm_seeds, "vision._stereo.read_pfm"),
     Target("features", t_features, _features_seeds, "vision._features.load_features (.npz)"),
     Target("ranging_json", t_ranging_json, _ranging_seeds, "the ranging model JSON of `wsrn map --ranging`", True),
+    Target("blur_kernel", t_blur_kernel, _kernel_seeds, "camera.load_blur_kernel (CSV of `wsrn render --shake`)",
+           True),
+    Target("evidence_model", t_evidence_model, _evidence_seeds, "vision._sequence.EvidenceModel.load (JSON)", True),
 )}

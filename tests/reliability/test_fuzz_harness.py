@@ -1,19 +1,23 @@
 """The fuzzing harness (bench/fuzz, issue 11 section 2) cannot rot: every target takes its seed corpus.
 
-Fast (a few seconds in all): each target's function on its seeds and on a few mutations of
-them (the fallback driver's), the runner's classification of a planted bug and a planted hang,
-and one short end-to-end run of the fallback driver. The real budget is ``make bench``
+Fast (a few seconds in all): each target's function on its seeds, on a few mutations of them
+(the fallback driver's) and on seeds with bytes spliced in (hypothesis); the runner's
+classification of a planted bug and a planted hang; one short end-to-end run of the fallback
+driver. The real budget is ``make bench``
 (``python -m bench.fuzz``; docs/BENCHMARKS.md, "Fuzzing").
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import random
 import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
@@ -23,7 +27,8 @@ from bench.fuzz.engine import Mutator, Runner  # noqa: E402
 from bench.fuzz.targets import SPLIT, TARGETS  # noqa: E402
 
 DECODERS = {"frame", "frame_secured", "message", "pcap", "cloud", "calibration", "scenario_toml", "run_toml",
-            "sweep_toml", "csv_logs", "plaza", "run_folder", "image", "pfm", "features", "ranging_json"}
+            "sweep_toml", "csv_logs", "plaza", "run_folder", "image", "pfm", "features", "ranging_json", "blur_kernel",
+            "evidence_model"}
 
 
 def test_there_is_a_target_for_every_decoder():
@@ -40,6 +45,21 @@ def test_every_target_takes_its_seeds_and_their_mutations(name):
     mutate = Mutator(seeds, t.text, random.Random(0), 4096)
     for _ in range(25):
         t.fn(mutate())
+
+
+@functools.cache
+def _seeds(name: str) -> list[bytes]:
+    return TARGETS[name].seeds()
+
+
+@given(name=st.sampled_from(sorted(TARGETS)), data=st.data())
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_every_decoder_gives_only_its_typed_error_on_a_seed_with_bytes_spliced_in(name, data):
+    seeds = _seeds(name)
+    seed = seeds[data.draw(st.integers(0, len(seeds) - 1))]
+    i = data.draw(st.integers(0, len(seed)))
+    j = data.draw(st.integers(i, min(len(seed), i + 64)))
+    TARGETS[name].fn(seed[:i] + data.draw(st.binary(max_size=32)) + seed[j:])
 
 
 def test_multi_file_seeds_split_into_their_files():

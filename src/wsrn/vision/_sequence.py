@@ -153,7 +153,8 @@ class EvidenceModel:
         if not 0.0 <= float(self.absent_detect) < 1.0:
             raise VisionError(f"evidence model: absent_detect must be in [0, 1), got {self.absent_detect!r}")
         for name, table in (("llr", llr), ("confuser_llr", self.confuser_llr)):
-            if table is not None and (1.0 - self.absent_detect) * math.exp(table[0]) > 1.0 + 1e-9:
+            # (1 - absent_detect) * exp(table[0]) > 1, without exp's overflow on a huge table[0]
+            if table is not None and table[0] > math.log((1.0 + 1e-9) / (1.0 - self.absent_detect)):
                 raise VisionError(f"evidence model: {name}[0] implies a detection probability below 0")
         if self.confuser_prior > 0 and self.confuser_llr is None:
             raise VisionError("evidence model: confuser_prior > 0 needs confuser_llr")
@@ -209,7 +210,7 @@ class EvidenceModel:
                        confuser_prior=float(d.get("confuser_prior", 0.0)),
                        absent_detect=float(d.get("absent_detect", 0.0)),
                        feature_params=dict(d.get("feature_params", {})), note=str(d.get("note", "")))
-        except (KeyError, TypeError, ValueError) as e:
+        except (KeyError, TypeError, ValueError, OverflowError) as e:  # OverflowError: 1e400-like integers
             raise VisionError(f"evidence model: bad field ({e})") from None
 
     def save(self, path: str | Path) -> None:
@@ -219,8 +220,8 @@ class EvidenceModel:
     def load(cls, path: str | Path) -> EvidenceModel:
         try:
             d = json.loads(Path(path).read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise VisionError(f"{path}: cannot read the evidence model ({e})") from None
+        except (OSError, ValueError, RecursionError) as e:  # ValueError: not UTF-8, not JSON, a 4300-digit int
+            raise VisionError(f"{path}: cannot read the evidence model ({str(e).split(';')[0]})") from None
         if not isinstance(d, dict):
             raise VisionError(f"{path}: an evidence model is a JSON object")
         return cls.from_dict(d)

@@ -283,13 +283,18 @@ def _load_toml(path: Path, text: str) -> StereoCalibration:
     if ext is not None:
         if not isinstance(ext, dict):
             raise StereoError(f"{path}: field 'extrinsics' must be a table")
+        key = ""
         try:
             if "R" in ext:
-                rot = _as_matrix(ext["R"], (3, 3), "extrinsics.R")
+                key = "extrinsics.R"
+                rot = _as_matrix(ext["R"], (3, 3), key)
             if "T" in ext:
-                trans = _as_matrix(np.ravel(np.asarray(ext["T"], dtype=np.float64)), (3,), "extrinsics.T")
-        except (StereoError, TypeError, ValueError, OverflowError) as exc:
+                key = "extrinsics.T"
+                trans = _as_matrix(np.ravel(np.asarray(ext["T"], dtype=np.float64)), (3,), key)
+        except StereoError as exc:
             raise StereoError(f"{path}: {exc}") from None
+        except (TypeError, ValueError, OverflowError) as exc:  # not numbers, ragged, beyond the float range
+            raise StereoError(f"{path}: {key}: expected numbers ({exc})") from None
     try:
         return StereoCalibration(
             K_left=kl,
