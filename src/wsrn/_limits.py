@@ -62,9 +62,12 @@ def check_range(name: str, value: object, lo: float | None = None, hi: float | N
     u = f" {unit}" if unit else ""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ValueError(f"{name}: must be a number, got {value!r}")
-    if integer and not float(value).is_integer():
+    try:
+        v = float(value)
+    except OverflowError:  # an integer beyond the float range: out of any range given
+        v = math.inf if value > 0 else -math.inf
+    if integer and not isinstance(value, numbers.Integral) and not v.is_integer():
         raise ValueError(f"{name}: must be an integer, got {value!r}")
-    v = float(value)
     ok = math.isfinite(v)
     if ok and lo is not None:
         ok = v > lo if lo_open else v >= lo

@@ -108,6 +108,13 @@ def test_a_run_config_float_given_a_400_digit_integer_names_the_field(tmp_path):
         load_run_config(p)  # was OverflowError: int too large to convert to float
 
 
+def test_a_range_checked_integer_field_given_a_400_digit_integer_is_out_of_range(tmp_path):
+    p = tmp_path / "run.toml"
+    p.write_text(f"[protocol.harvest]\nn_channels = {BIG}\n")
+    with pytest.raises(ConfigError, match=r"protocol\.harvest\.n_channels: must be in 1\.\.16, got 1000"):
+        load_run_config(p)  # was OverflowError in check_range (found by the fallback driver)
+
+
 @pytest.mark.parametrize("text, match", [
     (f"baseline_m = {BIG}\n", "baseline_m"),
     (f"baseline_m = 0.1\n[left]\ndist = [{BIG}, 0, 0, 0, 0]\n", "left.dist"),
