@@ -55,7 +55,7 @@ def _merge(findings: dict[str, dict], new: list[dict]) -> None:
 def fuzz_target(name: str, seconds: float, driver: str, out_root: Path, timeout_s: float, mem_mb: float,
                 seed: int, verbose: bool = True) -> dict:
     """Fuzz one target for ``seconds`` (restarting its worker after a fatal finding)."""
-    from bench.fuzz.targets import TARGETS
+    from bench.fuzz.targets import TARGETS, shm
 
     target = TARGETS[name]
     out = out_root / "fuzz" / name
@@ -73,7 +73,7 @@ def fuzz_target(name: str, seconds: float, driver: str, out_root: Path, timeout_
         if restarts and (left < 1 or restarts > _MAX_RESTARTS):  # the first run always runs
             break
         left = max(left, 0.5)
-        with tempfile.TemporaryDirectory(prefix=f"wsrn-fuzz-{name}-") as work_dir:
+        with tempfile.TemporaryDirectory(prefix=f"wsrn-fuzz-{name}-", dir=shm()) as work_dir:
             work = Path(work_dir)
             cmd = [sys.executable, "-m", "bench.fuzz.engine", name, "--seconds", f"{left:.1f}", "--out", str(out),
                    "--work", str(work), "--driver", driver, "--timeout", str(timeout_s), "--mem-mb", str(mem_mb),

@@ -239,6 +239,7 @@ def main(argv: list[str] | None = None) -> None:
     args.work.mkdir(parents=True, exist_ok=True)
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
+    os.environ["WSRN_FUZZ_SCRATCH"] = str(args.work / "scratch")  # removed with the work folder
 
     if args.driver == "atheris":
         import atheris

@@ -44,11 +44,24 @@ class Target:
     text: bool = False  #: a text format (the mutators also use text tokens)
 
 
+def shm() -> str | None:
+    """/dev/shm when there is a writable one (the file-based targets write every input)."""
+    return "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
+
+
 @functools.cache
 def scratch() -> Path:
-    """A private scratch folder for file-based decoders (in /dev/shm when there is one)."""
-    base = "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
-    d = Path(tempfile.mkdtemp(prefix="wsrn-fuzz-", dir=base))
+    """A private scratch folder for file-based decoders.
+
+    A fuzz worker's is under its work folder (``WSRN_FUZZ_SCRATCH``), which its parent removes:
+    libFuzzer ends the worker with ``exit()``, so no atexit handler of it runs.
+    """
+    env = os.environ.get("WSRN_FUZZ_SCRATCH")
+    if env:
+        d = Path(env)
+        d.mkdir(parents=True, exist_ok=True)
+        return d
+    d = Path(tempfile.mkdtemp(prefix="wsrn-fuzz-", dir=shm()))
     import atexit
 
     atexit.register(shutil.rmtree, d, True)
