@@ -583,6 +583,7 @@ def _ranging_for_run(args: argparse.Namespace, run_dir: Path) -> Any:
     scen = run_dir / "scenario.toml"
     if scen.is_file():
         cfg = replace(cfg, scenario=str(scen))
+    cfg = replace(cfg, security=None, attack=None, faults=None)  # the channel is the same (as in the mission)
     try:
         seed = int(json.loads((run_dir / "summary.json").read_text()).get("seed", 0)) + 100_000
     except (OSError, ValueError) as exc:

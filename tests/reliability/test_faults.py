@@ -98,3 +98,14 @@ def test_a_robot_reset_loses_the_table_and_the_robot_rediscovers_every_object(at
     after = [h for h in s["harvest"] if h["start_s"] > r["rediscovered_by_s"]]
     assert after and all(len(h["members"]) == 5 and h["reports_received"] == h["reports_expected"] for h in after)
     assert s["faults"]["cost"]["objects_mapped"] == 5
+
+
+def test_the_radio_only_simulation_refuses_what_only_the_mission_models():
+    from wsrn.errors import ConfigError
+    from wsrn.mission import simulate_radio
+
+    cfg = RunConfig(scenario="indoor", faults=FaultParams(die_fraction=0.2))
+    with pytest.raises(ConfigError, match=r"\[faults\].*mission"):
+        simulate_radio(cfg.resolve_scenario(), cfg, 1, until_s=1.0)
+    off = RunConfig(scenario="indoor", faults=FaultParams())  # the table without a fault: runs
+    assert simulate_radio(off.resolve_scenario(), off, 1, until_s=1.0).sim_time_s == pytest.approx(1.0)

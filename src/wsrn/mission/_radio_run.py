@@ -202,6 +202,22 @@ class RadioWorld:
     events: list[MoteEvent]
 
 
+def _refuse_mission_only(config: RunConfig) -> None:
+    """The radio-only simulation does not model ``[faults]``, ``[security]`` or ``[attack]``
+    (the mission controller installs them and reports what they cost): refuse them rather
+    than run without them."""
+    from wsrn.errors import ConfigError
+
+    used = [name for name, on in (
+        ("[faults]", config.faults is not None and config.faults.any),
+        ("[security]", config.security is not None and config.security.enabled),
+        ("[attack]", config.attack is not None and config.attack.any)) if on]
+    if used:
+        raise ConfigError(f"{', '.join(used)}: modelled by the mission (`wsrn run`, wsrn.mission.Controller), "
+                          "not by the radio-only simulation (simulate_radio: sweeps, Table 1, the radio benches); "
+                          "remove the table(s) or run the mission")
+
+
 def build_radio_world(
     scenario: Scenario,
     config: RunConfig,
@@ -280,6 +296,7 @@ def simulate_radio(
     """
     if seed < 0:
         raise ValueError(f"seed must be >= 0, got {seed}")
+    _refuse_mission_only(config)
     w = build_radio_world(scenario, config, np.random.SeedSequence(seed), pcap=pcap, fault=fault, trace=trace,
                           cull=cull)
     env, medium, motes, robot, body, samples, events = w.env, w.medium, w.motes, w.robot, w.body, w.samples, w.events
