@@ -1,6 +1,6 @@
 """Rendered stereo scenes: stereo distance at 1-5 m and recognition in the robot's case.
 
-    python -m bench.render [--quick]
+    python -m bench.render [--quick | --only lit | --only motion [--quick]]
 
 The indoor room of the built-in scenario (clutter-textured walls, floor and furniture), a COIL
 object standing at a random place in it, the robot's 1032 x 778 stereo rig (f = 1000 px,
@@ -175,7 +175,8 @@ def render_trial(base: Scene, app, rng: np.random.Generator, distance: float, li
     return fr, occluded
 
 
-def main(quick: bool = False) -> dict:
+def main(quick: bool = False, only: str | None = None) -> dict:
+    """All conditions, or ``only="lit"``: the lit, still frames alone (SIFT)."""
     coil = coil_dir()
     if coil is None:
         return {"skipped": "coil absent"}
@@ -183,16 +184,17 @@ def main(quick: bool = False) -> dict:
     base = room_scene(coil, TEXTURES)
     print("textures:", base.textures, flush=True)
     apps = {o: load_coil_appearance(coil, o, HEIGHT_M) for o in OBJECTS}
-    methods = ("sift",) if quick else ("sift", "mobif")
+    methods = ("sift",) if quick or only == "lit" else ("sift", "mobif")
     clouds = {(m, o): robot_cloud(apps[o], f"obj{o}", m) for m in methods for o in OBJECTS}
     frame_params = {"sift": {"contrast_threshold": 0.02}, "mobif": {}}
-    # min_inliers 4: chosen on a held-out set of rendered frames (bench.render_threshold, another
-    # seed; 10 known + 10 unknown objects at 1-4 m): 3 gave 17.5 % false detections, 4 none at
-    # top-1 0.725, 6 (the library default) none at 0.675
-    recognizers = {m: Recognizer([clouds[(m, o)] for o in OBJECTS], method=m, feature_params=frame_params[m],
-                                 min_inliers=4) for m in methods}
+    # the library's decision, from the clouds' build records (3 inliers with NFA <= 0.1, or 2 with
+    # the object's colours; both chosen on held-out rendered frames, bench.render_threshold)
+    recognizers = {m: Recognizer([clouds[(m, o)] for o in OBJECTS], method=m, feature_params=frame_params[m])
+                   for m in methods}
     print({f"{m} obj{o}": round(c.nbytes / 1e3, 1) for (m, o), c in clouds.items()}, "kB", flush=True)
     conditions = _conditions(quick)
+    if only == "lit":
+        conditions = {"lit, still": conditions["lit, still"]}
     rng = np.random.default_rng(2012)
     sift = cv2.SIFT_create()
     calib = RIG.calibration()
@@ -218,7 +220,7 @@ def main(quick: bool = False) -> dict:
                     feats = (extract(fr.left, m, **frame_params[m]), extract(fr.right, m, **frame_params[m]))
                     t_extract = time.perf_counter() - t0
                     t0 = time.perf_counter()
-                    rec = recognizers[m].recognize_features(feats[0], fr.left.shape)
+                    rec = recognizers[m].recognize_features(feats[0], fr.left.shape, image=fr.left)
                     t_rec = time.perf_counter() - t0 + t_extract / 2  # one image's extraction + matching
                     det = next((x for x in rec.detections if x.object == target), None)
                     row = {"condition": cond, "method": m, "distance_m": d, "object": o, "occluded": occluded,
@@ -273,7 +275,8 @@ def main(quick: bool = False) -> dict:
     out = {"rows": rows, "trials": trials, "markdown": text, "rig": RIG.__dict__, "speed": speed,
            "render_s_median": median([t["render_s"] for t in trials]), "wall_s": time.perf_counter() - t_start,
            "textures": base.textures}
-    save("render" if base.textures == "synthetic" else f"render_{base.textures}", out)
+    save(("render" if base.textures == "synthetic" else f"render_{base.textures}") + ("_lit" if only == "lit" else ""),
+         out)
     return out
 
 
@@ -377,5 +380,7 @@ if __name__ == "__main__":
 
     if sys.argv[1:3] == ["--only", "motion"]:  # python -m bench.render --only motion [--quick]
         motion_main("--quick" in sys.argv[3:])
+    elif sys.argv[1:3] == ["--only", "lit"]:  # python -m bench.render --only lit: the lit, still frames
+        main(only="lit")
     else:
         cli(main)
