@@ -26,10 +26,10 @@ from wsrn import __version__
 from wsrn.config import atomic_write, dump_toml
 from wsrn.mission._body import RobotBody, visit_stations
 from wsrn.mission._config import RunConfig
-from wsrn.protocol._mote import MoteEvent, SmartObjectMote
+from wsrn.protocol._mote import Dormancy, MoteEvent, SmartObjectMote
 from wsrn.protocol._robot import HarvestRecord, RobotNode, RssiSample
 from wsrn.radio._channel import ChannelModel
-from wsrn.radio._medium import Medium, RadioEnergy, cull_range_m
+from wsrn.radio._medium import Medium, RadioEnergy, cull_range_m, link_range_m
 from wsrn.radio._pcap import LINKTYPE_IEEE802_15_4_TAP, PcapWriter
 from wsrn.world import Scenario
 
@@ -189,6 +189,24 @@ def _cull(scenario: Scenario, cull: float | str | None) -> float | None:
     return cull_range_m(scenario.radio, tx)
 
 
+#: The wake radius's margin over the median link (``dormancy="auto"``), in sigmas of shadowing
+#: and of temporal fading: a robot-mote link beyond it needs more than 2 sigma of shadowing and
+#: 4 sigma of temporal fading to be detected (warehouse-10000: 50 m; 0.3 % of the robot's
+#: detectable links at its stations lie beyond, docs/BENCHMARKS.md "Warehouse scale").
+WAKE_SHADOWING_SIGMAS = 2.0
+WAKE_TEMPORAL_SIGMAS = 4.0
+
+
+def _wake_radius(scenario: Scenario, dormancy: float | str | None) -> float | None:
+    if dormancy != "auto":
+        return None if dormancy is None else float(dormancy)
+    if _cull(scenario, "auto") is None:
+        return None
+    r = scenario.radio
+    tx = max([o.tx_power_dbm for o in scenario.objects] + [scenario.robot.tx_power_dbm])
+    return link_range_m(r, tx, WAKE_SHADOWING_SIGMAS * r.shadowing_sigma_db + WAKE_TEMPORAL_SIGMAS * r.temporal_sigma_db)
+
+
 @dataclass
 class RadioWorld:
     """The simulated world of a run: SimPy environment, medium, the motes, the robot's node and body."""
@@ -228,6 +246,7 @@ def build_radio_world(
     trace: bool = False,
     clouds: dict[str, bytes] | None = None,
     cull: float | str | None = "auto",
+    dormancy: float | str | None = "auto",
 ) -> RadioWorld:
     """The channel, the medium, one mote per object (with its cloud, if any), the robot's node and body.
 
@@ -237,13 +256,20 @@ def build_radio_world(
     ``cull``: the medium's culling range in metres (:class:`~wsrn.radio.Medium`), None for
     none, ``"auto"`` (default) for the link budget's (:func:`~wsrn.radio._medium.cull_range_m`)
     in scenarios of :data:`CULL_MIN_OBJECTS` objects or more without a reverberant field.
+
+    ``dormancy``: the motes' wake radius in metres (:class:`~wsrn.protocol.Dormancy`: a Quiet
+    mote farther from the robot skips its ON phases), None for none, ``"auto"`` (default)
+    wherever ``cull="auto"`` culls: the distance at which the median link is below the
+    detection threshold by :data:`WAKE_SHADOWING_SIGMAS` sigma of shadowing and
+    :data:`WAKE_TEMPORAL_SIGMAS` sigma of temporal fading.
     """
     s_channel, s_medium, s_robot, s_loss, s_motes, s_odometry = seeds.spawn(6)
     env = simpy.Environment()
     channel = ChannelModel(scenario, seed=int(s_channel.generate_state(1)[0]))
+    cull_m = _cull(scenario, cull)
     medium = Medium(env, channel, np.random.default_rng(s_medium), temporal_sigma_db=scenario.radio.temporal_sigma_db,
                     loss=config.loss.build(), loss_rng=np.random.default_rng(s_loss), pcap=pcap, fault=fault,
-                    cull_range_m=_cull(scenario, cull))
+                    cull_range_m=cull_m)
     events: list[MoteEvent] = []
     clouds = clouds or {}
     motes = [
@@ -256,6 +282,11 @@ def build_radio_world(
     robot = RobotNode(env, medium, np.array([rb.start[0], rb.start[1], rb.antenna_height_m]), config.protocol,
                       np.random.default_rng(s_robot), rssi_offset_db=rb.rssi_offset_db, tx_power_dbm=rb.tx_power_dbm,
                       on_sample=samples.append)
+    wake = _wake_radius(scenario, dormancy)
+    if wake is not None:
+        dz = Dormancy(robot.radio, wake, rb.speed_m_s)
+        for m in motes:
+            m.dormancy = dz
     body = RobotBody(env, rb, np.random.default_rng(s_odometry), on_move=robot.radio.move_to)
     robot.odometry, robot.true_path = body.odometry, body.true_path  # the run's outputs read them there
     return RadioWorld(env, medium, motes, robot, body, samples, events)
@@ -272,6 +303,7 @@ def simulate_radio(
     until_s: float | None = None,
     fault: Callable[[str, str, bytes, float], bool] | None = None,
     cull: float | str | None = "auto",
+    dormancy: float | str | None = "auto",
 ) -> RadioRun:
     """Simulate discovery and harvesting along the robot's path.
 
@@ -293,12 +325,14 @@ def simulate_radio(
         Fault injection passed to the :class:`~wsrn.radio.Medium` (drop chosen frames).
     cull : float, "auto" or None
         The medium's link culling (see :func:`build_radio_world`).
+    dormancy : float, "auto" or None
+        The motes' wake radius (see :func:`build_radio_world`).
     """
     if seed < 0:
         raise ValueError(f"seed must be >= 0, got {seed}")
     _refuse_mission_only(config)
     w = build_radio_world(scenario, config, np.random.SeedSequence(seed), pcap=pcap, fault=fault, trace=trace,
-                          cull=cull)
+                          cull=cull, dormancy=dormancy)
     env, medium, motes, robot, body, samples, events = w.env, w.medium, w.motes, w.robot, w.body, w.samples, w.events
     rb = scenario.robot
     stations = np.array(rb.stations, dtype=float)

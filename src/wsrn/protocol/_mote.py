@@ -21,6 +21,15 @@ Rules implemented (each one has a test in ``tests/protocol``):
 * **Ttimeout**: an Active mote that hears no harvesting traffic (RSSI_GET, RSSI_REPORT) for
   ``Ttimeout`` goes back to Quiet. Discovery traffic of others (HELLO, SYNC to other motes)
   does not keep it awake.
+* **Dormancy** (large scenarios, :class:`Dormancy`; not in the paper): a Quiet mote farther
+  from the robot than the wake radius cannot be heard by it, nor hear it, before the robot,
+  at its top speed, has come within that radius; it skips the ON phases until then and accounts
+  for them analytically, as an isolated mote's ON phases (the HELLO sent after the mean CSMA
+  backoff on a clear channel, then ``Tlisten`` of idle channel): energy, ``hellos_sent`` and the
+  sequence number advance as if it had cycled. What is approximated: the skipped ON phases
+  draw no CSMA backoffs (the mote's random stream differs), and a dormant mote neither sends to
+  nor hears the motes near it (a mote just inside the wake radius misses the HELLOs of its
+  dormant neighbours: at most their interference, and the restart of its ``Tlisten`` wait).
 * **Descriptor transfer** (§4, :mod:`wsrn.protocol._transfer`): a DESCRIPTOR_REQUEST to its MAC
   (or, when Active, to its Temporary Address) is served when Active or during a Quiet ON phase:
   the radio stays on while the burst of DESCRIPTOR_DATA frames goes out (neither ``Tlisten``
@@ -51,11 +60,11 @@ from wsrn.protocol._messages import (
 )
 from wsrn.protocol._params import ProtocolParams
 from wsrn.protocol._transfer import CloudServer, DescriptorRequest, cloud_crc32, cloud_fragments
-from wsrn.radio._frames import AddrMode, encode_frame
-from wsrn.radio._medium import TURNAROUND_S, Medium, Radio, csma_ca_send
+from wsrn.radio._frames import AddrMode, airtime_s, encode_frame
+from wsrn.radio._medium import BACKOFF_PERIOD_S, CCA_S, TURNAROUND_S, Medium, Radio, csma_ca_send
 from wsrn.world import SmartObject
 
-__all__ = ["MoteState", "SmartObjectMote", "MoteEvent"]
+__all__ = ["Dormancy", "MoteState", "SmartObjectMote", "MoteEvent"]
 
 
 class MoteState(enum.Enum):
@@ -73,6 +82,31 @@ class MoteEvent:
     mote: str
     what: str
     detail: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Dormancy:
+    """Which motes may skip their ON phases: those the robot cannot reach for a while.
+
+    A mote at distance ``d`` from the ``watch`` radio (the robot's) in the plane stays out of
+    ``wake_radius_m`` of it for at least ``(d - wake_radius_m - slack_m) / max_speed_m_s``
+    seconds (``slack_m`` covers the motion step: the robot's position changes in steps).
+    """
+
+    watch: Radio
+    wake_radius_m: float
+    max_speed_m_s: float
+    slack_m: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not self.wake_radius_m > 0 or not self.max_speed_m_s > 0:
+            raise ProtocolError("dormancy: wake_radius_m and max_speed_m_s must be > 0")
+
+    def sleep_s(self, position: np.ndarray) -> float:
+        """How long a mote at ``position`` is certainly beyond the wake radius."""
+        w = self.watch.position
+        d = math.hypot(float(position[0]) - float(w[0]), float(position[1]) - float(w[1]))
+        return max(0.0, (d - self.wake_radius_m - self.slack_m) / self.max_speed_m_s)
 
 
 @dataclass
@@ -151,6 +185,10 @@ class SmartObjectMote:
         self.tx_lock = simpy.Resource(env, capacity=1)  # the HELLO's and a burst's CSMA-CA accesses
         self._linger_until = -math.inf
         self._in_on_phase = False
+        #: Set by the mission for large scenarios (:class:`Dormancy`): skip far ON phases.
+        self.dormancy: Dormancy | None = None
+        self.dormant_cycles = 0
+        self._isolated: tuple[float, float] | None = None
         self.process = env.process(self._run())
 
     # -- helpers -----------------------------------------------------------------------------
@@ -192,6 +230,11 @@ class SmartObjectMote:
                 if self.state is MoteState.QUIET:
                     if self.env.now < cycle_start:
                         yield self.env.timeout(cycle_start - self.env.now)
+                        continue
+                    skip = self._cycles_to_skip(tc)
+                    if skip:
+                        yield from self._doze(cycle_start, tc, skip)
+                        cycle_start += skip * tc
                         continue
                     cycle_start += tc
                     yield from self._on_phase()
@@ -241,6 +284,49 @@ class SmartObjectMote:
         self.radio.set_channel(self.params.discovery.channel)
         self._log("power-off", reboot=restart_in_s is not None)
         self.process.interrupt(restart_in_s)
+
+    # -- dormancy (large scenarios) ------------------------------------------------------------
+    def _cycles_to_skip(self, tc: float) -> int:
+        """ON phases (this one included) the robot cannot be near for; 0 to run this one."""
+        if self.dormancy is None or self.radio.is_on or self._serving():
+            return 0
+        k = int(self.dormancy.sleep_s(self.radio.position) // tc)
+        return k if k >= 2 else 0
+
+    def _isolated_on_phase_s(self) -> tuple[float, float]:
+        """(RX, TX) seconds of an ON phase on a clear channel: mean CSMA backoff, CCA and
+        turnaround, the HELLO, then ``Tlisten`` of idle channel."""
+        if self._isolated is not None:
+            return self._isolated
+        d = self.params.discovery
+        hello = Hello(name=self.obj.name, profile=self.obj.profile,
+                      size_mm=tuple(int(round(s * 1000)) for s in self.obj.size_m), seq=0)
+        extra = int(getattr(self.radio.security, "overhead_bytes", 0) or 0)
+        tx = airtime_s(len(encode_frame(hello_frame(0, self.obj.mac, hello))) + extra)
+        backoff = (2**d.csma.min_be - 1) / 2.0 * BACKOFF_PERIOD_S
+        self._isolated = (backoff + CCA_S + TURNAROUND_S + self.local(d.t_listen_s), tx)
+        return self._isolated
+
+    def _doze(self, cycle_start: float, tc: float, k: int) -> Generator[simpy.Event, Any, None]:
+        """Skip the ``k`` ON phases from ``cycle_start`` dormant, then account for them."""
+        medium = self.radio.medium
+        medium.set_dormant(self.radio, True)
+        if self._quiet_since is None:
+            self._quiet_since = self.env.now
+        done = 0
+        try:
+            yield self.env.timeout(cycle_start + k * tc - self.env.now)
+            done = k
+        finally:
+            if done == 0:  # a fault cut the sleep short: the ON phases whose start has passed
+                done = min(k, int((self.env.now - cycle_start) // tc) + 1)
+            medium.set_dormant(self.radio, False)
+            rx, tx = self._isolated_on_phase_s()
+            self.radio.credit_on_time(done * rx, done * tx)
+            self.quiet_on_s += done * (rx + tx)
+            self.hellos_sent += done
+            self.seq = (self.seq + done) & 0xFF
+            self.dormant_cycles += done
 
     def _on_phase(self) -> Generator[simpy.Event, Any, None]:
         d = self.params.discovery

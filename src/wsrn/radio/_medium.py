@@ -14,15 +14,24 @@ it.
 Only this module and :mod:`wsrn.protocol` know about simulated time.
 
 **Link culling** (``cull_range_m``, large scenarios): a spatial index (a uniform grid of
-cells of that size) gives each sender the radios within ``cull_range_m``; only those links are
-evaluated (channel model, temporal fading, detection, interference); a receiver beyond it
-gets nothing, as if its power were ``-inf``. The range is chosen from the link budget
-(:func:`cull_range_m`) so that a culled link is below the detection threshold by a margin
-(shadowing, multipath and temporal fading included). With every radio within range the
+cells of that size) gives each sender the candidate radios within ``cull_range_m`` (the link
+budget's worst-case range, :func:`cull_range_m`); the exact deterministic gain of each candidate
+link (path loss, blockage, multipath on that channel, shadowing) is computed once per sender and
+channel, and only the links that could be detected with :data:`CULL_TEMPORAL_SIGMAS` sigma of
+temporal fading (``Ptx + G + 4 sigma_Z >= detection threshold``) are kept, as a sparse row per
+(sender, channel): memory O(links that matter), not O(N^2). Only those links are evaluated
+(temporal fading, detection, interference); a receiver beyond gets nothing, as if its power
+were ``-inf`` (a culled link's power is at least 4 sigma_Z below the detection threshold, so it
+could add at most that much interference). A moving radio (the robot) has its own row per
+position and channel, computed from its side (the gain is reciprocal) over the candidates not
+dormant (:meth:`Medium.set_dormant`) and completed on demand. With every radio within reach the
 culled medium makes exactly the draws of the full one (the same samples, bit for bit); with
 radios beyond it, the temporal-fading draws are made for the evaluated receivers only, so the
 random streams, and from there the run, differ -- while no culled link could have carried a
 frame.
+
+Every frame is offered only to the radios that are on (:attr:`Medium.on`), in index order:
+an off radio neither receives, senses nor is interfered with.
 """
 
 from __future__ import annotations
@@ -36,6 +45,7 @@ import simpy
 
 from wsrn.errors import RadioError
 from wsrn.radio._cc2420 import (
+    CC2420_DETECTION_THRESHOLD_DBM,
     CC2420_CCA_THRESHOLD_DBM,
     NOISE_FLOOR_DBM,
     frame_detected,
@@ -93,6 +103,10 @@ def _mw(dbm: np.ndarray | float) -> np.ndarray | float:
 CULL_MULTIPATH_DB = 8.0
 
 
+#: Temporal fading sigmas a kept link may need to reach the detection threshold (exact culling).
+CULL_TEMPORAL_SIGMAS = 4.0
+
+
 def cull_range_m(radio: Any, tx_power_dbm: float, *, floor_m: float = 10.0) -> float | None:
     """Distance beyond which a link of these radio parameters can carry no frame, or None.
 
@@ -100,12 +114,16 @@ def cull_range_m(radio: Any, tx_power_dbm: float, *, floor_m: float = 10.0) -> f
     the CC2420's detection threshold. None (no culling) for a channel with a reverberant
     (diffuse) field: its power does not fall with distance (:class:`~wsrn.world.RadioParams`).
     """
-    from wsrn.radio._cc2420 import CC2420_DETECTION_THRESHOLD_DBM
-
     if radio.diffuse_paths > 0:
         return None
     margin = 4.0 * radio.shadowing_sigma_db + CULL_MULTIPATH_DB + 4.0 * radio.temporal_sigma_db
-    budget = tx_power_dbm - radio.path_loss_d0_db + margin - CC2420_DETECTION_THRESHOLD_DBM
+    return link_range_m(radio, tx_power_dbm, margin, floor_m=floor_m)
+
+
+def link_range_m(radio: Any, tx_power_dbm: float, margin_db: float, *, floor_m: float = 10.0) -> float:
+    """Distance at which the median link (eq. 1, no fading) plus ``margin_db`` meets the CC2420's
+    detection threshold (at least ``floor_m``)."""
+    budget = tx_power_dbm - radio.path_loss_d0_db + margin_db - CC2420_DETECTION_THRESHOLD_DBM
     return max(floor_m, radio.d0_m * 10.0 ** (budget / (10.0 * radio.path_loss_exponent)))
 
 
@@ -304,6 +322,14 @@ class Radio:
             self.energy.off_s += dt
         self._state_since = now
 
+    def credit_on_time(self, rx_s: float, tx_s: float) -> None:
+        """Move ``rx_s`` + ``tx_s`` of the time accounted as off to RX and TX (a dormant mote's
+        ON phases, advanced analytically: :class:`wsrn.protocol.Dormancy`)."""
+        self._account()
+        self.energy.rx_s += rx_s
+        self.energy.tx_s += tx_s
+        self.energy.off_s -= rx_s + tx_s
+
     def close_account(self) -> RadioEnergy:
         """Bring the energy account up to the current simulated time."""
         self._account()
@@ -318,6 +344,7 @@ class Radio:
         if not self.is_on:
             self._account()
             self.is_on = True
+            self.medium.on.add(self.index)
 
     def turn_off(self) -> None:
         if self.transmitting:
@@ -325,6 +352,7 @@ class Radio:
         if self.is_on:
             self._account()
             self.is_on = False
+            self.medium.on.discard(self.index)
             self._abort_reception()
 
     def set_channel(self, channel: int) -> None:
@@ -433,8 +461,13 @@ class Medium:
         self.env = env
         self.cull_range_m = None if cull_range_m is None else float(cull_range_m)
         self._grid: _Grid | None = None  # over the static radios (culled medium)
+        self._static = np.zeros(0, np.int64)
         self._pos_cache: np.ndarray | None = None
         self._mobile: set[int] = set()  # radios that have moved (the robot): checked by distance
+        #: Radios that are on (index): the only ones a frame is offered to.
+        self.on: set[int] = set()
+        self._asleep = np.zeros(0, dtype=bool)  # dormant radios (culled medium: a moving radio skips them)
+        self._wakes = 0  # times a radio left dormancy: a moving radio's rows are completed when it changes
         self.sniffer = sniffer
         self.channel_model = channel
         self.rng = rng
@@ -446,9 +479,12 @@ class Medium:
         self.pcap = pcap
         self.radios: list[Radio] = []
         self._active: list[_Signal] = []
-        self._gain_cache: dict[tuple[int, int], np.ndarray] = {}
+        # full medium: dense row per (sender, channel); culled: sparse rows (kept indices, gains)
+        self._gain_cache: dict[tuple[int, int], Any] = {}
         self._stale: dict[tuple[int, int], set[int]] = {}
+        self._mrows: dict[tuple[int, int], list[Any]] = {}  # culled: a moving radio's [gains (N,), wakes]
         self._positions: np.ndarray | None = None
+        self.links_evaluated = 0  # culled medium: deterministic gains computed (link x channel)
         self.frames_on_air = 0
         self.phy_losses = 0
         self.model_losses = 0
@@ -470,8 +506,32 @@ class Medium:
         self.radios.append(radio)
         self._gain_cache.clear()  # every cached array lacks the new radio
         self._stale.clear()
+        self._mrows.clear()
+        self._grid = None
         self._positions = None
         return len(self.radios) - 1
+
+    def set_dormant(self, radio: Radio, dormant: bool) -> None:
+        """Mark ``radio`` dormant (off, and staying off for a while) or awake again.
+
+        In a culled medium a moving radio's frames skip the dormant radios' links (they are off:
+        nothing to evaluate) and evaluate them once they wake. A dormant radio must be off.
+        """
+        if dormant and radio.is_on:
+            raise RadioError(f"{radio.name}: a dormant radio must be off")
+        if len(self._asleep) < len(self.radios):
+            self._asleep = np.concatenate([self._asleep, np.zeros(len(self.radios) - len(self._asleep), bool)])
+        if self._asleep[radio.index] and not dormant:
+            self._wakes += 1
+        self._asleep[radio.index] = dormant
+
+    def _awake(self, idx: np.ndarray) -> np.ndarray:
+        if not len(self._asleep):
+            return idx
+        asleep = np.zeros(len(idx), bool)
+        inside = idx < len(self._asleep)
+        asleep[inside] = self._asleep[idx[inside]]
+        return idx[~asleep]
 
     def _moved(self, radio: Radio) -> None:
         """``radio`` moved: its own gains are stale, and its entry in everyone else's."""
@@ -480,12 +540,12 @@ class Medium:
             if radio.index not in self._mobile:
                 self._mobile.add(radio.index)
                 self._grid = None
-                self._gain_cache.clear()  # the static neighbour lists no longer hold it
+                self._gain_cache.clear()  # the static rows no longer hold it
             elif self._pos_cache is not None:
                 self._positions = self._pos_cache
                 self._positions[radio.index] = radio.position  # in place: O(1) per move
-            for key in [k for k in self._gain_cache if k[0] == radio.index]:
-                del self._gain_cache[key]
+            for ch in CHANNELS:
+                self._mrows.pop((radio.index, ch), None)
             return
         for key in list(self._gain_cache):
             if key[0] == radio.index:
@@ -501,6 +561,7 @@ class Medium:
         return self._positions
 
     def _static_reach(self, sender: Radio) -> np.ndarray:
+        """The static radios within the culling range of ``sender`` (candidates), itself excluded."""
         pos = self.positions()
         if self._grid is None:
             static = np.array([i for i in range(len(self.radios)) if i not in self._mobile], np.int64)
@@ -509,31 +570,80 @@ class Medium:
         near = self._static[self._grid.near(sender.position)]
         return near[near != sender.index]
 
-    def _mobile_reach(self, sender: Radio) -> np.ndarray:
+    def _keep(self, sender: Radio, g: np.ndarray) -> np.ndarray:
+        """Which links from ``sender`` could be detected: ``Ptx + G + 4 sigma_Z >= threshold``."""
+        margin = CULL_TEMPORAL_SIGMAS * self.temporal_sigma_db
+        return sender.tx_power_dbm + g + margin >= CC2420_DETECTION_THRESHOLD_DBM
+
+    def _static_row(self, sender: Radio, channel: int) -> tuple[np.ndarray, np.ndarray]:
+        """(kept static receivers, their gains) of a static ``sender``: computed once, sparse."""
+        key = (sender.index, channel)
+        hit = self._gain_cache.get(key)
+        if hit is None:
+            cand = self._static_reach(sender)
+            g = self._gain_block(sender, cand, channel)
+            keep = self._keep(sender, g)
+            hit = (cand[keep], g[keep])
+            self._gain_cache[key] = hit
+        return hit
+
+    def _mobile_row(self, radio: Radio, channel: int) -> np.ndarray:
+        """Gains (N,) from a moving ``radio`` at its current position to the static candidates
+        that are awake (NaN elsewhere); the links of radios woken since are added on demand."""
+        key = (radio.index, channel)
+        row = self._mrows.get(key)
+        if row is None:
+            row = [np.full(len(self.radios), np.nan), -1]
+            self._mrows[key] = row
+        if row[1] != self._wakes:
+            cand = self._awake(self._static_reach(radio))
+            cand = cand[np.isnan(row[0][cand])]
+            if len(cand):
+                row[0][cand] = self._gain_block(radio, cand, channel)
+            row[1] = self._wakes
+        return row[0]
+
+    def _mobiles_near(self, sender: Radio) -> np.ndarray:
         if not self._mobile:
             return np.zeros(0, np.int64)
         mob = np.array(sorted(self._mobile - {sender.index}), np.int64)
+        if not len(mob):
+            return mob
         d2 = np.sum((self.positions()[mob, :2] - sender.position[:2]) ** 2, axis=1)
         return mob[d2 <= self.cull_range_m ** 2]  # type: ignore[operator]
 
     def _culled_gains(self, sender: Radio, channel: int) -> tuple[np.ndarray, np.ndarray]:
-        """(indices reached, their gains) from ``sender`` on ``channel``.
+        """(indices reached, their gains) from ``sender`` on ``channel``, sorted by index.
 
-        The static receivers' gains are cached per (sender, channel) (a moving sender's until it
-        moves); a moving receiver's (the robot's) are recomputed at every frame.
+        A static sender's links to the static radios come from its row (computed once); its
+        links to a moving radio from that radio's row at its current position (reciprocity).
+        A moving sender's links to the static radios come from its own row.
         """
-        key = (sender.index, channel)
-        hit = self._gain_cache.get(key)
-        if hit is None:
-            idx = self._static_reach(sender)
-            g = self._gain_block(sender, idx, channel)
-            self._gain_cache[key] = (idx, g)  # type: ignore[assignment]
-        else:
-            idx, g = hit  # type: ignore[misc]
-        mob = self._mobile_reach(sender)
+        mob = self._mobiles_near(sender)
+        if sender.index in self._mobile:
+            row = self._mobile_row(sender, channel)
+            idx = np.flatnonzero(~np.isnan(row))
+            g = row[idx]
+            if len(mob):  # another moving radio: evaluated directly
+                idx = np.concatenate([idx, mob])
+                g = np.concatenate([g, self._gain_block(sender, mob, channel)])
+            keep = self._keep(sender, g)
+            idx, g = idx[keep], g[keep]
+            order = np.argsort(idx, kind="stable")
+            return idx[order], g[order]
+        idx, g = self._static_row(sender, channel)
         if not len(mob):
             return idx, g
-        gm = self._gain_block(sender, mob, channel)
+        gm = np.empty(len(mob))
+        for k, m in enumerate(mob):
+            row = self._mobile_row(self.radios[int(m)], channel)
+            if np.isnan(row[sender.index]):  # the sender was dormant when the row was computed
+                row[sender.index] = self._gain_block(self.radios[int(m)], np.array([sender.index]), channel)[0]
+            gm[k] = row[sender.index]
+        keep = self._keep(sender, gm)
+        mob, gm = mob[keep], gm[keep]
+        if not len(mob):
+            return idx, g
         all_idx = np.concatenate([idx, mob])
         order = np.argsort(all_idx, kind="stable")
         return all_idx[order], np.concatenate([g, gm])[order]
@@ -541,6 +651,7 @@ class Medium:
     def _gain_block(self, sender: Radio, idx: np.ndarray, channel: int) -> np.ndarray:
         if not len(idx):
             return np.zeros(0)
+        self.links_evaluated += len(idx)
         return np.asarray(self.channel_model.path_gain_db(sender.position, self.positions()[idx],
                                                           np.array([channel]))[0], float)
 
@@ -573,6 +684,10 @@ class Medium:
         if self.interference is not None:
             total += self.interference.power_mw(radio.channel, self.env.now)
         return float(10.0 * np.log10(total))
+
+    def _on_radios(self, exclude: Radio | None = None) -> list[Radio]:
+        """The radios that are on, in index order (``exclude`` left out)."""
+        return [self.radios[i] for i in sorted(self.on) if exclude is None or i != exclude.index]
 
     def _start(self, sender: Radio, mpdu: bytes, duration: float) -> _Signal:
         now = self.env.now
@@ -608,16 +723,17 @@ class Medium:
                 self.pcap.write(now, mpdu)
         for obs in self.observers:
             obs(signal)
-        p_mw = _mw(rx)
-        radios = self.radios if reach is None else [self.radios[i] for i in reach]
+        # Only the radios that are on can receive, sense or be interfered with (in index order).
+        radios = [r for r in self._on_radios(sender) if rx[r.index] > -np.inf]
+        p_mw = {r.index: p for r, p in zip(radios, _mw(np.array([rx[r.index] for r in radios])).tolist())}
         # Interference on receptions already in progress on this channel.
         for r in radios:
             rec = r.reception
-            if rec is not None and not rec.aborted and rec.signal.channel == ch and r is not sender:
-                rec.interferers.append((now, now + duration, float(p_mw[r.index])))
+            if rec is not None and not rec.aborted and rec.signal.channel == ch:
+                rec.interferers.append((now, now + duration, p_mw[r.index]))
         # Receivers that are idle-listening lock onto the new frame if they detect it.
         for r in radios:
-            if r is sender or r.reception is not None:
+            if r.reception is not None:
                 continue
             if not r._listening_on(ch):
                 if r.transmitting and r.channel == ch and frame_detected(float(rx[r.index])):
@@ -635,8 +751,7 @@ class Medium:
 
     def _end(self, signal: _Signal) -> None:
         self._active.remove(signal)
-        radios = self.radios if signal.reach is None else [self.radios[i] for i in signal.reach]
-        for r in radios:
+        for r in self._on_radios():
             rec = r.reception
             if rec is None or rec.signal is not signal:
                 continue
