@@ -62,3 +62,49 @@ def test_culled_links_could_never_carry_a_frame_and_the_harvest_is_the_same():
     assert len(a) == len(b) and [x[:5] for x in a] == [x[:5] for x in b]
     assert np.mean(np.abs(np.array([x[5] for x in a]) - np.array([x[5] for x in b]))) < 2.0
     assert culled.medium.frames_on_air == full.medium.frames_on_air
+
+
+def test_exact_culling_keeps_exactly_the_links_that_could_be_detected():
+    """A sender's sparse row holds the candidates whose exact gain, with 4 sigma of temporal
+    fading, reaches the detection threshold -- and no radio beyond the culling range could."""
+    from wsrn.mission import RunConfig
+    from wsrn.mission._radio_run import build_radio_world
+    from wsrn.radio._medium import CULL_TEMPORAL_SIGMAS
+
+    cfg = RunConfig(scenario="warehouse-300")
+    sc = cfg.resolve_scenario()
+    w = build_radio_world(sc, cfg, np.random.SeedSequence(3))
+    med = w.medium
+    assert med.cull_range_m is not None
+    pos = med.positions()
+    margin = CULL_TEMPORAL_SIGMAS * sc.radio.temporal_sigma_db
+    kept_total = 0
+    for m in w.motes[::37]:
+        for ch in (26, 11):
+            idx, g = med._static_row(m.radio, ch)
+            full = med.channel_model.path_gain_db(m.radio.position, pos, np.array([ch]))[0]
+            want = np.flatnonzero(m.radio.tx_power_dbm + full + margin >= CC2420_DETECTION_THRESHOLD_DBM)
+            want = want[want != m.radio.index]
+            assert np.array_equal(np.sort(idx), want)
+            assert np.allclose(g, full[idx], rtol=0, atol=1e-9)
+            kept_total += len(idx)
+    # sparse: far fewer links than radios x radios
+    assert 0 < kept_total < 0.8 * len(w.motes[::37]) * 2 * len(med.radios)
+
+
+def test_moving_radio_row_is_the_reciprocal_gain():
+    from wsrn.mission import RunConfig
+    from wsrn.mission._radio_run import build_radio_world
+
+    cfg = RunConfig(scenario="warehouse-100")
+    sc = cfg.resolve_scenario()
+    w = build_radio_world(sc, cfg, np.random.SeedSequence(4))
+    med, robot = w.medium, w.robot.radio
+    robot.move_to(np.array([9.0, 2.0, sc.robot.antenna_height_m]))
+    robot.move_to(np.array([9.5, 2.0, sc.robot.antenna_height_m]))
+    row = med._mobile_row(robot, 21)
+    motes = np.array([m.radio.index for m in w.motes])
+    assert not np.any(np.isnan(row[motes]))
+    for m in w.motes[::9]:
+        g = med.channel_model.path_gain_db(m.radio.position, robot.position[None, :], np.array([21]))[0, 0]
+        assert abs(row[m.radio.index] - g) < 1e-9  # G(p, q) = G(q, p)

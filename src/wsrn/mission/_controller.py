@@ -524,6 +524,7 @@ class Mission:
                 for t in mote.synced_at:
                     self.log.radio(float(t), "SYNC", object=mote.obj.id, name=mote.obj.name)
         for m in w.motes:
+            m.settle_dormancy()
             m.radio.close_account()
         w.robot.radio.close_account()
         # RadioRun reads the body's logs through the robot node's attributes

@@ -349,6 +349,7 @@ def simulate_radio(
         stop = env.now + chunk if until_s is None else min(env.now + chunk, until_s)
         env.run(until=stop)
     for m in motes:
+        m.settle_dormancy()
         m.radio.close_account()
     robot.radio.close_account()
     return RadioRun(scenario, config, seed, samples, robot.harvests, float(env.now), motes, robot, medium,

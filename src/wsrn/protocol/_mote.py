@@ -189,6 +189,7 @@ class SmartObjectMote:
         self.dormancy: Dormancy | None = None
         self.dormant_cycles = 0
         self._isolated: tuple[float, float] | None = None
+        self._dozing: list[Any] | None = None
         self.process = env.process(self._run())
 
     # -- helpers -----------------------------------------------------------------------------
@@ -308,25 +309,36 @@ class SmartObjectMote:
         return self._isolated
 
     def _doze(self, cycle_start: float, tc: float, k: int) -> Generator[simpy.Event, Any, None]:
-        """Skip the ``k`` ON phases from ``cycle_start`` dormant, then account for them."""
+        """Skip the ``k`` ON phases from ``cycle_start`` dormant, accounting for each as it passes."""
         medium = self.radio.medium
         medium.set_dormant(self.radio, True)
         if self._quiet_since is None:
             self._quiet_since = self.env.now
-        done = 0
+        self._dozing = [cycle_start, tc, k, 0]  # first skipped start, period, skipped, accounted
         try:
             yield self.env.timeout(cycle_start + k * tc - self.env.now)
-            done = k
         finally:
-            if done == 0:  # a fault cut the sleep short: the ON phases whose start has passed
-                done = min(k, int((self.env.now - cycle_start) // tc) + 1)
+            self.settle_dormancy()
+            self._dozing = None
             medium.set_dormant(self.radio, False)
-            rx, tx = self._isolated_on_phase_s()
-            self.radio.credit_on_time(done * rx, done * tx)
-            self.quiet_on_s += done * (rx + tx)
-            self.hellos_sent += done
-            self.seq = (self.seq + done) & 0xFF
-            self.dormant_cycles += done
+
+    def settle_dormancy(self) -> None:
+        """Account for the skipped ON phases that have begun by now (the run's end calls it)."""
+        if self._dozing is None:
+            return
+        start, tc, k, done = self._dozing
+        rx, tx = self._isolated_on_phase_s()
+        passed = self.env.now - start - (rx + tx)  # the ON phases that would have ended by now
+        due = min(k, int(passed // tc) + 1) if passed >= 0 else 0
+        n = due - done
+        if n <= 0:
+            return
+        self._dozing[3] = due
+        self.radio.credit_on_time(n * rx, n * tx)
+        self.quiet_on_s += n * (rx + tx)
+        self.hellos_sent += n
+        self.seq = (self.seq + n) & 0xFF
+        self.dormant_cycles += n
 
     def _on_phase(self) -> Generator[simpy.Event, Any, None]:
         d = self.params.discovery
