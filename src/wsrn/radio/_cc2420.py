@@ -95,7 +95,11 @@ def _ber_scalar(s: float) -> float:
         return 0.5 if s == s else 0.0
     if s == math.inf:
         return 0.0
-    total = sum(c * math.exp(20.0 * s * e) for c, e in _BER_PAIRS)
+    a = 20.0 * s
+    exp = math.exp
+    total = 0.0  # summed left to right, as sum() would
+    for c, e in _BER_PAIRS:
+        total += c * exp(a * e)
     return min(max(_BER_SCALE * math.exp(-10.0 * s) * total, 0.0), 0.5)
 
 

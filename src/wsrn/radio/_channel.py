@@ -86,7 +86,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from wsrn.errors import RadioError
-from wsrn.world._geometry import segments_cross_box
 from wsrn.world._materials import MATERIALS
 from wsrn.world._scenario import Scenario
 
@@ -292,23 +291,53 @@ def _segments_cross_boxes(
 
     The slab method of :func:`wsrn.world.segments_cross_box` (touching counts as crossing). An
     axis along which a segment does not move gets a huge, finite inverse, so that no special
-    case is needed.
+    case is needed. All boxes at once (the same operations, element by element, as one box at a
+    time), in chunks of segments that keep the (B, chunk) temporaries small.
     """
     d = (q - p).T
     d = np.where(np.abs(d) < 1e-15, 1e-300, d)
     inv = 1.0 / d
     pt = np.ascontiguousarray(p.T)
-    out = np.empty((len(lo), p.shape[0]), dtype=bool)
-    for b in range(len(lo)):
-        t0 = np.zeros(p.shape[0])
-        t1 = np.ones(p.shape[0])
+    n = p.shape[0]
+    out = np.empty((len(lo), n), dtype=bool)
+    step = max(1, _CROSS_CHUNK // max(len(lo), 1))
+    for s0 in range(0, n, step):
+        sl = slice(s0, min(n, s0 + step))
+        t0 = np.zeros((len(lo), sl.stop - sl.start))
+        t1 = np.ones_like(t0)
         for a in range(3):
-            ta = (lo[b, a] - pt[a]) * inv[a]
-            tb = (hi[b, a] - pt[a]) * inv[a]
+            ta = (lo[:, a, None] - pt[a, None, sl]) * inv[a, None, sl]
+            tb = (hi[:, a, None] - pt[a, None, sl]) * inv[a, None, sl]
             np.maximum(t0, np.minimum(ta, tb), out=t0)
             np.minimum(t1, np.maximum(ta, tb), out=t1)
-        out[b] = t0 <= t1
+        out[:, sl] = t0 <= t1
     return out
+
+
+def _segments_from_cross_boxes(p: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """:func:`wsrn.world.segments_cross_box` of segments from one point ``p`` (3,) to ``q`` (N, 3)
+    against every box (B, 3) at once: (B, N), the same operations element by element."""
+    d = q - p[None, :]
+    n = len(q)
+    t0 = np.zeros((len(lo), n))
+    t1 = np.ones((len(lo), n))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        for k in range(3):
+            dk = d[None, :, k]
+            par = dk == 0.0
+            inside = (p[k] >= lo[:, k, None]) & (p[k] <= hi[:, k, None])
+            ta = (lo[:, k, None] - p[k]) / dk
+            tb = (hi[:, k, None] - p[k]) / dk
+            tmin = np.where(par, -np.inf, np.minimum(ta, tb))
+            tmax = np.where(par, np.inf, np.maximum(ta, tb))
+            t0 = np.maximum(t0, tmin)
+            t1 = np.minimum(t1, tmax)
+            t1 = np.where(par & ~inside, -1.0, t1)
+    return t0 <= t1
+
+
+#: Elements of the (boxes, segments) temporaries of :func:`_segments_cross_boxes` per chunk.
+_CROSS_CHUNK = 1 << 20
 
 
 def _cos_sin(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -567,10 +596,11 @@ class ChannelModel:
         log_distance = -radio.path_loss_d0_db - 10.0 * radio.path_loss_exponent * np.log10(
             l0 / radio.d0_m
         )
-        tx_rep = np.broadcast_to(tx, rx.shape)
         blockage = np.zeros(m)
-        for lo, hi, loss in zip(self._obs_lo, self._obs_hi, self._obs_loss, strict=True):
-            blockage -= loss * segments_cross_box(tx_rep, rx, lo, hi)
+        if len(self._obs_loss):
+            crossed = _segments_from_cross_boxes(tx, rx, self._obs_lo, self._obs_hi)  # (B, M)
+            for b, loss in enumerate(self._obs_loss):
+                blockage -= loss * crossed[b]
         amps, excess = [np.zeros((0, m), dtype=complex)], [np.zeros((0, m))]
         for n, idx, table in self._groups:
             a, e = self._ray_group(n, idx, table, tx, rx, l0, blockage)

@@ -606,11 +606,17 @@ class Medium:
     def _mobiles_near(self, sender: Radio) -> np.ndarray:
         if not self._mobile:
             return np.zeros(0, np.int64)
-        mob = np.array(sorted(self._mobile - {sender.index}), np.int64)
-        if not len(mob):
-            return mob
-        d2 = np.sum((self.positions()[mob, :2] - sender.position[:2]) ** 2, axis=1)
-        return mob[d2 <= self.cull_range_m ** 2]  # type: ignore[operator]
+        if len(self._mobile) == 1 and sender.index in self._mobile:
+            return np.zeros(0, np.int64)
+        r2 = self.cull_range_m ** 2  # type: ignore[operator]
+        near = []
+        for i in sorted(self._mobile):
+            if i != sender.index:
+                p = self.radios[i].position
+                dx, dy = float(p[0]) - float(sender.position[0]), float(p[1]) - float(sender.position[1])
+                if dx * dx + dy * dy <= r2:
+                    near.append(i)
+        return np.array(near, np.int64)
 
     def _culled_gains(self, sender: Radio, channel: int) -> tuple[np.ndarray, np.ndarray]:
         """(indices reached, their gains) from ``sender`` on ``channel``, sorted by index.
