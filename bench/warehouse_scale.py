@@ -28,7 +28,7 @@ import time
 from bench._common import save, table
 
 #: Simulated seconds measured per size (None: the whole tour).
-UNTIL_S: dict[int, float | None] = {100: None, 1000: 60.0, 10_000: 5.0}
+UNTIL_S: dict[int, float | None] = {100: None, 1000: 60.0, 10_000: 0.5}
 #: Mappers run on what was simulated (name, options); none for runs cut before their first harvest.
 MAPPERS = (("mds", {}), ("graph", {"bias": "none", "scale": "none"}))
 

@@ -191,7 +191,7 @@ def _cull(scenario: Scenario, cull: float | str | None) -> float | None:
 
 #: The wake radius's margin over the median link (``dormancy="auto"``), in sigmas of shadowing
 #: and of temporal fading: a robot-mote link beyond it needs more than 2 sigma of shadowing and
-#: 4 sigma of temporal fading to be detected (warehouse-10000: 50 m; 0.3 % of the robot's
+#: 4 sigma of temporal fading to be detected (warehouse-10000: 49 m; 0.4 % of the robot's
 #: detectable links at its stations lie beyond, docs/BENCHMARKS.md "Warehouse scale").
 WAKE_SHADOWING_SIGMAS = 2.0
 WAKE_TEMPORAL_SIGMAS = 4.0

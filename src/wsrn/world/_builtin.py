@@ -183,8 +183,11 @@ def warehouse_family(n_objects: int) -> Scenario:
     off the concrete walls, floor and ceiling, no reverberant field: it is absorbed over such
     distances; shadowing 3 dB over 3 m, each crossing of a shelf row 10 dB), and the motes of a
     dense deployment transmit at -20 dBm (the robot's mote too), which keeps each mote's radio
-    neighbourhood to a few tens of metres (about 15 m median range along an aisle): objects are
-    heard from the stations of their own and the neighbouring aisles only.
+    neighbourhood to a few tens of metres (about 15 m median range along an aisle). Measured
+    with the exact gains (docs/BENCHMARKS.md "Warehouse scale"), the first-order ceiling
+    reflection passes over the 3 m shelving: at 10,000 objects the robot can detect 210-660
+    objects from a station, 99 % of them within 45 m (the farthest 67 m), not only those of its
+    own and the neighbouring aisles.
     """
     lo, hi = WAREHOUSE_FAMILY_RANGE
     if isinstance(n_objects, bool) or not isinstance(n_objects, int) or not lo <= n_objects <= hi:
