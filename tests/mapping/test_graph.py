@@ -379,3 +379,22 @@ def test_custom_bias_factor_gives_the_native_answer():
     custom = FactorGraphMapper(bias="shared", bias_factor="custom").locate(obs)
     np.testing.assert_allclose(custom.positions, native.positions, atol=1e-6)
     assert custom.info["bias_m"] == pytest.approx(native.info["bias_m"], abs=1e-6)
+
+
+def test_graph_started_from_the_mds_map_places_every_object_as_well():
+    """init="mds" (issue 10 §3): the objects start from the MDS map; the solve places them all,
+    about as well as the per-object grid search does."""
+    from wsrn.mapping import make_mapper
+    from wsrn.mapping._synthetic import synthetic_problem
+
+    obs, truth = synthetic_problem(60, 60, seed=2, range_sigma_ln=0.1, odometry_noise=0.02, max_range_m=4.0,
+                                   internode=True, full_cover=True)
+    errs = {}
+    for init in ("global", "mds"):
+        res = make_mapper("graph", bias="none", scale="none", init=init).locate(obs)
+        e = np.abs(res.errors(truth))
+        assert np.all(np.isfinite(e))
+        errs[init] = float(np.mean(e))
+    assert errs["mds"] < 1.5 * errs["global"] + 0.2
+    with pytest.raises(Exception):
+        make_mapper("graph", init="nowhere")

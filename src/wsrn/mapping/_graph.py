@@ -131,7 +131,7 @@ ROBUST_LOSSES = ("huber", "tukey", "none")
 RANGE_NOISES = ("auto", "gaussian", "lognormal", "rssi")
 #: iSAM2: read the current pose estimate back every this many updates (for the next prediction).
 ISAM2_REFRESH_UPDATES = 10
-_INITS = ("global", "delayed")
+_INITS = ("global", "delayed", "mds")
 _BIAS_FACTORS = ("native", "custom")
 _IDENTITY_POSE = gtsam.Pose2()
 
@@ -500,9 +500,12 @@ class FactorGraphMapper(Mapper):
         Sigma of the weak prior on each offset, centred on its initial value.
     two_stage : bool
         Batch with bias or scale: solve without either first, then start from that solution.
-    init : {"global", "delayed"}
+    init : {"global", "delayed", "mds"}
         Initial guesses from all readings over dead reckoning, or (isam2 only) from the
-        readings of the first ``delay_m`` of travel over the current iSAM2 estimate.
+        readings of the first ``delay_m`` of travel over the current iSAM2 estimate, or
+        ``"mds"``: the objects from the ``mds`` mapper's map (large sparse problems, issue 10:
+        one pass over the pairs instead of a grid search per object), those it cannot place by
+        the grid search.
     delay_m : float
         Travel after an object's first reading before it is initialised (``init="delayed"``).
     init_cell_m : float
@@ -740,13 +743,23 @@ class FactorGraphMapper(Mapper):
 
     def _global_guesses(self, p: _Problem, with_bias: bool) -> np.ndarray:
         """Fill ``p.guess`` from all readings over dead reckoning; returns the grid offsets (n,)."""
+        if self.init == "mds":
+            from wsrn.mapping._mds import WeightedMds
+
+            start = WeightedMds().locate(p.obs).positions
+            ok = np.all(np.isfinite(start), axis=1)
+            p.guess[:] = np.nan
+            p.guess[ok] = start[ok]
+            if ok.all():
+                return np.zeros(p.obs.n_objects)
         rr = p.obs.ranges
         anchors = p.chain.poses[p.chain.range_keyframe, :2]
         b0 = np.zeros(p.obs.n_objects)
         # Each object's readings in their order, grouped once (a mask per object is O(n R)).
         order = np.argsort(rr.object_index, kind="stable")
         cuts = np.searchsorted(rr.object_index[order], np.arange(p.obs.n_objects + 1))
-        for j in np.flatnonzero(p.has_ranges):
+        todo = p.has_ranges & np.isnan(p.guess[:, 0]) if self.init == "mds" else p.has_ranges
+        for j in np.flatnonzero(todo):
             m = order[cuts[j]:cuts[j + 1]]
             p.guess[j], b0[j] = self._search_robot(anchors[m], rr.range_m[m], rr.sigma_m[m], with_bias)
         self._place_by_object_ranges(p)

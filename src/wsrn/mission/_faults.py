@@ -84,6 +84,7 @@ class FaultBook:
         env, radio = mote.env, mote.radio
         peak_a = max(CC2420_RX_A, CC2420_TX_0DBM_A) + MSP430_ACTIVE_A  # the most a mote can draw
         while True:
+            mote.settle_dormancy()  # a dormant mote's skipped ON phases count as they pass
             left = cap - radio.close_account().charge_mah()
             if left <= _FLAT_MAH:
                 break
