@@ -396,5 +396,5 @@ def test_graph_started_from_the_mds_map_places_every_object_as_well():
         assert np.all(np.isfinite(e))
         errs[init] = float(np.mean(e))
     assert errs["mds"] < 1.5 * errs["global"] + 0.2
-    with pytest.raises(Exception):
+    with pytest.raises(MappingError, match="init"):
         make_mapper("graph", init="nowhere")

@@ -37,7 +37,8 @@ def _auto_wake(sc: Scenario) -> float:
     from wsrn.radio._medium import link_range_m
 
     r = sc.radio
-    return link_range_m(r, -20.0, WAKE_SHADOWING_SIGMAS * r.shadowing_sigma_db + WAKE_TEMPORAL_SIGMAS * r.temporal_sigma_db)
+    margin = WAKE_SHADOWING_SIGMAS * r.shadowing_sigma_db + WAKE_TEMPORAL_SIGMAS * r.temporal_sigma_db
+    return link_range_m(r, -20.0, margin)
 
 
 @pytest.fixture(scope="module")

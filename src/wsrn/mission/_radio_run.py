@@ -28,7 +28,7 @@ from wsrn.mission._body import RobotBody, visit_stations
 from wsrn.mission._config import RunConfig
 from wsrn.protocol._mote import Dormancy, MoteEvent, SmartObjectMote
 from wsrn.protocol._robot import HarvestRecord, RobotNode, RssiSample
-from wsrn.radio._channel import ChannelModel
+from wsrn.radio._channel import GEOMETRY_CACHE_SIZE, ChannelModel
 from wsrn.radio._medium import Medium, RadioEnergy, cull_range_m, link_range_m
 from wsrn.radio._pcap import LINKTYPE_IEEE802_15_4_TAP, PcapWriter
 from wsrn.world import Scenario
@@ -176,6 +176,10 @@ def quiet_battery_life_days(duty_cycle: float) -> float:
     return RadioEnergy(rx_s=duty_cycle, off_s=1.0 - duty_cycle).battery_life_days()
 
 
+#: Memory the channel model's geometry cache may take (a result-neutral cache: it bounds how
+#: many transmitters' link geometries it remembers in large scenarios).
+GEOMETRY_CACHE_BYTES = 100_000_000
+
 #: Scenarios with at least this many objects get a culled medium by default (``cull="auto"``).
 CULL_MIN_OBJECTS = 50
 
@@ -204,7 +208,8 @@ def _wake_radius(scenario: Scenario, dormancy: float | str | None) -> float | No
         return None
     r = scenario.radio
     tx = max([o.tx_power_dbm for o in scenario.objects] + [scenario.robot.tx_power_dbm])
-    return link_range_m(r, tx, WAKE_SHADOWING_SIGMAS * r.shadowing_sigma_db + WAKE_TEMPORAL_SIGMAS * r.temporal_sigma_db)
+    margin = WAKE_SHADOWING_SIGMAS * r.shadowing_sigma_db + WAKE_TEMPORAL_SIGMAS * r.temporal_sigma_db
+    return link_range_m(r, tx, margin)
 
 
 @dataclass
@@ -265,7 +270,10 @@ def build_radio_world(
     """
     s_channel, s_medium, s_robot, s_loss, s_motes, s_odometry = seeds.spawn(6)
     env = simpy.Environment()
-    channel = ChannelModel(scenario, seed=int(s_channel.generate_state(1)[0]))
+    # The geometry cache holds ~200 B per receiver per transmitter: at most ~100 MB of it.
+    n_radios = scenario.n_objects + 1
+    channel = ChannelModel(scenario, seed=int(s_channel.generate_state(1)[0]),
+                           cache_size=min(GEOMETRY_CACHE_SIZE, max(16, GEOMETRY_CACHE_BYTES // (200 * n_radios))))
     cull_m = _cull(scenario, cull)
     medium = Medium(env, channel, np.random.default_rng(s_medium), temporal_sigma_db=scenario.radio.temporal_sigma_db,
                     loss=config.loss.build(), loss_rng=np.random.default_rng(s_loss), pcap=pcap, fault=fault,

@@ -45,8 +45,8 @@ import simpy
 
 from wsrn.errors import RadioError
 from wsrn.radio._cc2420 import (
-    CC2420_DETECTION_THRESHOLD_DBM,
     CC2420_CCA_THRESHOLD_DBM,
+    CC2420_DETECTION_THRESHOLD_DBM,
     NOISE_FLOOR_DBM,
     frame_detected,
     measured_rssi_dbm,
