@@ -41,13 +41,15 @@ COMPLEXITY = {"ekf": lambda n, m: m * n**3, "pf": lambda n, m: n * m, "mds": lam
 SCALE_MAPPERS = {"ekf": ("ekf", {}), "pf": ("pf", {}), "mds": ("mds", {}),
                  "mds-internode": ("mds-internode", {}),
                  "mds-internode jacobi": ("mds-internode", {"sweep": "jacobi"}), "graph": ("graph", {}),
-                 "graph fixed model": ("graph", {"bias": "none", "scale": "none"})}
+                 "graph fixed model": ("graph", {"bias": "none", "scale": "none"}),
+                 "graph fixed model mds start": ("graph", {"bias": "none", "scale": "none", "init": "mds"})}
 SCALE_BUDGET_S = 240.0
 SCALE_RANGE_M = 4.0
 #: Nominal cost in (n, ranges R, object pairs F) for the skip rule.
 SCALE_COMPLEXITY = {"ekf": lambda n, r, f: r * n**2, "pf": lambda n, r, f: r, "mds": lambda n, r, f: r,
                     "mds-internode": lambda n, r, f: r + f, "mds-internode jacobi": lambda n, r, f: r + f,
-                    "graph": lambda n, r, f: (r + f) ** 1.2, "graph fixed model": lambda n, r, f: (r + f) ** 1.2}
+                    "graph": lambda n, r, f: (r + f) ** 1.2, "graph fixed model": lambda n, r, f: (r + f) ** 1.2,
+                    "graph fixed model mds start": lambda n, r, f: (r + f) ** 1.2}
 
 
 def _scale_problem(n: int):
