@@ -310,3 +310,27 @@ def test_tshark_decodes_tap_fields_and_wsrn_messages_with_the_lua_dissector(tmp_
     assert rep["wsrn.report.rssi_dbm"] == "-61,-77" and rep["wsrn.report.not_heard"] == "1"
     assert req["wsrn.request.tail"] in ("1", "True") and req["wsrn.request.wanted"] == "2"
     assert dat["wsrn.data.total_bytes"] == "70000" and dat["wsrn.data.crc32"].lower() == "0xcbf43926"
+
+
+@pytest.mark.skipif(shutil.which("tshark") is None, reason="tshark not installed: the decryption test needs it")
+def test_tshark_decrypts_a_secured_frame_with_the_network_key(tmp_path):
+    # docs/protocol.md §8: with the run's key in Wireshark's IEEE 802.15.4 decryption keys (no hash),
+    # a secured frame with an extended source decrypts and the Lua dissector reads the message
+    from wsrn.radio._security import AuxSecurityHeader, SecurityLevel, secure_mpdu
+
+    key = bytes(range(16))
+    mac = 0x0012_4B00_0102_0304
+    clear = encode_frame(hello_frame(1, mac, Hello("box", "carton", (300, 200, 150), seq=7)))
+    path = tmp_path / "secured.pcap"
+    with PcapWriter(path, linktype=LINKTYPE_IEEE802_15_4_TAP) as w:
+        w.write(1.0, secure_mpdu(clear, key, mac, AuxSecurityHeader(SecurityLevel.ENC_MIC_32, 5)), channel=11)
+    fields = ["wpan.aux_sec.sec_level", "wsrn.type", "wsrn.hello.name"]
+
+    def read(*extra: str) -> list[str]:
+        cmd = ["tshark", "-n", "-X", f"lua_script:{LUA}", "-r", str(path), *extra, "-T", "fields", "-E", "separator=|"]
+        cmd += [a for f in fields for a in ("-e", f)]
+        return subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=60).stdout.strip().split("|")
+
+    assert read() == ["0x05", "", ""]  # without the key: the header, not the message
+    key_row = f'uat:ieee802154_keys:"{key.hex()}","1","No hash"'
+    assert read("-o", key_row) == ["0x05", "1", "box"]
