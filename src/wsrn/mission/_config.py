@@ -208,12 +208,19 @@ class VisionParams:
     confirm_frames : int
         Frames of one look that must agree (detections at a consistent position) before the
         robot accepts the target: evidence accumulated over frames.
+    colour : bool
+        Also detect on the object's colour (``Recognizer(colour=True)``: a 2-inlier fit whose
+        box has the object's colours). Off in the mission: ``bench.mission`` measured it worse
+        there (indoor, seeds 1-5: 23/25 objects within 10 cm with it, the largest 12.1 cm,
+        against 25/25 without), because its weak detections steer the robot's "seen, not
+        measured" steps; the single-frame benchmarks, where it helps, are in docs/BENCHMARKS.md.
     """
 
     method: Literal["sift", "mobif"] = "sift"
     min_inliers: int = 4
     contrast_threshold: float = 0.02
     confirm_frames: int = 2
+    colour: bool = False
 
     def __post_init__(self) -> None:
         check_range("min_inliers", self.min_inliers, 3, 10_000, integer=True)

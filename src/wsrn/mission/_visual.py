@@ -298,7 +298,7 @@ class VisualPhase:
         if r is None:
             v = self.m.config.vision
             r = Recognizer([self.clouds[oid]], min_inliers=v.min_inliers, method=v.method,
-                           feature_params={"contrast_threshold": v.contrast_threshold})
+                           feature_params={"contrast_threshold": v.contrast_threshold}, colour=v.colour)
             self._recognizers[oid] = r
         return r
 
