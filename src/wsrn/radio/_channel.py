@@ -86,6 +86,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from wsrn.errors import RadioError
+from wsrn.world._geometry import segments_cross_box
 from wsrn.world._materials import MATERIALS
 from wsrn.world._scenario import Scenario
 
@@ -317,23 +318,8 @@ def _segments_cross_boxes(
 def _segments_from_cross_boxes(p: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """:func:`wsrn.world.segments_cross_box` of segments from one point ``p`` (3,) to ``q`` (N, 3)
     against every box (B, 3) at once: (B, N), the same operations element by element."""
-    d = q - p[None, :]
-    n = len(q)
-    t0 = np.zeros((len(lo), n))
-    t1 = np.ones((len(lo), n))
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        for k in range(3):
-            dk = d[None, :, k]
-            par = dk == 0.0
-            inside = (p[k] >= lo[:, k, None]) & (p[k] <= hi[:, k, None])
-            ta = (lo[:, k, None] - p[k]) / dk
-            tb = (hi[:, k, None] - p[k]) / dk
-            tmin = np.where(par, -np.inf, np.minimum(ta, tb))
-            tmax = np.where(par, np.inf, np.maximum(ta, tb))
-            t0 = np.maximum(t0, tmin)
-            t1 = np.minimum(t1, tmax)
-            t1 = np.where(par & ~inside, -1.0, t1)
-    return t0 <= t1
+    return segments_cross_box(np.asarray(p, float)[None, None, :], np.asarray(q, float)[None, :, :],
+                              np.asarray(lo, float)[:, None, :], np.asarray(hi, float)[:, None, :])
 
 
 #: Elements of the (boxes, segments) temporaries of :func:`_segments_cross_boxes` per chunk.
