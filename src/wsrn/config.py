@@ -185,6 +185,23 @@ def merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
 MAX_TOML_BYTES = 16 * 1024 * 1024
 
 
+def read_head(path: str | Path, n: int, what: str) -> bytes:
+    """The first ``n`` bytes of a file; a missing, unreadable file or a folder is a
+    :class:`~wsrn.errors.PathError` naming it (``what``: "a TOML file", "an image", ...)."""
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            return fh.read(n)
+    except FileNotFoundError:
+        raise PathError(f"{p}: no such file") from None
+    except IsADirectoryError:
+        raise PathError(f"{p}: is a folder, not {what}") from None
+    except PermissionError:
+        raise PathError(f"{p}: cannot be read (permission denied)") from None
+    except OSError as exc:
+        raise PathError(f"{p}: cannot be read ({exc.strerror or exc})") from None
+
+
 def load_toml(path: str | Path) -> dict[str, Any]:
     """Parse a TOML file; every failure is one typed error naming the file.
 
@@ -192,17 +209,7 @@ def load_toml(path: str | Path) -> dict[str, Any]:
     text that is not UTF-8 or not TOML is a :class:`~wsrn.errors.ConfigError` (with the position).
     """
     p = Path(path)
-    try:
-        with p.open("rb") as fh:
-            raw = fh.read(MAX_TOML_BYTES + 1)
-    except FileNotFoundError:
-        raise PathError(f"{p}: no such file") from None
-    except IsADirectoryError:
-        raise PathError(f"{p}: is a folder, not a TOML file") from None
-    except PermissionError:
-        raise PathError(f"{p}: cannot be read (permission denied)") from None
-    except OSError as exc:
-        raise PathError(f"{p}: cannot be read ({exc.strerror or exc})") from None
+    raw = read_head(p, MAX_TOML_BYTES + 1, "a TOML file")
     if len(raw) > MAX_TOML_BYTES:
         raise PathError(f"{p}: larger than {MAX_TOML_BYTES // 2**20} MiB; not a wsrn TOML file")
     try:

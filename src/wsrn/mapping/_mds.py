@@ -942,20 +942,27 @@ def beacon_pairs(obs: Observations, bin_s: float = 5.0) -> BeaconPairs:
     cnt_b = np.bincount(beacon, minlength=m)
     t_b = np.bincount(beacon, weights=rg.time_s, minlength=m) / cnt_b
     pos = obs.poses_at(t_b)[:, :2]
-    flat = np.asarray(rg.object_index, np.int64) * m + beacon
+    pairs, cnt, mean_r, rssi, var = _pair_means(np.asarray(rg.object_index, np.int64) * m + beacon, rg.range_m,
+                                                rg.sigma_m, rg.rssi_dbm)
+    station = np.where(keys >= 0, keys, -1)
+    return BeaconPairs(pos, t_b, station, pairs // m, pairs % m, mean_r, rssi, var, cnt)
+
+
+def _pair_means(flat: np.ndarray, range_m: np.ndarray, sigma_m: np.ndarray, rssi_dbm: np.ndarray
+                ) -> tuple[np.ndarray, ...]:
+    """Readings grouped by their pair key ``flat``: (sorted keys, readings, mean range, mean
+    RSSI (NaN without any), variance of the mean range ``sum sigma^2 / k^2``)."""
     pairs, inv = np.unique(flat, return_inverse=True)
     e = len(pairs)
     cnt = np.bincount(inv, minlength=e)
-    rsum = np.bincount(inv, weights=rg.range_m, minlength=e)
-    vsum = np.bincount(inv, weights=rg.sigma_m**2, minlength=e)
-    fin = np.isfinite(rg.rssi_dbm)
-    psum = np.bincount(inv[fin], weights=rg.rssi_dbm[fin], minlength=e)
+    rsum = np.bincount(inv, weights=range_m, minlength=e)
+    vsum = np.bincount(inv, weights=sigma_m**2, minlength=e)
+    fin = np.isfinite(rssi_dbm)
+    psum = np.bincount(inv[fin], weights=rssi_dbm[fin], minlength=e)
     pcnt = np.bincount(inv[fin], minlength=e)
     with np.errstate(invalid="ignore", divide="ignore"):
         rssi = np.where(pcnt > 0, psum / pcnt, np.nan)
-    station = np.where(keys >= 0, keys, -1)
-    return BeaconPairs(pos, t_b, station, pairs // m, pairs % m, rsum / cnt, rssi,
-                       vsum / cnt.astype(float) ** 2, cnt)
+    return pairs, cnt, rsum / cnt, rssi, vsum / cnt.astype(float) ** 2
 
 
 def virtual_beacons(obs: Observations, bin_s: float = 5.0) -> VirtualBeacons:
@@ -985,18 +992,8 @@ def _object_pairs(obs: Observations) -> tuple[np.ndarray, ...]:
     i = np.minimum(o.i, o.j).astype(np.int64)
     j = np.maximum(o.i, o.j).astype(np.int64)
     keep = i != j
-    flat = (i * n + j)[keep]
-    pairs, inv = np.unique(flat, return_inverse=True)
-    e = len(pairs)
-    cnt = np.bincount(inv, minlength=e).astype(float)
-    rsum = np.bincount(inv, weights=o.range_m[keep], minlength=e)
-    vsum = np.bincount(inv, weights=o.sigma_m[keep] ** 2, minlength=e)
-    fin = np.isfinite(o.rssi_dbm[keep])
-    psum = np.bincount(inv[fin], weights=o.rssi_dbm[keep][fin], minlength=e)
-    pcnt = np.bincount(inv[fin], minlength=e)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rssi = np.where(pcnt > 0, psum / pcnt, np.nan)
-    return pairs // n, pairs % n, rsum / cnt, rssi, vsum / cnt**2
+    pairs, _, mean_r, rssi, var = _pair_means((i * n + j)[keep], o.range_m[keep], o.sigma_m[keep], o.rssi_dbm[keep])
+    return pairs // n, pairs % n, mean_r, rssi, var
 
 
 # --------------------------------------------------------------------------------------------

@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from wsrn._limits import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE
-from wsrn.errors import DataFileError, PathError
+from wsrn.config import read_head
+from wsrn.errors import DataFileError
 
 __all__ = ["image_size", "read_image", "check_image_size"]
 
@@ -120,15 +121,7 @@ def image_size(path: str | Path) -> tuple[int, int]:
         Not a PNG, JPEG, BMP, PNM/PFM, TIFF or WebP file, or a header too short to hold a size.
     """
     p = Path(path)
-    try:
-        with p.open("rb") as fh:
-            head = fh.read(_HEAD_BYTES)
-    except FileNotFoundError:
-        raise PathError(f"{p}: no such file") from None
-    except IsADirectoryError:
-        raise PathError(f"{p}: is a folder, not an image") from None
-    except OSError as exc:
-        raise PathError(f"{p}: cannot be read ({exc.strerror or exc})") from None
+    head = read_head(p, _HEAD_BYTES, "an image")
     for parse in (_png, _jpeg, _bmp, _pnm, _tiff, _webp):
         try:
             size = parse(head)
