@@ -999,7 +999,7 @@ def cmd_stereo_distance(args: argparse.Namespace) -> int:
         fix = None
         if target is not None:
             bar.update(what=f"measuring {target}")
-            fix = object_fix(left, right, rect, rec, target, features=feats)
+            fix = object_fix(left, right, rect, rec, target, features=feats, rectified_left=rl)
     det = None if fix is None or not fix.recognised else fix.detection
     counts = fix.counts() if fix is not None else {"both": 0, "left_only": 0, "right_only": 0,
                                                    "background": len(feats[0]) + len(feats[1])}

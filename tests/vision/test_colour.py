@@ -13,6 +13,7 @@ from wsrn.vision import Recognizer, build_cloud
 from wsrn.vision._cloud import CloudError, DescriptorCloud
 from wsrn.vision._colour import (
     EPS,
+    MIN_LLR,
     N_BINS,
     VALUE_BINS,
     FrameColour,
@@ -153,14 +154,30 @@ def test_a_two_inlier_fit_is_detected_where_the_colours_agree(two_clouds):
         Recognizer(clouds, colour="yes")
 
 
-def test_real_detections_carry_their_colour_and_rank_by_it(two_clouds):
+def test_colour_detects_a_real_two_inlier_fit_the_plain_decision_misses(two_clouds):
     objs, clouds = two_clouds
     frame = cv2.cvtColor(cv2.cvtColor(cluttered_background((240, 320), 9), cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
     frame[60:188, 100:228] = np.where(objs[0] > 0, objs[0], frame[60:188, 100:228])
     r = Recognizer(clouds).recognize(frame)
     assert r.best == "o0"
-    assert r.detections[0].colour_llr is not None and r.detections[0].colour_llr > 0
-    assert [d.colour_llr for d in Recognizer(clouds, colour=False).recognize(frame).detections] == \
-        [None] * len(Recognizer(clouds, colour=False).recognize(frame).detections)
-    llrs = [d.colour_llr for d in r.detections if d.colour_llr is not None]
-    assert llrs == sorted(llrs, reverse=True)
+    d = r.detections[0]
+    assert d.inliers == 2 and d.colour_llr > MIN_LLR
+    assert Recognizer(clouds, colour=False).recognize(frame).best is None  # 2 inliers: not significant
+
+
+def test_detections_are_ranked_by_their_colour(two_clouds):
+    objs, clouds = two_clouds
+    from wsrn.vision._features import extract
+
+    frame = cv2.cvtColor(cv2.cvtColor(cluttered_background((240, 320), 4), cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
+    frame[40:120, 40:120] = objs[0][24:104, 24:104]
+    feats = extract(frame, "sift")
+    for colour, expected in ((True, "o0"), (False, "o1")):
+        rec = Recognizer(clouds, colour=colour)
+        true_fit = _fake_evidence(rec, 0, 40.0, 2)(feats, frame.shape)[0]
+        wrong_fit = {**_fake_evidence(rec, 1, 180.0, 3)(feats, frame.shape)[0], "log_nfa": -3.0}  # significant
+        rec._evidence = lambda *a, fits=(true_fit, wrong_fit), **k: list(fits)
+        r = rec.recognize_features(feats, frame.shape, image=frame)
+        # with the colour: the 2-inlier fit in the object's colours outranks a significant 3-inlier
+        # fit on grey clutter; without it only the significant fit is detected
+        assert r.best == expected and [d.object for d in r.detections] == (["o0", "o1"] if colour else ["o1"])

@@ -131,6 +131,7 @@ def object_fix(
     disparity_resolution_px: float = DISPARITY_RESOLUTION_PX,
     features: tuple[Features, Features] | None = None,
     motion: EgoMotion | None = None,
+    rectified_left: np.ndarray | None = None,
 ) -> VisualFix:
     """Recognise one object in a stereo pair and measure its depth, bearing and range.
 
@@ -160,6 +161,9 @@ def object_fix(
         images' features are extracted by MoBIF with the PSF it predicts
         (:meth:`Recognizer.extract_frame`; the focal length and principal point from the
         calibration where ``motion`` leaves them out). Ignored when ``features`` are given.
+    rectified_left : numpy.ndarray, optional
+        With ``features``: the rectified left image they came from, where the recognizer
+        judges the object's colour (rectified here when it is not given).
 
     Returns
     -------
@@ -181,7 +185,7 @@ def object_fix(
     if tuple(shape[::-1]) != tuple(rect.size) or np.asarray(right).shape[:2] != shape:
         raise VisionError(f"images must be {rect.size[0]}x{rect.size[1]} (the calibration's), got "
                           f"{shape[1]}x{shape[0]} and {np.asarray(right).shape[1]}x{np.asarray(right).shape[0]}")
-    rl = None
+    rl = rectified_left if features is not None else None
     if features is None:
         rl, rr = rect.rectify(left, right)
         if motion is not None:

@@ -964,11 +964,10 @@ class Recognizer:
         if n == 0:
             return Recognition(best=None, detections=[], n_keypoints=0)
         fxy = feats.keypoints[:, :2].astype(np.float64)
-        fc = None
-        if self.colour and image is not None:
-            img = np.asarray(image)
-            if img.ndim == 3 and img.shape[2] == 3:
-                fc = FrameColour(img)
+        colour_img = None if not self.colour or image is None else np.asarray(image)
+        if colour_img is not None and not (colour_img.ndim == 3 and colour_img.shape[2] == 3):
+            colour_img = None  # a grey frame: no colour
+        fc = None  # the frame's colours, computed for the first fit that needs them
         u, mx0, my0 = (float(v) for v in image_map)
         dets: list[Detection] = []
         for ev in self._evidence(feats, (h, w), image, image_map):
@@ -979,7 +978,8 @@ class Recognizer:
             box = self._fit_box(int(o), m, v, fxy[inl]) if m is not None and inl.size else None
             llr = None
             model = self.colour_models[o]
-            if fc is not None and model is not None and box is not None:
+            if colour_img is not None and model is not None and box is not None:
+                fc = fc or FrameColour(colour_img)
                 llr = fc.llr(int(o), model, ((box[0] - mx0) * u, (box[1] - my0) * u,
                                              (box[2] - mx0) * u, (box[3] - my0) * u))
             by_colour = llr is not None and inl.size >= COLOUR_MIN_INLIERS and llr > COLOUR_MIN_LLR
