@@ -34,9 +34,11 @@ from wsrn.radio._frames import (
     AddrMode,
     FrameType,
     MacFrame,
+    _is_int,
     decode_frame,
     mac_header_bytes,
 )
+from wsrn.radio._frames import _check_int as _check_field
 
 __all__ = [
     "decode_on_air",
@@ -137,15 +139,8 @@ class MsgType(IntEnum):
     DESCRIPTOR_DATA = 7
 
 
-def _is_int(value: object) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
 def _check_int(msg: str, name: str, value: object, lo: int, hi: int) -> None:
-    if not _is_int(value):
-        raise RadioError(f"{msg}.{name}: must be an integer, got {value!r}")
-    if not lo <= value <= hi:  # type: ignore[operator]
-        raise RadioError(f"{msg}.{name}: must be in {lo}..{hi}, got {value}")
+    _check_field(f"{msg}.{name}", value, lo, hi)
 
 
 def _check_text(msg: str, name: str, value: object, max_bytes: int) -> None:

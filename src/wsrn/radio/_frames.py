@@ -151,11 +151,17 @@ def _is_int(value: object) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
 
-def _check_uint(name: str, value: object, maximum: int) -> None:
+def _check_int(name: str, value: object, lo: int, hi: int, *, hex_bounds: bool = False) -> None:
+    """Raise :class:`RadioError` naming ``name`` unless ``value`` is an int (not a bool) in ``lo..hi``."""
     if not _is_int(value):
         raise RadioError(f"{name}: must be an integer, got {value!r}")
-    if not 0 <= value <= maximum:  # type: ignore[operator]
-        raise RadioError(f"{name}: must be in 0..{maximum:#x}, got {value!r}")
+    if not lo <= value <= hi:  # type: ignore[operator]
+        bounds = f"{lo}..{hi:#x}" if hex_bounds else f"{lo}..{hi}"
+        raise RadioError(f"{name}: must be in {bounds}, got {value!r}")
+
+
+def _check_uint(name: str, value: object, maximum: int) -> None:
+    _check_int(name, value, 0, maximum, hex_bounds=True)
 
 
 def mac_header_bytes(dst_mode: AddrMode, src_mode: AddrMode, pan_id_compression: bool) -> int:

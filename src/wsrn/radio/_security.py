@@ -59,6 +59,7 @@ from wsrn.radio._frames import (
     MIN_MPDU_BYTES,
     AddrMode,
     FrameType,
+    _check_int,
     crc16_kermit,
     mac_header_bytes,
 )
@@ -167,15 +168,14 @@ class AuxSecurityHeader:
         if not isinstance(self.level, int) or not 1 <= int(self.level) <= 7:
             raise RadioError(f"level: must be a security level 1..7, got {self.level!r}")
         object.__setattr__(self, "level", SecurityLevel(int(self.level)))
-        if not isinstance(self.frame_counter, int) or not 0 <= self.frame_counter <= FRAME_COUNTER_MAX:
-            raise RadioError(f"frame_counter: must be in 0..0xFFFFFFFF, got {self.frame_counter!r}")
+        _check_int("frame_counter", self.frame_counter, 0, FRAME_COUNTER_MAX, hex_bounds=True)
         if self.key_id_mode not in KEY_ID_BYTES:
             raise RadioError(f"key_id_mode: must be 0..3, got {self.key_id_mode!r}")
         want = {0: 0, 1: 0, 2: 4, 3: 8}[self.key_id_mode]
         if not isinstance(self.key_source, bytes) or len(self.key_source) != want:
             raise RadioError(f"key_source: key identifier mode {self.key_id_mode} needs {want} bytes")
-        if self.key_id_mode and (not isinstance(self.key_index, int) or not 1 <= self.key_index <= 0xFF):
-            raise RadioError(f"key_index: must be in 1..255, got {self.key_index!r}")
+        if self.key_id_mode:
+            _check_int("key_index", self.key_index, 1, 0xFF)
 
     @property
     def length(self) -> int:
@@ -218,8 +218,7 @@ class AuxSecurityHeader:
 
 def ccm_nonce(ext_addr: int, frame_counter: int, level: int) -> bytes:
     """The 13-byte CCM* nonce: source extended address || frame counter (both big-endian) || level."""
-    if not isinstance(ext_addr, int) or not 0 <= ext_addr <= EXTENDED_ADDR_MAX:
-        raise RadioError(f"ext_addr: must be a 64-bit address, got {ext_addr!r}")
+    _check_int("ext_addr (a 64-bit address)", ext_addr, 0, EXTENDED_ADDR_MAX, hex_bounds=True)
     return ext_addr.to_bytes(8, "big") + frame_counter.to_bytes(4, "big") + bytes([int(level)])
 
 
