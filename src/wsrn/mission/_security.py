@@ -53,9 +53,17 @@ from wsrn.protocol._transfer import (
     request_frame,
     secured_fragment_bytes,
 )
-from wsrn.radio._frames import BROADCAST_SHORT, encode_frame
+from wsrn.radio._frames import BROADCAST_SHORT, MAC_FCS_BYTES, encode_frame
 from wsrn.radio._medium import Radio, csma_ca_send
-from wsrn.radio._security import AuxSecurityHeader, LinkSecurity, LinkTap, SecurityLevel, secure_mpdu
+from wsrn.radio._security import (
+    AuxSecurityHeader,
+    LinkSecurity,
+    LinkTap,
+    SecurityError,
+    SecurityLevel,
+    _layout,
+    secure_mpdu,
+)
 
 __all__ = ["ATTACKER_ID", "AttackBook", "Attacker", "LinkGuard", "install_link_security", "SPOOF_MAC_BASE"]
 
@@ -70,20 +78,13 @@ _MAX_ACCESS_TRIES = 200
 
 
 def _header_kind(mpdu: bytes) -> tuple[int, int | None, int, int | None]:
-    """(source mode, source, destination mode, destination) from the clear MAC header."""
-    fcf = int.from_bytes(mpdu[:2], "little")
-    dst_mode, src_mode = (fcf >> 10) & 3, (fcf >> 14) & 3
-    pos, dst, src = 3, None, None
-    if dst_mode in (2, 3):
-        n = 2 if dst_mode == 2 else 8
-        dst = int.from_bytes(mpdu[pos + 2 : pos + 2 + n], "little")
-        pos += 2 + n
-    if src_mode in (2, 3):
-        if not fcf & 0x0040:
-            pos += 2
-        n = 2 if src_mode == 2 else 8
-        src = int.from_bytes(mpdu[pos : pos + n], "little")
-    return src_mode, src, dst_mode, dst
+    """(source mode, source, destination mode, destination) from the clear MAC header of an
+    MPDU as on air (FCS included); (0, None, 0, None) when the header does not parse."""
+    try:
+        lay = _layout(mpdu[:-MAC_FCS_BYTES])
+    except SecurityError:
+        return 0, None, 0, None
+    return int(lay.src_mode), lay.src, int(lay.dst_mode), lay.dst
 
 
 class AttackBook:

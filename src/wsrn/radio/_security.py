@@ -286,6 +286,8 @@ class _Layout:
     src_mode: AddrMode
     src: int | None
     src_pan: int | None
+    dst_mode: AddrMode
+    dst: int | None
 
 
 def _layout(body: bytes) -> _Layout:
@@ -307,10 +309,12 @@ def _layout(body: bytes) -> _Layout:
     if mhr > len(body):
         raise SecurityError("malformed", f"MAC header of {mhr} bytes in a {len(body)}-byte frame")
     pos = 3
-    dst_pan = None
+    dst_pan = dst = None
     if dst_mode != AddrMode.NONE:
         dst_pan = int.from_bytes(body[pos : pos + 2], "little")
-        pos += 2 + (2 if dst_mode == AddrMode.SHORT else 8)
+        n = 2 if dst_mode == AddrMode.SHORT else 8
+        dst = int.from_bytes(body[pos + 2 : pos + 2 + n], "little")
+        pos += 2 + n
     src = src_pan = None
     if src_mode != AddrMode.NONE:
         if compression:
@@ -320,7 +324,7 @@ def _layout(body: bytes) -> _Layout:
             pos += 2
         n = 2 if src_mode == AddrMode.SHORT else 8
         src = int.from_bytes(body[pos : pos + n], "little")
-    return _Layout(fcf, fcf & 0x7, mhr, src_mode, src, src_pan)
+    return _Layout(fcf, fcf & 0x7, mhr, src_mode, src, src_pan, dst_mode, dst)
 
 
 def _open_payload_bytes(frame_type: int, payload: bytes) -> int:
