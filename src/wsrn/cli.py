@@ -476,6 +476,7 @@ def _run_config(args: argparse.Namespace, data: dict[str, Any]) -> Any:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from wsrn.mission import CALIBRATION_SEEDS, run_mission_to_dir
+    from wsrn.mission._calibration import calibration_seeds
 
     inputs = _scenario_file(args.scenario)
     if args.coil is not None:
@@ -486,8 +487,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     name = Path(cfg.scenario).stem if cfg.scenario.endswith(".toml") else cfg.scenario
     out = output_folder(args.out or Path("runs") / f"{name}-{args.seed}", args.force, inputs)
     t0 = time.perf_counter()
-    seeds = [s for s in CALIBRATION_SEEDS if s != args.seed]
-    seeds += [max(CALIBRATION_SEEDS) + 1] * (len(seeds) < len(CALIBRATION_SEEDS))  # as calibration_model does
+    seeds = calibration_seeds(args.seed)
     with Progress(f"run {name} seed {args.seed}", enabled=not args.quiet) as bar:
         bar.note(f"wsrn: run: calibrating the robot's ranging model first, on {len(CALIBRATION_SEEDS)} separate "
                  f"simulated runs of the fixed path (seeds {', '.join(map(str, seeds))}, never the mission's; "

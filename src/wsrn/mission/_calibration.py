@@ -30,7 +30,7 @@ from dataclasses import replace
 from wsrn.config import dump_toml
 from wsrn.mission._config import RunConfig
 
-__all__ = ["calibration_model", "CALIBRATION_SEEDS"]
+__all__ = ["calibration_model", "calibration_seeds", "CALIBRATION_SEEDS"]
 
 #: The same calibration seeds as the Table 1 experiment.
 CALIBRATION_SEEDS = (1000, 1001, 1002, 1003)
@@ -89,8 +89,13 @@ def calibration_model(config: RunConfig, tour: str = "path", exclude_seed: int |
     base = replace(config, mission=type(config.mission)(), camera=type(config.camera)(),
                    vision=type(config.vision)(), security=None, attack=None, faults=None)  # the channel is the same
     sc = config.resolve_scenario()
-    seeds = list(CALIBRATION_SEEDS)
-    if exclude_seed in seeds:
-        seeds.remove(exclude_seed)
+    return PathLossModel.from_dict(_cached(dump_toml(base), dump_toml(sc), tour, calibration_seeds(exclude_seed)))
+
+
+def calibration_seeds(exclude_seed: int | None = None) -> tuple[int, ...]:
+    """The seeds :func:`calibration_model` simulates: :data:`CALIBRATION_SEEDS`, the mission's own
+    ``exclude_seed`` replaced by the next free one."""
+    seeds = [s for s in CALIBRATION_SEEDS if s != exclude_seed]
+    if len(seeds) < len(CALIBRATION_SEEDS):
         seeds.append(max(CALIBRATION_SEEDS) + 1)
-    return PathLossModel.from_dict(_cached(dump_toml(base), dump_toml(sc), tour, tuple(seeds)))
+    return tuple(seeds)
