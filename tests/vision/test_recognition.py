@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import shared_dataset
-from wsrn.vision._cloud import CloudError, build_cloud
+from wsrn.vision._cloud import CloudError, DescriptorCloud, build_cloud
 from wsrn.vision._features import VisionError, apply_motion_blur, extract
 from wsrn.vision._recognition import Recognizer, fit_similarity_consistent, recognize_images
 from wsrn.vision._synthetic import cluttered_background, paste_object
@@ -48,7 +48,7 @@ def _iou(a, b) -> float:
     return inter / union if union > 0 else 0.0
 
 
-@pytest.mark.parametrize("index", ["flann", "brute"])
+@pytest.mark.parametrize("index", ["exact", "flann", "brute"])
 def test_synthetic_object_in_clutter(synth, index):
     objs, clouds = synth
     rec = Recognizer(clouds, index=index)
@@ -347,6 +347,7 @@ def test_coil_clutter_selection_and_pose_check_beat_the_baseline(coil_after):
                      background_level=None) for o in IN_CLOUD],
         min_inliers=MIN_INLIERS,
         verification="ransac",
+        index="flann",  # the set-up before this issue, FLANN then being the default
     )
     rng = np.random.default_rng(1)
 
@@ -362,6 +363,7 @@ def test_coil_clutter_selection_and_pose_check_beat_the_baseline(coil_after):
     fp = {k: np.mean([r.recognize_features(f, sh).best is not None for f, sh in unknown])
           for k, r in (("after", rec), ("base", base))}
     # measured (6 known objects x 6 views; 6 unknown x 3): top-1 0.81 vs 0.67, false 0.00 vs 0.33
+    # with FLANN for both; with the exact search for "after": 0.83 (the baseline with it: 0.75)
     assert acc["after"] >= 0.65 and acc["after"] >= acc["base"] + 0.1, acc
     assert fp["after"] <= 0.2 and fp["after"] < fp["base"], fp
 
@@ -443,3 +445,60 @@ def test_cloud_records_three_inliers_with_significance_and_recognizer_adopts_the
     assert all(x.log_nfa > 0.0 for x in loose if x.inliers == 2)
     # RANSAC verification has no NFA: never filtered by it
     assert all(x.log_nfa is None for x in Recognizer(clouds, verification="ransac").recognize(frame).detections)
+
+
+# --------------------------------------------------------------------------- exact search
+
+
+def _descriptor_clouds(rng, n_obj: int, n_views: int, per_view: int) -> tuple[list, np.ndarray]:
+    """Clouds whose views hold noisy copies of each object's points, and their stacked rows."""
+    clouds = []
+    for o in range(n_obj):
+        base = rng.integers(0, 120, size=(per_view, 128))
+        desc = np.concatenate([np.clip(base + rng.integers(-12, 13, size=base.shape), 0, 255) for _ in range(n_views)])
+        n = desc.shape[0]
+        kp = np.column_stack([rng.uniform(0, 128, (n, 2)), rng.uniform(2, 20, n), rng.uniform(0, 360, n)])
+        clouds.append(DescriptorCloud(name=f"o{o}", size_m=(0.1, 0.1, 0.1), descriptors=desc.astype(np.uint8),
+                                      view_index=np.repeat(np.arange(n_views), per_view), distance_tag=np.zeros(n),
+                                      n_views=n_views, keypoints=kp.astype(np.float32)))
+    return clouds, np.concatenate([c.descriptors for c in clouds])
+
+
+def _frame_descriptors(rng, rows: np.ndarray, n_copies: int, n_random: int) -> np.ndarray:
+    """Noisy copies of cloud rows (some exact), then unrelated descriptors."""
+    pick = rows[rng.integers(0, rows.shape[0], n_copies)].astype(np.int64)
+    noise = rng.integers(-20, 21, size=pick.shape) * (rng.random((n_copies, 1)) < 0.8)
+    return np.concatenate([np.clip(pick + noise, 0, 255), rng.integers(0, 120, size=(n_random, 128))]).astype(np.uint8)
+
+
+@pytest.mark.parametrize(("n_obj", "n_views", "per_view"), [(4, 3, 40), (1, 4, 30), (3, 2, 3), (2, 1, 2)])
+def test_exact_index_matches_the_exact_knn_reference(n_obj, n_views, per_view, monkeypatch):
+    """``index="exact"`` gives the votes, (frame, cloud) pairs, their order and distances of the
+    exact k-NN search (OpenCV brute force, ``index="brute"``), with one or several blocks."""
+    import wsrn.vision._recognition as recognition
+
+    rng = np.random.default_rng(100 + n_obj * 10 + per_view)
+    clouds, rows = _descriptor_clouds(rng, n_obj, n_views, per_view)
+    exact, ref = Recognizer(clouds, index="exact"), Recognizer(clouds, index="brute")
+    for trial in range(4):
+        q = _frame_descriptors(rng, rows, 150, 100)
+        want = ref._correspondences(q)
+        for block in (recognition._EXACT_BLOCK, rows.shape[0] * 7):  # one block; blocks of 7 frame rows
+            monkeypatch.setattr(recognition, "_EXACT_BLOCK", block)
+            got = exact._correspondences(q)
+            assert np.array_equal(got[0], want[0])
+            assert np.array_equal(got[1], want[1]) and np.array_equal(got[2], want[2])
+            assert np.allclose(got[3], want[3], atol=1e-3)
+        assert want[0].sum() > 0 or n_obj * n_views * per_view < 8  # the test exercises votes
+    empty = exact._correspondences(np.zeros((0, 128), np.uint8))
+    assert empty[0].sum() == 0 and empty[1].size == 0
+
+
+def test_exact_index_decides_as_the_exact_reference(synth):
+    objs, clouds = synth
+    exact, ref = Recognizer(clouds, index="exact"), Recognizer(clouds, index="brute")
+    for k, (name, im) in enumerate(objs.items()):
+        frame, _ = paste_object(cluttered_background((240, 320), 40 + k), im, 0.6, (60 + 30 * k, 50))
+        for f in (frame, apply_motion_blur(frame, 9, 0.5), cluttered_background((240, 320), 60 + k)):
+            a, b = exact.recognize(f), ref.recognize(f)
+            assert a == b

@@ -3,9 +3,13 @@
 The robot's case: the object is small in a cluttered frame, farther than in its photos,
 partly occluded and motion-blurred. The pipeline of :class:`Recognizer`:
 
-1. **One index.** The descriptors of all clouds are stacked into one approximate
-   nearest-neighbour index (OpenCV FLANN, randomised KD-trees; ``index="brute"`` gives the
-   exact L2 search), built once; a row remembers its cloud, view and distance tag.
+1. **One index.** The descriptors of all clouds are stacked into one matrix, built once; a
+   row remembers its cloud, view and distance tag. The default ``index="exact"`` finds what
+   step 2 needs of the exact L2 neighbours from one matrix product per block of frame
+   descriptors (:meth:`Recognizer._correspondences_exact`: the same decisions as an exact
+   ``K_NEIGHBOURS``-nearest search, without a search); ``"flann"`` (OpenCV FLANN randomised
+   KD-trees, approximate; the default before) and ``"brute"`` (OpenCV's brute-force k-NN, the
+   exact reference) search the neighbours themselves.
 2. **Ratio test across objects.** For each frame descriptor the ``K_NEIGHBOURS`` nearest
    cloud rows are found. A cloud holds the same physical point seen from several views and
    distances, so the second neighbour is usually the *same* point and Lowe's classic test
@@ -91,8 +95,9 @@ __all__ = [
     "recognize_images",
 ]
 
-#: Nearest-neighbour back ends: OpenCV FLANN KD-trees (approximate) or exact brute force.
-INDEXES = ("flann", "brute")
+#: Nearest-neighbour back ends: ``"exact"`` (the ratio test's exact neighbours from one matrix
+#: product, the default), OpenCV FLANN KD-trees (approximate) or OpenCV brute force (exact k-NN).
+INDEXES = ("exact", "flann", "brute")
 #: Geometric verification: ``"pose"`` (similarity whose inliers also agree in keypoint scale
 #: and orientation, exhaustive 2-point hypotheses) or ``"ransac"`` (OpenCV RANSAC, positions only).
 VERIFICATIONS = ("pose", "ransac")
@@ -127,6 +132,9 @@ MAX_UPSAMPLE = 4.0
 #: when the clouds record it), up to :data:`MAX_UPSAMPLE`.
 TARGET_SIZE_PX = 96.0
 
+#: ``index="exact"``: frame descriptors per matrix product, so that a block holds at most this
+#: many (frame, cloud row) entries (16 MB of float32).
+_EXACT_BLOCK = 1 << 22
 _FLANN_INDEX_KDTREE = 1
 _FLANN_TREES = 4
 _FLANN_CHECKS = 64
@@ -406,8 +414,11 @@ class Recognizer:
     method : {"sift", "mobif"}, optional
         Frame feature extractor. Default: the clouds' (they must agree), the one they were
         built with.
-    index : {"flann", "brute"}
-        Approximate (FLANN KD-trees) or exact nearest-neighbour search.
+    index : {"exact", "flann", "brute"}
+        ``"exact"`` (default): the exact neighbours' decisions from one matrix product
+        (``bench.vision_robot``: 2 × faster than FLANN here and more accurate,
+        docs/BENCHMARKS.md "Speed"); ``"flann"``: approximate FLANN KD-trees (the default
+        before); ``"brute"``: OpenCV's exact k-NN search (the same decisions as ``"exact"``).
     pool_views : bool
         Verify each view's matches together with those of the next view (views are taken
         to be in order around the object, as :func:`~wsrn.vision.build_cloud` numbers them):
@@ -464,7 +475,7 @@ class Recognizer:
         ratio: float = 0.8,
         min_inliers: int | None = None,
         method: str | None = None,
-        index: str = "flann",
+        index: str = "exact",
         pool_views: bool = True,
         verification: str = "pose",
         feature_params: dict | None = None,
@@ -585,7 +596,15 @@ class Recognizer:
                 self._extent[(o, int(v))] = np.array([pts.min(0), pts.max(0)])
         self._k = int(min(K_NEIGHBOURS, n_total))
         self._flann = None
-        if index == "flann":
+        if index == "exact":
+            # [c; -|c|^2 / 2] per cloud row: one product gives q.c - |c|^2 / 2, the squared
+            # distance's part that depends on the row (|q - c|^2 = |q|^2 - 2 (q.c - |c|^2 / 2))
+            sq = np.einsum("ij,ij->i", self._desc.astype(np.float64), self._desc.astype(np.float64))
+            self._gemm_t = np.ascontiguousarray(np.vstack([self._desc.T, -0.5 * sq[None, :]]).astype(np.float32))
+            # the rows of one cloud are contiguous: the first row of each non-empty cloud
+            self._seg_start = np.flatnonzero(np.r_[True, self._obj[1:] != self._obj[:-1]])
+            self._seg_obj = self._obj[self._seg_start]
+        elif index == "flann":
             cv2.setRNGSeed(0)  # the randomised KD-trees: the same index every time
             self._flann = cv2.flann_Index(self._desc, {"algorithm": _FLANN_INDEX_KDTREE, "trees": _FLANN_TREES})
         else:
@@ -623,6 +642,8 @@ class Recognizer:
     def _correspondences(self, desc: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Ratio-tested matches: per object the voting frame rows, all (frame, cloud) pairs and
         their descriptor distances."""
+        if self.index == "exact":
+            return self._correspondences_exact(desc)
         idx, dist = self._knn(desc.astype(np.float32))
         n, k = idx.shape
         votes = np.zeros(len(self.clouds), dtype=np.int64)
@@ -649,6 +670,71 @@ class Recognizer:
         dup = ((views[:, :, None] == views[:, None, :]) & cand[:, None, :] & earlier[None]).any(2)
         fi, fj = np.nonzero(cand & ~dup)
         return votes, fi.astype(np.int64), idx[fi, fj].astype(np.int64), dist[fi, fj].astype(np.float64)
+
+    def _correspondences_exact(self, desc: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_correspondences` of an exact ``K_NEIGHBOURS``-nearest search, without the search.
+
+        The ratio test needs less than the ``k`` nearest rows. With ``d1`` the nearest row's
+        distance (object ``o``) and ``d_other`` the nearest row of another object, the
+        reference distance of the k-NN rule is ``min(d_other, d_k)`` (``d_k`` the k-th nearest
+        distance), so a descriptor votes when ``d1 < ratio * d_other`` and fewer than ``k``
+        rows lie within ``d1 / ratio``; its candidates are then the rows within ``d1 / ratio``
+        (all of object ``o``, all among the ``k`` nearest), the nearest one per view, in order
+        of distance. Computed from one matrix product per block of frame descriptors (the
+        squared distances of uint8 descriptors are integers below 2**24: exact in float32),
+        a per-cloud maximum, and a threshold on the descriptors that pass the first test.
+        """
+        n = int(desc.shape[0])
+        n_obj = len(self.clouds)
+        votes = np.zeros(n_obj, dtype=np.int64)
+        empty = np.zeros(0, dtype=np.int64)
+        if n == 0 or self._k < 2:
+            return votes, empty, empty, np.zeros(0)
+        q = np.asarray(desc, dtype=np.float32)
+        qn = np.einsum("ij,ij->i", q.astype(np.float64), q.astype(np.float64))
+        gt = self._gemm_t
+        n_rows = gt.shape[1]
+        block = max(1, _EXACT_BLOCK // n_rows)
+        out_f, out_c, out_d = [], [], []
+        for b0 in range(0, n, block):
+            b1 = min(n, b0 + block)
+            qa = np.empty((b1 - b0, gt.shape[0]), dtype=np.float32)
+            qa[:, :-1] = q[b0:b1]
+            qa[:, -1] = 1.0
+            g = qa @ gt  # q.c - |c|^2 / 2: larger is nearer
+            best = np.maximum.reduceat(g, self._seg_start, axis=1) if self._seg_start.size > 1 else g.max(1)[:, None]
+            top = np.argmax(best, axis=1)
+            g1 = best[np.arange(b1 - b0), top].astype(np.float64)
+            if best.shape[1] > 1:
+                g2 = (-np.partition(-best, 1, axis=1)[:, 1]).astype(np.float64)
+                d_other = np.sqrt(np.maximum(qn[b0:b1] - 2.0 * g2, 0.0))
+            else:
+                d_other = np.full(b1 - b0, np.inf)
+            d1 = np.sqrt(np.maximum(qn[b0:b1] - 2.0 * g1, 0.0))
+            rows = np.flatnonzero(d1 < self.ratio * d_other)
+            if rows.size == 0:
+                continue
+            lim = d1[rows] / self.ratio + 1e-6
+            # |q - c| <= lim  <=>  q.c - |c|^2 / 2 >= (|q|^2 - lim^2) / 2
+            near = g[rows] >= ((qn[b0 + rows] - lim * lim) / 2.0).astype(np.float32)[:, None]
+            ok = near.sum(1) < self._k
+            o = self._seg_obj[top[rows]]
+            np.add.at(votes, o[ok], 1)
+            ri, cj = np.nonzero(near & ok[:, None])
+            keep = self._obj[cj] == o[ri]
+            ri, cj = ri[keep], cj[keep]
+            out_f.append(b0 + rows[ri])
+            out_c.append(cj)
+            out_d.append(np.sqrt(np.maximum(qn[b0 + rows[ri]] - 2.0 * g[rows[ri], cj].astype(np.float64), 0.0)))
+        if not out_f:
+            return votes, empty, empty, np.zeros(0)
+        fi, cj, dd = np.concatenate(out_f), np.concatenate(out_c), np.concatenate(out_d)
+        order = np.lexsort((cj, dd, fi))  # per frame row, nearest first
+        fi, cj, dd = fi[order], cj[order], dd[order]
+        # the nearest candidate of each view
+        _, first = np.unique(fi * (int(self._view.max()) + 1) + self._view[cj], return_index=True)
+        first = np.sort(first)
+        return votes, fi[first].astype(np.int64), cj[first].astype(np.int64), dd[first]
 
     # ------------------------------------------------------------------ verification
 
