@@ -43,6 +43,21 @@ def test_bins_separate_hues_and_put_greys_by_brightness():
         colour_bins(np.zeros((4, 4), np.uint8))
 
 
+def test_bins_are_the_hue_saturation_value_formula():
+    """The looked-up bins equal the formula on every (hue, saturation, value) OpenCV produces."""
+    from wsrn.vision._colour import HUE_BINS, MIN_SATURATION, MIN_VALUE, SAT_BINS
+
+    img = np.random.default_rng(5).integers(0, 256, (200, 300, 3), dtype=np.uint8)
+    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV).astype(np.int64)
+    h, s, v = hsv[..., 0], hsv[..., 1], hsv[..., 2]
+    chrom = (s >= MIN_SATURATION) & (v >= MIN_VALUE)
+    want = np.where(chrom, VALUE_BINS + (h * HUE_BINS // 180) * SAT_BINS
+                    + np.minimum((s - MIN_SATURATION) * SAT_BINS // (256 - MIN_SATURATION), SAT_BINS - 1),
+                    np.minimum(v * VALUE_BINS // 256, VALUE_BINS - 1))
+    got = colour_bins(img)
+    assert got.dtype == np.int64 and np.array_equal(got, want)
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.floats(0, 1), min_size=N_BINS, max_size=N_BINS).filter(lambda v: sum(v) > 1e-3))
 def test_record_round_trip(values):

@@ -502,3 +502,16 @@ def test_exact_index_decides_as_the_exact_reference(synth):
         for f in (frame, apply_motion_blur(frame, 9, 0.5), cluttered_background((240, 320), 60 + k)):
             a, b = exact.recognize(f), ref.recognize(f)
             assert a == b
+
+
+def test_distinct_positions_is_unique_rows_of_the_rounded_points():
+    from wsrn.vision._recognition import _distinct_positions
+
+    rng = np.random.default_rng(3)
+    for t in range(200):
+        n = int(rng.integers(0, 50))
+        xy = np.round(rng.uniform(-1, 400, (n, 2)), int(rng.integers(0, 3)))
+        if n:  # repeated keypoints, some a rounding step apart
+            xy[rng.integers(0, n, n // 3)] = xy[rng.integers(0, n, n // 3)] + rng.uniform(-0.06, 0.06, (n // 3, 2))
+        _, first = np.unique(np.round(xy, 1), axis=0, return_index=True)
+        assert np.array_equal(_distinct_positions(xy), np.sort(first)), t

@@ -91,13 +91,22 @@ def colour_bins(image: np.ndarray) -> np.ndarray:
         img = np.clip(np.nan_to_num(img.astype(np.float64)) * (255.0 if img.dtype.kind == "f" else 1.0),
                       0, 255).astype(np.uint8)
     hsv = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2HSV)
-    h = hsv[..., 0].astype(np.int64)  # 0..179
-    s = hsv[..., 1].astype(np.int64)
-    v = hsv[..., 2].astype(np.int64)
+    h, s, v = hsv[..., 0], hsv[..., 1], hsv[..., 2]  # h 0..179
     chrom = (s >= MIN_SATURATION) & (v >= MIN_VALUE)
-    sat = np.minimum((s - MIN_SATURATION) * SAT_BINS // (256 - MIN_SATURATION), SAT_BINS - 1)
-    return np.where(chrom, VALUE_BINS + (h * HUE_BINS // 180) * SAT_BINS + sat,
-                    np.minimum(v * VALUE_BINS // 256, VALUE_BINS - 1))
+    # the bins of every (hue, saturation) and every value, looked up (the same integer formulas)
+    return np.where(chrom, _HS_BIN[h.astype(np.intp) * 256 + s], _V_BIN[v]).astype(np.int64)
+
+
+def _bin_tables() -> tuple[np.ndarray, np.ndarray]:
+    """:func:`colour_bins`' chromatic bin of each ``hue * 256 + saturation`` and grey bin of each value."""
+    h, s = (a.ravel().astype(np.int64) for a in np.meshgrid(np.arange(180), np.arange(256), indexing="ij"))
+    sat = np.clip((s - MIN_SATURATION) * SAT_BINS // (256 - MIN_SATURATION), 0, SAT_BINS - 1)
+    hs = (VALUE_BINS + (h * HUE_BINS // 180) * SAT_BINS + sat).astype(np.uint8)
+    v = np.minimum(np.arange(256) * VALUE_BINS // 256, VALUE_BINS - 1).astype(np.uint8)
+    return hs, v
+
+
+_HS_BIN, _V_BIN = _bin_tables()
 
 
 def colour_model(views: Sequence[np.ndarray], masks: Sequence[np.ndarray]) -> np.ndarray | None:

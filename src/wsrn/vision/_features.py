@@ -147,9 +147,8 @@ def _to_gray_u8(image: np.ndarray) -> np.ndarray:
 
 def _pack(kps: list, desc: np.ndarray | None) -> Features:
     n = len(kps)
-    k = np.zeros((n, 5), dtype=np.float32)
-    for i, kp in enumerate(kps):
-        k[i] = (kp.pt[0], kp.pt[1], kp.size, kp.angle, kp.response)
+    k = np.array([(kp.pt[0], kp.pt[1], kp.size, kp.angle, kp.response) for kp in kps],
+                 dtype=np.float32).reshape(n, 5)
     if desc is None or n == 0:
         d = np.zeros((0, 128), dtype=np.uint8)
         k = k[:0]

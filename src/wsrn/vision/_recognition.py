@@ -142,6 +142,15 @@ _RANSAC_ITERS = 2000
 _MIN_GROUP = 3
 
 
+def _distinct_positions(xy: np.ndarray) -> np.ndarray:
+    """Indices (ascending) of the first of each distinct position of ``(n, 2)`` points rounded to
+    0.1 px (SIFT repeats a keypoint for several orientations): what ``np.unique(np.round(xy, 1),
+    axis=0, return_index=True)`` gives, sorted, from one integer key a point."""
+    r = np.rint(np.asarray(xy, dtype=np.float64).reshape(-1, 2) * 10.0).astype(np.int64)
+    _, first = np.unique(r[:, 0] * (1 << 32) + r[:, 1], return_index=True)
+    return np.sort(first)
+
+
 def _wrap_deg(a: np.ndarray) -> np.ndarray:
     """Angles in degrees wrapped to ``[-180, 180)``."""
     return (np.asarray(a) + 180.0) % 360.0 - 180.0
@@ -757,7 +766,7 @@ class Recognizer:
                 continue
             f_rows, c_rows = pf[sel], pc[sel]
             # distinct frame positions only (SIFT repeats a keypoint for several orientations)
-            _, first = np.unique(np.round(fxy[f_rows], 1), axis=0, return_index=True)
+            first = _distinct_positions(fxy[f_rows])
             if first.size < max(_MIN_GROUP, best_rows.size + 1):
                 continue
             n_group = int(first.size)
@@ -791,8 +800,7 @@ class Recognizer:
                 if not SCALE_RANGE[0] <= scale <= SCALE_RANGE[1]:
                     continue
                 inl = f_rows[cv_mask.ravel().astype(bool)]
-            _, first = np.unique(np.round(fxy[inl], 1), axis=0, return_index=True)
-            inl = inl[np.sort(first)]
+            inl = inl[_distinct_positions(fxy[inl])]
             if inl.size > best_rows.size:
                 best_rows, best_m, best_v, best_n = inl, m, int(v), n_group
         return best_rows, best_m, best_v, best_n
@@ -808,8 +816,7 @@ class Recognizer:
         near = d2 <= radius * radius
         centre = int(np.argmax(near.sum(1)))
         inl = rows[near[centre]]
-        _, first = np.unique(np.round(fxy[inl], 1), axis=0, return_index=True)
-        return inl[np.sort(first)]
+        return inl[_distinct_positions(fxy[inl])]
 
     def _fit_box(self, o: int, m: np.ndarray | None, v: int, pts: np.ndarray) -> tuple[float, float, float, float]:
         """The frame box ``(x0, y0, x1, y1)`` of a fit: its points and, with a transform, the
