@@ -83,6 +83,7 @@ __all__ = [
     "log_nfa",
     "DEFAULT_MAX_LOG_NFA",
     "K_NEIGHBOURS",
+    "DEFAULT_RATIO",
     "RANSAC_THRESHOLD_PX",
     "SCALE_RANGE",
     "CLUSTER_RADIUS_FRACTION",
@@ -111,6 +112,13 @@ MIN_THRESHOLD_PX = 2.5
 MAX_HYPOTHESES = 4000
 #: Neighbours looked up per frame descriptor.
 K_NEIGHBOURS = 8
+#: The ratio test's default threshold. 0.84 with the exact neighbours (``index="exact"``): FLANN's
+#: approximate ones (the default before, with 0.8) miss the nearest row of another object for
+#: some descriptors, a looser test in effect; with exact neighbours 0.8 lost one of 40 known
+#: objects on ``bench.render_threshold``'s held-out frames (0.875, false 0.00), 0.84 is the
+#: smallest of 0.82 / 0.84 / 0.86 back at 0.90 / 0.00 (0.86: false 0.025); ``bench.vision_robot``
+#: 0.35 / 0.00 at 0.8, 0.36 / 0.01 at 0.84 (FLANN with 0.8: 0.33 / 0.01; docs/BENCHMARKS.md "Speed").
+DEFAULT_RATIO = 0.84
 #: RANSAC reprojection threshold of the similarity fit (frame pixels).
 RANSAC_THRESHOLD_PX = 6.0
 #: Accepted scale (frame size / photo size) of a fitted similarity transform.
@@ -416,7 +424,8 @@ class Recognizer:
     clouds : list of DescriptorCloud
         The objects to look for (distinct names).
     ratio : float
-        Ratio-test threshold in ``(0, 1]``.
+        Ratio-test threshold in ``(0, 1]`` (default :data:`DEFAULT_RATIO`, chosen with the
+        exact neighbours; with ``index="flann"`` the earlier default was 0.8).
     min_inliers : int, optional
         Inliers needed to detect an object (at least 2). Default: the largest ``min_inliers``
         the clouds' build records recommend, else :data:`DEFAULT_MIN_INLIERS`.
@@ -481,7 +490,7 @@ class Recognizer:
     def __init__(
         self,
         clouds: Sequence[DescriptorCloud],
-        ratio: float = 0.8,
+        ratio: float = DEFAULT_RATIO,
         min_inliers: int | None = None,
         method: str | None = None,
         index: str = "exact",
