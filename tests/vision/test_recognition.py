@@ -480,7 +480,7 @@ def test_exact_index_matches_the_exact_knn_reference(n_obj, n_views, per_view, m
     rng = np.random.default_rng(100 + n_obj * 10 + per_view)
     clouds, rows = _descriptor_clouds(rng, n_obj, n_views, per_view)
     exact, ref = Recognizer(clouds, index="exact"), Recognizer(clouds, index="brute")
-    for trial in range(4):
+    for _ in range(4):
         q = _frame_descriptors(rng, rows, 150, 100)
         want = ref._correspondences(q)
         for block in (recognition._EXACT_BLOCK, rows.shape[0] * 7):  # one block; blocks of 7 frame rows
@@ -497,7 +497,7 @@ def test_exact_index_matches_the_exact_knn_reference(n_obj, n_views, per_view, m
 def test_exact_index_decides_as_the_exact_reference(synth):
     objs, clouds = synth
     exact, ref = Recognizer(clouds, index="exact"), Recognizer(clouds, index="brute")
-    for k, (name, im) in enumerate(objs.items()):
+    for k, im in enumerate(objs.values()):
         frame, _ = paste_object(cluttered_background((240, 320), 40 + k), im, 0.6, (60 + 30 * k, 50))
         for f in (frame, apply_motion_blur(frame, 9, 0.5), cluttered_background((240, 320), 60 + k)):
             a, b = exact.recognize(f), ref.recognize(f)
