@@ -127,13 +127,14 @@ def test_cloud_of_a_look_recognises_it_and_not_another():
     pose = facing_pose(target.position[:2], 1.2, 80.0)
     frame = render_stereo(scene, RIG, pose, rng=3)
     assert frame.objects and frame.objects[0].label == 0 and frame.objects[0].visible_fraction > 0.9
-    own = Recognizer([clouds[0]], min_inliers=4, feature_params=FRAME_PARAMS).recognize(frame.left)
+    # the decision the clouds record (3 inliers with NFA <= 0.1), as the robot uses it
+    own = Recognizer([clouds[0]], feature_params=FRAME_PARAMS).recognize(frame.left)
     assert own.best == target.name and own.detections[0].inliers >= 6
-    others = Recognizer(clouds[1:], min_inliers=4, feature_params=FRAME_PARAMS).recognize(frame.left)
+    others = Recognizer(clouds[1:], feature_params=FRAME_PARAMS).recognize(frame.left)
     assert others.best is None
-    both = Recognizer(clouds, min_inliers=4, feature_params=FRAME_PARAMS).recognize(frame.left)
+    both = Recognizer(clouds, feature_params=FRAME_PARAMS).recognize(frame.left)
     assert [d.object for d in both.detections] == [target.name]
     # and the other way round: the second object's frame
     other = sc.objects[1]
     frame = render_stereo(scene, RIG, facing_pose(other.position[:2], 1.5, -90.0), rng=4)
-    assert Recognizer(clouds, min_inliers=4, feature_params=FRAME_PARAMS).recognize(frame.left).best == other.name
+    assert Recognizer(clouds, feature_params=FRAME_PARAMS).recognize(frame.left).best == other.name
