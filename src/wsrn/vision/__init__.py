@@ -16,6 +16,7 @@ from wsrn.vision._features import (
     save_features,
 )
 from wsrn.vision._fix import VisualFix, object_fix
+from wsrn.vision._prior import PredictedRegion, predicted_region
 from wsrn.vision._recognition import Detection, Recognition, Recognizer, log_nfa, recognize_images
 from wsrn.vision._sequence import (
     EvidenceModel,
@@ -45,6 +46,7 @@ __all__ = [
     "DescriptorCloud",
     "EvidenceModel",
     "Features",
+    "PredictedRegion",
     "Recognition",
     "Recognizer",
     "Rectifier",
@@ -73,6 +75,7 @@ __all__ = [
     "motion_blur_kernel",
     "object_fix",
     "predicted_blur",
+    "predicted_region",
     "recognize_images",
     "recognize_sequence",
     "save_features",

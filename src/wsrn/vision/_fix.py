@@ -132,6 +132,9 @@ def object_fix(
     features: tuple[Features, Features] | None = None,
     motion: EgoMotion | None = None,
     rectified_left: np.ndarray | None = None,
+    roi: tuple[float, float, float, float] | None = None,
+    expected_size_px: float | None = None,
+    upsample: float | None = None,
 ) -> VisualFix:
     """Recognise one object in a stereo pair and measure its depth, bearing and range.
 
@@ -164,6 +167,14 @@ def object_fix(
     rectified_left : numpy.ndarray, optional
         With ``features``: the rectified left image they came from, where the recognizer
         judges the object's colour (rectified here when it is not given).
+    roi, expected_size_px, upsample : optional
+        Where the robot expects the object (e.g. :func:`~wsrn.vision.predicted_region` from
+        its radio estimate): the left image's features are extracted in that region of the
+        rectified image, upsampled as :meth:`Recognizer.recognize` does; the right image's in
+        the same rows, from ``f b / min_depth_m`` further left (the disparities paired), at the
+        same factor. Positions are mapped back to the whole frame's pixels, so the stereo
+        pairing, the bearing and the returned keypoints are in frame pixels. Not with
+        ``features``.
 
     Returns
     -------
@@ -185,6 +196,11 @@ def object_fix(
     if tuple(shape[::-1]) != tuple(rect.size) or np.asarray(right).shape[:2] != shape:
         raise VisionError(f"images must be {rect.size[0]}x{rect.size[1]} (the calibration's), got "
                           f"{shape[1]}x{shape[0]} and {np.asarray(right).shape[1]}x{np.asarray(right).shape[0]}")
+    region_args = roi is not None or expected_size_px is not None or upsample is not None
+    if region_args and features is not None:
+        raise VisionError("roi / expected_size_px / upsample choose the extraction: not with features=")
+    max_disp = rect.f_px * rect.baseline_m / float(min_depth_m)
+    image_map = (1.0, 0.0, 0.0)
     rl = rectified_left if features is not None else None
     if features is None:
         rl, rr = rect.rectify(left, right)
@@ -196,13 +212,21 @@ def object_fix(
             if motion.principal_point is None:
                 p = rect.calib.K_left if rect.identity else rect.P_left
                 motion = replace(motion, principal_point=(float(p[0, 2]), float(p[1, 2])))
-        # the recognizer's own extraction: what `Recognizer.recognize` (and `wsrn recognize`) sees in the frame
-        features = (recognizer.extract_frame(rl, motion=motion), recognizer.extract_frame(rr, motion=motion))
+        if region_args:
+            # the region (both images at one factor), keypoints mapped back to frame pixels
+            fl, img, image_map = recognizer.region_features(rl, roi, upsample, expected_size_px, motion=motion)
+            x0, y0, x1, y1 = (0.0, 0.0, float(shape[1]), float(shape[0])) if roi is None else roi
+            fr = recognizer.region_features(rr, (max(0.0, float(x0) - max_disp), y0, x1, y1), image_map[0],
+                                            motion=motion)[0]
+            features, rl = (fl, fr), img  # the recognizer judges the colour in the searched image
+        else:
+            # the recognizer's own extraction: what `Recognizer.recognize` (and `wsrn recognize`) sees in the frame
+            features = (recognizer.extract_frame(rl, motion=motion), recognizer.extract_frame(rr, motion=motion))
     fl, fr = features
     cloud = recognizer.clouds[recognizer.names.index(cloud_name)]
-    if recognizer.colour and rl is None:  # the object's colour is judged in the rectified left image
+    if recognizer.colour and rl is None and not region_args:  # the colour is judged in the rectified left image
         rl = rect.rectify(left, right)[0]
-    det = next((d for d in recognizer.recognize_features(fl, shape, image=rl).detections
+    det = next((d for d in recognizer.recognize_features(fl, shape, image=rl, image_map=image_map).detections
                 if d.object == cloud_name), None)
     kp_l, kp_r = fl.keypoints[:, :2].astype(np.float64), fr.keypoints[:, :2].astype(np.float64)
     if det is None:  # not seen: no feature is the object's
@@ -210,7 +234,6 @@ def object_fix(
                          range_m=None, sigma_range_m=None, sigma_bearing_rad=None, n_both=0,
                          kp_left=kp_l, class_left=np.full(len(fl), "background", dtype="<U10"),
                          kp_right=kp_r, class_right=np.full(len(fr), "background", dtype="<U10"))
-    max_disp = rect.f_px * rect.baseline_m / float(min_depth_m)
     st = stereo_object_distance(left, right, rect, cloud, method=recognizer.method, max_disparity_px=max_disp,
                                 min_both=min_both, tolerance=tolerance, spatial=True,
                                 region=det.bbox, features=(fl, fr))

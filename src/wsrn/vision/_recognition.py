@@ -896,19 +896,57 @@ class Recognizer:
         """
         img = np.asarray(image)
         shape = img.shape[:2]
+        feats, region_img, image_map = self.region_features(img, roi, upsample, expected_size_px, motion, psf)
+        if region_img is None:
+            return Recognition(best=None, detections=[], n_keypoints=0)
+        return self.recognize_features(feats, shape, image=region_img, image_map=image_map)
+
+    def upsample_for(self, expected_size_px: float | None) -> float:
+        """The factor :meth:`recognize` resizes a region by for an object expected at
+        ``expected_size_px`` pixels: ``target_size_px / expected_size_px`` in ``[1, MAX_UPSAMPLE]``
+        (1 without an expected size)."""
+        if expected_size_px is None:
+            return 1.0
+        try:
+            e = float(expected_size_px)
+        except (TypeError, ValueError):
+            raise VisionError(f"expected_size_px must be > 0, got {expected_size_px!r}") from None
+        if not (np.isfinite(e) and e > 0):
+            raise VisionError(f"expected_size_px must be > 0, got {expected_size_px!r}")
+        return float(np.clip(self.target_size_px / e, 1.0, MAX_UPSAMPLE))
+
+    def region_features(
+        self,
+        image: np.ndarray,
+        roi: tuple[float, float, float, float] | None = None,
+        upsample: float | None = None,
+        expected_size_px: float | None = None,
+        motion: EgoMotion | None = None,
+        psf: object = None,
+    ) -> tuple[Features, np.ndarray | None, tuple[float, float, float]]:
+        """The features :meth:`recognize` finds in a frame's region, in the **whole frame's**
+        pixels (positions and sizes mapped back from the cropped, resized region).
+
+        ``roi``, ``upsample``, ``expected_size_px``, ``motion`` and ``psf`` as in
+        :meth:`recognize`. Returns ``(features, region_image, image_map)``: the searched
+        (cropped, resized) image and ``(u, x0, y0)``, what :meth:`recognize_features` takes as
+        ``image`` and ``image_map``; ``region_image`` is ``None`` (and no features) where the
+        resized region is under 16 pixels. Stereo pairs extract both images' regions at the
+        same factor (:func:`~wsrn.vision.object_fix`): the disparities stay in frame pixels.
+        """
+        img = np.asarray(image)
+        shape = img.shape[:2]
         if img.ndim < 2 or min(shape) < 1:
             raise VisionError(f"image must be (H, W) or (H, W, C), got shape {img.shape}")
-        if upsample is None:
-            upsample = 1.0
-            if expected_size_px is not None:
-                e = float(expected_size_px)
-                if not (np.isfinite(e) and e > 0):
-                    raise VisionError(f"expected_size_px must be > 0, got {expected_size_px!r}")
-                upsample = float(np.clip(self.target_size_px / e, 1.0, MAX_UPSAMPLE))
-        u = float(upsample)
+        u = self.upsample_for(expected_size_px) if upsample is None else upsample
+        try:
+            u = float(u)
+        except (TypeError, ValueError):
+            raise VisionError(f"upsample must be in [1, {MAX_UPSAMPLE}], got {upsample!r}") from None
         if not (np.isfinite(u) and 1.0 <= u <= MAX_UPSAMPLE):
             raise VisionError(f"upsample must be in [1, {MAX_UPSAMPLE}], got {upsample!r}")
         x0 = y0 = 0
+        x1, y1 = int(shape[1]), int(shape[0])
         if roi is not None:
             try:
                 rx0, ry0, rx1, ry1 = (float(v) for v in roi)
@@ -923,8 +961,10 @@ class Recognizer:
             img = img[y0:y1, x0:x1]
         if u > 1.0:
             img = cv2.resize(np.ascontiguousarray(img), None, fx=u, fy=u, interpolation=cv2.INTER_LINEAR)
+        image_map = (u, float(x0), float(y0))
         if min(img.shape[:2]) < 16:
-            return Recognition(best=None, detections=[], n_keypoints=0)
+            return (Features(keypoints=np.zeros((0, 5), np.float32), descriptors=np.zeros((0, 128), np.uint8)),
+                    None, image_map)
         region = None if roi is None else (x0, y0, x1, y1)
         feats = self._extract(img, shape, region, u, motion, psf)
         if u > 1.0 or x0 or y0:
@@ -933,7 +973,7 @@ class Recognizer:
             k[:, 1] = (k[:, 1] + 0.5) / u - 0.5 + y0
             k[:, 2] /= u
             feats = Features(keypoints=k, descriptors=feats.descriptors)
-        return self.recognize_features(feats, shape, image=img, image_map=(u, float(x0), float(y0)))
+        return feats, img, image_map
 
     def frame_psf(self, shape: tuple[int, ...], motion: EgoMotion | None = None, psf: object = None,
                   region: tuple[int, int, int, int] | None = None, scale: float = 1.0) -> object:
