@@ -9,7 +9,7 @@ import pytest
 
 from tests.camera.test_appearance import FRAME_PARAMS, RIG, facing_pose, indoor_setup
 from wsrn.camera import Lighting, render_stereo
-from wsrn.vision import Recognizer, VisionError, VisualFix, object_fix
+from wsrn.vision import Recognizer, VisionError, VisualFix, object_fix, predicted_region
 from wsrn.vision._fix import MIN_DEPTH_M
 
 
@@ -89,3 +89,49 @@ def test_fix_rejects_bad_arguments(setup):
         object_fix(img[:-1], img[:-1], RIG.calibration(), rec, sc.objects[0].name)
     with pytest.raises(VisionError, match="min_depth_m"):
         object_fix(img, img, RIG.calibration(), rec, sc.objects[0].name, min_depth_m=0.0)
+
+
+def _estimate_rel(pose, xy):
+    """``xy`` in the left camera's ground frame (forward, left) for a robot pose."""
+    x, y, th = pose
+    c, s = math.cos(th), math.sin(th)
+    cam = np.array([x, y]) + RIG.forward_m * np.array([c, s]) + 0.5 * RIG.baseline_m * np.array([-s, c])
+    d = np.asarray(xy, float) - cam
+    return d[0] * c + d[1] * s, -d[0] * s + d[1] * c
+
+
+def test_a_far_object_is_fixed_in_the_region_its_radio_estimate_predicts(setup):
+    """At 4.5 m (the object about 30 px) the whole frame gives nothing; the region an estimate
+    0.36 m off predicts, upsampled for the expected size, gives the object and its distance,
+    with the stereo pairs and keypoints in the whole frame's pixels."""
+    sc, scene, rec = setup
+    target = sc.objects[0]
+    pose = facing_pose(target.position[:2], 4.5, 0.0)
+    frame = render_stereo(scene, RIG, pose, Lighting(noise=True), rng=5)
+    truth = frame.objects[0]
+    calib = RIG.calibration()
+    whole = object_fix(frame.left, frame.right, calib, rec, target.name)
+    assert not whole.recognised
+    est = np.asarray(target.position[:2]) + np.array([0.3, -0.2])
+    pr = predicted_region(_estimate_rel(pose, est), np.eye(2) * 0.25, target.size_m, f_px=RIG.f_px,
+                          principal_point=(RIG.cx, RIG.cy), image_size=(RIG.width, RIG.height))
+    assert rec.upsample_for(pr.expected_size_px) > 2.0
+    fix = object_fix(frame.left, frame.right, calib, rec, target.name, roi=pr.roi,
+                     expected_size_px=pr.expected_size_px)
+    assert fix.recognised and fix.inliers >= 4
+    assert fix.distance_m == pytest.approx(truth.surface_depth_m, abs=0.05)
+    assert abs(math.degrees(fix.bearing_rad - _visible_bearing(frame, 0))) < 1.0
+    x0, y0, x1, y1 = fix.bbox_left
+    bx0, by0, bx1, by1 = truth.bbox_left
+    assert x0 < bx1 and bx0 < x1 and y0 < by1 and by0 < y1
+    both_l, both_r = fix.kp_left[fix.class_left == "both"], fix.kp_right[fix.class_right == "both"]
+    lab = frame.labels_left[np.clip(np.rint(both_l[:, 1]).astype(int), 0, RIG.height - 1),
+                            np.clip(np.rint(both_l[:, 0]).astype(int), 0, RIG.width - 1)]
+    assert both_l.shape[0] >= 4 and np.mean(lab == 0) > 0.8  # frame pixels, on the object
+    expected_disp = RIG.f_px * RIG.baseline_m / truth.surface_depth_m
+    for u, v in both_l:  # a partner on the same row at the object's disparity (frame pixels)
+        d = u - both_r[:, 0]
+        assert np.any((np.abs(both_r[:, 1] - v) <= 2.0) & (np.abs(d - expected_disp) < 1.5))
+    with pytest.raises(VisionError, match="not with features"):
+        object_fix(frame.left, frame.right, calib, rec, target.name, roi=pr.roi,
+                   features=(rec.extract_frame(frame.left), rec.extract_frame(frame.right)))
