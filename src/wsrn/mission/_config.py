@@ -214,6 +214,11 @@ class VisionParams:
         there (indoor, seeds 1-5: 23/25 objects within 10 cm with it, the largest 12.1 cm,
         against 25/25 without), because its weak detections steer the robot's "seen, not
         measured" steps; the single-frame benchmarks, where it helps, are in docs/BENCHMARKS.md.
+    prior : bool
+        Search the frame first where the radio estimate puts the target
+        (:func:`wsrn.vision.predicted_region`: its 2-sigma ellipse, floored like the radio
+        gate), that region upsampled for the object's expected size (its HELLO size over the
+        estimate's depth), then the whole frame where the region gave no detection.
     """
 
     method: Literal["sift", "mobif"] = "sift"
@@ -221,6 +226,7 @@ class VisionParams:
     contrast_threshold: float = 0.02
     confirm_frames: int = 2
     colour: bool = False
+    prior: bool = True
 
     def __post_init__(self) -> None:
         check_range("min_inliers", self.min_inliers, 3, 10_000, integer=True)

@@ -169,8 +169,14 @@ class VisualPhase:
         left, right = frame.left, frame.right
         if window is not None:
             left, right = self._mask(left, right, window)
-        fix = object_fix(left, right, self.calib, self.recognizer(oid), cloud.name,
-                         motion=self._ego_motion(oid, frame))
+        motion = self._ego_motion(oid, frame)
+        prior = self._prior(oid) if self.m.config.vision.prior else None
+        fix = None
+        if prior is not None:  # where the radio map puts it, upsampled for its expected size
+            fix = object_fix(left, right, self.calib, self.recognizer(oid), cloud.name, motion=motion,
+                             roi=prior.roi, expected_size_px=prior.expected_size_px)
+        if fix is None or not fix.recognised:  # the whole frame, as it is
+            fix = object_fix(left, right, self.calib, self.recognizer(oid), cloud.name, motion=motion)
         if self.m.log is not None:
             self.m.log.frame(float(self.env.now), "left", frame.left)
             self.m.log.frame(float(self.env.now), "right", frame.right)
@@ -210,6 +216,22 @@ class VisualPhase:
                                  tuple(float(v) for v in fix.bbox_left) if fix.bbox_left is not None else None,
                                  z, b, (float(xy[0]), float(xy[1])))
         return out
+
+    def _prior(self, oid: str) -> Any:
+        """Where the radio estimate puts the target in the left frame, and its expected size
+        (:func:`wsrn.vision.predicted_region`; None: not in view). The estimate's covariance
+        is floored as the radio gate floors it (a radio map is about a metre off) and grown by
+        the robot's own pose uncertainty; every row (the map has no heights)."""
+        from wsrn.vision import predicted_region
+
+        mean, cov = self._estimate(oid)
+        pose = self.m.estimated_pose()
+        r = _rot(float(pose[2]))
+        cam = np.asarray(pose[:2], float) + r @ np.array([self.rig.forward_m, 0.5 * self.rig.baseline_m])
+        c = r.T @ cov @ r + (2.0 * self.pose_sigma() ** 2 + GATE_FLOOR_M**2) * np.eye(2)
+        return predicted_region(r.T @ (mean - cam), c, self._size(oid), f_px=self.rig.f_px,
+                                principal_point=(self.rig.cx, self.rig.cy),
+                                image_size=(self.rig.width, self.rig.height))
 
     def _closer_step(self, oid: str, bbox: Any) -> float:
         """How far to step towards a detection without a distance: STEP_CLOSER_M, less where the
