@@ -5,11 +5,13 @@
 The built-in indoor and outdoor scenarios with the default configuration (information policy,
 the scenario's station budget, the built-in looks, the 516x389 rig), seeds 1-5 (1-2 with
 --quick), each mission run to its run folder as `wsrn run` does (report and MCAP included), one
-at a time; wall time per mission on this machine.
+at a time; wall time per mission on this machine. ``WSRN_BENCH_PRIOR=0``: the visual search without
+the radio estimate's region (``[vision] prior = false``), the baseline of issue 9 §4.
 """
 
 from __future__ import annotations
 
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -17,7 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from bench._common import cli, median, save, table
-from wsrn.mission import RunConfig, run_mission_to_dir
+from wsrn.mission import RunConfig, VisionParams, run_mission_to_dir
+
+PRIOR = os.environ.get("WSRN_BENCH_PRIOR", "1") != "0"
 
 
 def main(quick: bool = False) -> dict:
@@ -28,7 +32,8 @@ def main(quick: bool = False) -> dict:
         for seed in seeds:
             with tempfile.TemporaryDirectory() as tmp:
                 t0 = time.perf_counter()
-                _, summary = run_mission_to_dir(RunConfig(scenario=scenario), seed, Path(tmp) / "run")
+                _, summary = run_mission_to_dir(RunConfig(scenario=scenario, vision=VisionParams(prior=PRIOR)), seed,
+                                                Path(tmp) / "run")
                 wall = time.perf_counter() - t0
             objs = summary["objects"]
             walls.append(wall)
@@ -54,7 +59,7 @@ def main(quick: bool = False) -> dict:
     text = table(rows, list(rows[0]))
     print(text)
     out = {"rows": rows, "markdown": text, "per_seed": per_seed}
-    save("mission", out)
+    save("mission" + ("" if PRIOR else "_no_prior") + ("_quick" if quick else ""), out)
     return out
 
 

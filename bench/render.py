@@ -35,7 +35,7 @@ from wsrn.camera import (  # noqa: E402
     load_coil_appearance,
     render_stereo,
 )
-from wsrn.vision import Recognizer, build_cloud, extract, stereo_object_distance  # noqa: E402
+from wsrn.vision import Recognizer, build_cloud, extract, predicted_region, stereo_object_distance  # noqa: E402
 from wsrn.world import builtin_scenario, segments_cross_box  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -88,6 +88,31 @@ def _trial_pose(rng: np.random.Generator, room_lo, room_hi, distance: float, fur
         if not blocked:
             return obj, (float(robot[0]), float(robot[1]), float(heading))
     raise RuntimeError(f"no pose {distance} m from an object fits in the room")
+
+
+#: The robot's prior of the object (``bench.render``'s "prior" variant, issue 9 §4): the radio
+#: map's estimate, the true position plus a Gaussian error of this s.d. per axis (m): 0.71 m
+#: RMS, 0.59 m median (the mission's radio gate and search floors, 0.5 and 0.7 m, are of this
+#: size); the robot knows its own pose (the frame's aim error stays in the frame).
+PRIOR_SIGMA_M = 0.5
+#: The heights the object may occupy, relative to the rig's axes (0.6 m above the floor): it
+#: stands on something between the floor and 1 m high (here a 0.45 m stand).
+PRIOR_Z_RANGE_M = (-RIG.height_m, 1.0 + HEIGHT_M - RIG.height_m)
+
+
+def prior_region(obj_xy, pose, rng: np.random.Generator, sigma_m: float = PRIOR_SIGMA_M):
+    """The predicted region of the object in the left frame from a radio estimate ``sigma_m``
+    (per axis) off (:func:`wsrn.vision.predicted_region`), and the estimate's error (m)."""
+    err = rng.normal(0.0, sigma_m, 2)
+    est = np.asarray(obj_xy, float) + err
+    cam = RIG.camera_centres(pose)[0][:2]
+    th = float(pose[2])
+    d = est - cam
+    rel = (d[0] * math.cos(th) + d[1] * math.sin(th), -d[0] * math.sin(th) + d[1] * math.cos(th))
+    pr = predicted_region(rel, np.eye(2) * sigma_m**2, (0.2, 0.2, HEIGHT_M), f_px=RIG.f_px,
+                          principal_point=(RIG.cx, RIG.cy), image_size=(RIG.width, RIG.height),
+                          z_range_m=PRIOR_Z_RANGE_M)
+    return pr, float(np.hypot(*err))
 
 
 def _occluder(obj_xy: np.ndarray, pose, rng: np.random.Generator):
@@ -162,8 +187,9 @@ def robot_cloud(app, name: str, method: str = "sift"):
 
 
 def render_trial(base: Scene, app, rng: np.random.Generator, distance: float, light: Lighting, motion: Motion,
-                 occlusion_prob: float = 0.0):
-    """One object on its stand at a random place, the robot ``distance`` from it: (frame, occluded)."""
+                 occlusion_prob: float = 0.0, with_pose: bool = False):
+    """One object on its stand at a random place, the robot ``distance`` from it: (frame, occluded),
+    and with ``with_pose`` the object's position and the robot's pose (x, y, heading)."""
     lo, hi = base.room
     obj_xy, pose = _trial_pose(rng, lo, hi, distance, base.boxes)
     occluded = bool(rng.random() < occlusion_prob) if occlusion_prob > 0 else False
@@ -172,11 +198,20 @@ def render_trial(base: Scene, app, rng: np.random.Generator, distance: float, li
     placed = PlacedObject(app, (float(obj_xy[0]), float(obj_xy[1]), BASE_M), float(rng.uniform(-math.pi, math.pi)),
                           label=0)
     fr = render_stereo(base.with_objects([placed], boxes), RIG, pose, light, motion, rng=int(rng.integers(1 << 31)))
-    return fr, occluded
+    return (fr, occluded, (obj_xy, pose)) if with_pose else (fr, occluded)
 
 
-def main(quick: bool = False, only: str | None = None) -> dict:
-    """All conditions, or ``only="lit"``: the lit, still frames alone (SIFT)."""
+def main(quick: bool = False, only: str | None = None, rounds: int | None = None) -> dict:
+    """All conditions, or ``only="lit"``: the lit, still frames alone (SIFT).
+
+    On the lit, still frames also the "sift, prior" variant: the same frames, recognised in the
+    region the robot's radio estimate predicts (:func:`prior_region`, 0.5 m off per axis), cropped
+    and upsampled for the expected size; its stereo distance from both images' regions at the
+    same factor. ``rounds``: each object this many times per distance on the lit frames
+    (default 2 with ``only="lit"``: 20 trials per distance, else 1).
+    """
+    if rounds is None:
+        rounds = 2 if only == "lit" else 1
     coil = coil_dir()
     if coil is None:
         return {"skipped": "coil absent"}
@@ -196,16 +231,19 @@ def main(quick: bool = False, only: str | None = None) -> dict:
     if only == "lit":
         conditions = {"lit, still": conditions["lit, still"]}
     rng = np.random.default_rng(2012)
+    prior_rng = np.random.default_rng(2014)  # the radio estimate's error: its own stream, the frames unchanged
     sift = cv2.SIFT_create()
     calib = RIG.calibration()
     max_disp = RIG.f_px * RIG.baseline_m / 0.5  # nothing nearer than 0.5 m
     trials = []
     for cond, (light, motion, distances, n_objects) in conditions.items():
         for d in distances:
-            for o in OBJECTS[:n_objects]:
+            for o in OBJECTS[:n_objects] * (rounds if cond == "lit, still" else 1):
                 t0 = time.perf_counter()
-                fr, occluded = render_trial(base, apps[o], rng, d, light, motion, occlusion_prob=0.3)
+                fr, occluded, (obj_xy, pose) = render_trial(base, apps[o], rng, d, light, motion, occlusion_prob=0.3,
+                                                            with_pose=True)
                 t_render = time.perf_counter() - t0
+                prior, prior_err = prior_region(obj_xy, pose, prior_rng)
                 truth = next((t for t in fr.objects if t.label == 0), None)
                 if truth is None:
                     continue
@@ -213,22 +251,43 @@ def main(quick: bool = False, only: str | None = None) -> dict:
                 sift.detectAndCompute(cv2.cvtColor(fr.left, cv2.COLOR_BGR2GRAY), None)
                 t_cv_sift = time.perf_counter() - t0
                 target = f"obj{o}"
-                for m in methods:
+                for var in [*methods, *(["sift, prior"] if cond == "lit, still" else [])]:
+                    m = var.split(",")[0]
                     if m == "mobif" and cond == "lit, still":
                         continue  # MoBIF is for blur; SIFT's case is the still frame
-                    t0 = time.perf_counter()
-                    feats = (extract(fr.left, m, **frame_params[m]), extract(fr.right, m, **frame_params[m]))
-                    t_extract = time.perf_counter() - t0
-                    t0 = time.perf_counter()
-                    rec = recognizers[m].recognize_features(feats[0], fr.left.shape, image=fr.left)
-                    t_rec = time.perf_counter() - t0 + t_extract / 2  # one image's extraction + matching
+                    if var == "sift, prior":
+                        if prior is None:
+                            continue  # never here: the estimate is always in front of the robot
+                        # the region the prior predicts, upsampled for the expected size; the right
+                        # image's region shifted by the disparities the nearest depth allows
+                        t0 = time.perf_counter()
+                        x0, y0, x1, y1 = prior.roi
+                        fl, img_l, imap = recognizers[m].region_features(fr.left, roi=prior.roi,
+                                                                         expected_size_px=prior.expected_size_px)
+                        t_extract = time.perf_counter() - t0
+                        t0 = time.perf_counter()
+                        rec = recognizers[m].recognize_features(fl, fr.left.shape, image=img_l, image_map=imap)
+                        t_rec = time.perf_counter() - t0 + t_extract
+                        dmax = RIG.f_px * RIG.baseline_m / prior.near_m
+                        fr_r = recognizers[m].region_features(fr.right, roi=(max(0.0, x0 - dmax), y0, x1, y1),
+                                                              upsample=imap[0])[0]
+                        feats = (fl, fr_r)
+                        t_extract *= 2
+                    else:
+                        t0 = time.perf_counter()
+                        feats = (extract(fr.left, m, **frame_params[m]), extract(fr.right, m, **frame_params[m]))
+                        t_extract = time.perf_counter() - t0
+                        t0 = time.perf_counter()
+                        rec = recognizers[m].recognize_features(feats[0], fr.left.shape, image=fr.left)
+                        t_rec = time.perf_counter() - t0 + t_extract / 2  # one image's extraction + matching
                     det = next((x for x in rec.detections if x.object == target), None)
-                    row = {"condition": cond, "method": m, "distance_m": d, "object": o, "occluded": occluded,
+                    row = {"condition": cond, "method": var, "distance_m": d, "object": o, "occluded": occluded,
                            "visible_fraction": truth.visible_fraction, "truth_depth_m": truth.depth_m,
                            "surface_depth_m": truth.surface_depth_m, "view_deg": truth.view * 5,
                            "subframes": fr.subframes, "render_s": t_render, "cv_sift_s": t_cv_sift,
                            "recognize_s": t_rec, "recognised_top1": rec.best == target, "detected": det is not None,
-                           "false_best": rec.best not in (None, target)}
+                           "false_best": rec.best not in (None, target), "prior_error_m": prior_err,
+                           "upsample": imap[0] if var == "sift, prior" else 1.0}
                     # stereo: the paper's depth-only RANSAC over all matches (timed: the whole
                     # pipeline, extraction included); ours with the object's extent (spatial);
                     # recognise-then-measure inside the detection's box
@@ -252,7 +311,7 @@ def main(quick: bool = False, only: str | None = None) -> dict:
                     print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
     rows = []
     for cond, (_, _, distances, _) in conditions.items():
-        for m in methods:
+        for m in [*methods, "sift, prior"]:
             for d in distances:
                 sel = [t for t in trials if t["condition"] == cond and t["method"] == m and t["distance_m"] == d]
                 if sel:
@@ -263,7 +322,7 @@ def main(quick: bool = False, only: str | None = None) -> dict:
     text = table(rows, cols)
     print(text)
     speed = {}
-    for m in methods:
+    for m in [*methods, "sift, prior"]:
         sel = [t for t in trials if t["method"] == m and t["condition"] != "dim, driving"]
         if sel:
             speed[m] = {"cv_sift_one_image_s": median([t["cv_sift_s"] for t in sel]),
