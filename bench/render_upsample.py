@@ -11,7 +11,7 @@ region and the expected size; recognition runs on the region upsampled by
 ``target / expected_size_px`` (in ``[1, MAX_UPSAMPLE]``) for several targets, given as
 multiples of the clouds' recorded ``view_px`` (the photo size their middle distance stands
 for), against the whole frame. Top-1 on the known objects, false detections (any object
-reported) on the unknown ones. Its result sets ``wsrn.vision._recognition.TARGET_VIEW_FACTOR``.
+reported) on the unknown ones. Its result set ``wsrn.vision._recognition.TARGET_VIEW_FACTOR`` (0.8).
 """
 
 from __future__ import annotations
@@ -54,8 +54,9 @@ def main(quick: bool = False) -> dict:
     base = room_scene(coil, TEXTURES)  # bench.render's room (photo textures), render_threshold's seed
     print("textures:", base.textures, flush=True)
     apps = {o: load_coil_appearance(coil, o, HEIGHT_M) for o in OBJECTS + UNKNOWN}
-    rec = Recognizer([robot_cloud(apps[o], f"obj{o}") for o in OBJECTS], feature_params={"contrast_threshold": 0.02})
-    view_px = rec.target_size_px
+    clouds = [robot_cloud(apps[o], f"obj{o}") for o in OBJECTS]
+    rec = Recognizer(clouds, feature_params={"contrast_threshold": 0.02})
+    view_px = float(np.median([c.build["view_px"] for c in clouds]))  # the factors' unit (the records')
     print("clouds' view_px", view_px, flush=True)
     rng = np.random.default_rng(7)
     prior_rng = np.random.default_rng(70)

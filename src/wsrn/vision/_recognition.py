@@ -90,6 +90,7 @@ __all__ = [
     "DEFAULT_MIN_INLIERS",
     "MAX_UPSAMPLE",
     "TARGET_SIZE_PX",
+    "TARGET_VIEW_FACTOR",
     "Detection",
     "Recognition",
     "Recognizer",
@@ -136,9 +137,15 @@ DEFAULT_MAX_LOG_NFA = -1.0
 #: ``recognize(..., upsample=...)``: the largest upsampling factor of a frame (region).
 MAX_UPSAMPLE = 4.0
 #: ``recognize(..., expected_size_px=...)``: the region is upsampled so that the object is
-#: at least this large (pixels; the photo size the clouds' middle distance stands for is used
-#: when the clouds record it), up to :data:`MAX_UPSAMPLE`.
+#: at least this large (pixels; :data:`TARGET_VIEW_FACTOR` times the photo size the clouds'
+#: middle distance stands for when the clouds record it), up to :data:`MAX_UPSAMPLE`.
 TARGET_SIZE_PX = 96.0
+#: The upsampling target as a multiple of the clouds' recorded ``view_px``, for an
+#: ``expected_size_px`` that is the object's height (``f h / depth``, what
+#: :func:`~wsrn.vision.predicted_region` gives): 0.8, the best of 0, 0.6, 0.8, 1.0 and 1.4 on
+#: development frames at 2-5 m (``bench.render_upsample``: top-1 0.725 against 0.65 with 1.0
+#: and 0.675 on the whole frame; within the noise of 40 frames).
+TARGET_VIEW_FACTOR = 0.8
 
 #: ``index="exact"``: frame descriptors per matrix product, so that a block holds at most this
 #: many (frame, cloud row) entries (16 MB of float32).
@@ -576,8 +583,9 @@ class Recognizer:
         self.colour = any(m is not None for m in self.colour_models)
         self._n_groups = max(1, sum(max(1, int(c.n_views)) for c in clouds))
         px = [float(r["view_px"]) for r in records if isinstance(r.get("view_px"), (int, float))]
-        #: The object size (frame pixels) the clouds' virtual distances are centred on.
-        self.target_size_px = float(np.median(px)) if px else TARGET_SIZE_PX
+        #: The object size (frame pixels) a region is upsampled to (``expected_size_px``):
+        #: :data:`TARGET_VIEW_FACTOR` times the size the clouds' virtual distances are centred on.
+        self.target_size_px = TARGET_VIEW_FACTOR * float(np.median(px)) if px else TARGET_SIZE_PX
 
         n_total = sum(len(c) for c in clouds)
         if n_total == 0:
@@ -871,8 +879,9 @@ class Recognizer:
             The object's expected size in the frame (pixels, e.g. its size over the radio
             distance times the focal length): without ``upsample``, the region is upsampled
             by ``target / expected_size_px`` (at least 1, at most :data:`MAX_UPSAMPLE`),
-            ``target`` the size the clouds' distances are centred on (recorded by
-            :func:`~wsrn.vision.build_cloud`, else :data:`TARGET_SIZE_PX`).
+            ``target`` :data:`TARGET_VIEW_FACTOR` times the size the clouds' distances are
+            centred on (recorded by :func:`~wsrn.vision.build_cloud`, else
+            :data:`TARGET_SIZE_PX`).
         motion : EgoMotion, optional
             The robot's own motion during the exposure (with the camera's ``f_px``): the
             frame's features are extracted by MoBIF with the PSF it predicts per pixel
