@@ -132,6 +132,22 @@ def _occluder(obj_xy: np.ndarray, pose, rng: np.random.Generator):
     return (tuple(lo), tuple(hi))
 
 
+#: The mission's order ([vision] prior): the predicted region first, the whole frame where it
+#: gave no detection (derived from the two variants' rows of the same frame).
+PRIOR_THEN_WHOLE = "sift, prior then whole frame"
+
+
+def prior_then_whole(whole: dict, prior: dict) -> dict:
+    """One frame's row for :data:`PRIOR_THEN_WHOLE`: the prior variant's where it detected
+    something, else the whole frame's (timings: the prior's, plus the whole frame's then)."""
+    assert whole["method"] == "sift" and prior["method"] == "sift, prior"
+    seen = prior["recognised_top1"] or prior["false_best"]
+    row = dict(prior if seen else whole, method=PRIOR_THEN_WHOLE, upsample=prior["upsample"])
+    if not seen:
+        row["recognize_s"] = prior["recognize_s"] + whole["recognize_s"]
+    return row
+
+
 def _summarise(sel: list[dict]) -> dict:
     """Recognition rates and stereo errors (cm and % of the true distance) over some trials."""
     r = {"trials": len(sel),
@@ -309,9 +325,11 @@ def main(quick: bool = False, only: str | None = None, rounds: int | None = None
                         row[f"{key}_surface_error_cm"] = None if dist is None else 100 * (dist - truth.surface_depth_m)
                     trials.append(row)
                     print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
+                if cond == "lit, still" and trials[-1]["method"] == "sift, prior":
+                    trials.append(prior_then_whole(trials[-2], trials[-1]))
     rows = []
     for cond, (_, _, distances, _) in conditions.items():
-        for m in [*methods, "sift, prior"]:
+        for m in [*methods, "sift, prior", PRIOR_THEN_WHOLE]:
             for d in distances:
                 sel = [t for t in trials if t["condition"] == cond and t["method"] == m and t["distance_m"] == d]
                 if sel:
