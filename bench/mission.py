@@ -5,8 +5,8 @@
 The built-in indoor and outdoor scenarios with the default configuration (information policy,
 the scenario's station budget, the built-in looks, the 516x389 rig), seeds 1-5 (1-2 with
 --quick), each mission run to its run folder as `wsrn run` does (report and MCAP included), one
-at a time; wall time per mission on this machine. ``WSRN_BENCH_PRIOR=0``: the visual search without
-the radio estimate's region (``[vision] prior = false``), the baseline of issue 9 §4.
+at a time; wall time per mission on this machine. ``WSRN_BENCH_PRIOR=1``: the visual search first in
+the region the radio estimate predicts (``[vision] prior = true``, issue 9 §4; off by default).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import numpy as np
 from bench._common import cli, median, save, table
 from wsrn.mission import RunConfig, VisionParams, run_mission_to_dir
 
-PRIOR = os.environ.get("WSRN_BENCH_PRIOR", "1") != "0"
+PRIOR = os.environ.get("WSRN_BENCH_PRIOR", "0") == "1"
 
 
 def main(quick: bool = False) -> dict:
@@ -59,7 +59,7 @@ def main(quick: bool = False) -> dict:
     text = table(rows, list(rows[0]))
     print(text)
     out = {"rows": rows, "markdown": text, "per_seed": per_seed}
-    save("mission" + ("" if PRIOR else "_no_prior") + ("_quick" if quick else ""), out)
+    save("mission" + ("_prior" if PRIOR else "") + ("_quick" if quick else ""), out)
     return out
 
 

@@ -218,7 +218,11 @@ class VisionParams:
         Search the frame first where the radio estimate puts the target
         (:func:`wsrn.vision.predicted_region`: its 2-sigma ellipse, floored like the radio
         gate), that region upsampled for the object's expected size (its HELLO size over the
-        estimate's depth), then the whole frame where the region gave no detection.
+        estimate's depth), then the whole frame where the region gave no detection. Off by
+        default: ``bench.mission --quick`` measured the same outcomes with it (indoor 10/10
+        within 10 cm, outdoor 9/10) and slightly larger approach errors (mean 4.5 / 2.8 cm
+        against 3.5 / 1.9); the mission searches at 1.2-2.2 m, where the single-frame gain
+        (``bench.render``: 3-5 m) is small.
     """
 
     method: Literal["sift", "mobif"] = "sift"
@@ -226,7 +230,7 @@ class VisionParams:
     contrast_threshold: float = 0.02
     confirm_frames: int = 2
     colour: bool = False
-    prior: bool = True
+    prior: bool = False
 
     def __post_init__(self) -> None:
         check_range("min_inliers", self.min_inliers, 3, 10_000, integer=True)
