@@ -1,6 +1,9 @@
 """Rendered stereo scenes: stereo distance at 1-5 m and recognition in the robot's case.
 
-    python -m bench.render [--quick | --only lit | --only motion [--quick]]
+    python -m bench.render [--quick | --only lit [--rounds N] | --only motion [--quick]]
+
+``--only lit``: each object twice per distance (20 trials); ``--rounds 1``: once, the frames of
+the 10-trial tables measured before issue 9 §4.
 
 The indoor room of the built-in scenario (clutter-textured walls, floor and furniture), a COIL
 object standing at a random place in it, the robot's 1032 x 778 stereo rig (f = 1000 px,
@@ -457,7 +460,8 @@ if __name__ == "__main__":
 
     if sys.argv[1:3] == ["--only", "motion"]:  # python -m bench.render --only motion [--quick]
         motion_main("--quick" in sys.argv[3:])
-    elif sys.argv[1:3] == ["--only", "lit"]:  # python -m bench.render --only lit: the lit, still frames
-        main(only="lit")
+    elif sys.argv[1:3] == ["--only", "lit"]:  # python -m bench.render --only lit [--rounds N]: the lit, still frames
+        rounds = int(sys.argv[sys.argv.index("--rounds") + 1]) if "--rounds" in sys.argv else None
+        main(only="lit", rounds=rounds)
     else:
         cli(main)
