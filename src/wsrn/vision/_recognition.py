@@ -143,7 +143,7 @@ TARGET_SIZE_PX = 96.0
 #: The upsampling target as a multiple of the clouds' recorded ``view_px``, for an
 #: ``expected_size_px`` that is the object's height (``f h / depth``, what
 #: :func:`~wsrn.vision.predicted_region` gives): 0.8, the best of 0, 0.6, 0.8, 1.0 and 1.4 on
-#: development frames at 2-5 m (``bench.render_upsample``: top-1 0.725 against 0.65 with 1.0
+#: development frames at 2-5 m (``bench.render_upsample``: top-1 0.75 against 0.70 with 1.0
 #: and 0.675 on the whole frame; within the noise of 40 frames).
 TARGET_VIEW_FACTOR = 0.8
 
