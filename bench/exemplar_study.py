@@ -1,7 +1,7 @@
 """Feasibility study (issue 9 §6): exemplar whitened-HOG detection (:mod:`wsrn.vision._exemplar`)
 as a second evidence channel beside the keypoint recognizer, on bench.vision_robot's case.
 
-    python -m bench.exemplar_study [--test]
+    python -m bench.exemplar_study [--test | --time]
 
 What it measures, on the same frames, each decided with a threshold that gives ≤ 2 % false
 detections on the *development* absent frames (the threshold is then kept for the test):
@@ -20,8 +20,13 @@ views and seeds (views 20°, 50°, … with seeds 2 / 102, and 25°, 55°, … w
 evaluates the chosen settings once on bench.vision_robot's own frames (views 5°, 35°, …,
 seeds 1 / 101; 100 + 100 frames).
 
-Time: the per-frame medians of the exemplar channel (pyramid HOG + all templates) and of the
-keypoint recognizer, against one plain OpenCV SIFT extraction of the same frames.
+Time (``--time``, also part of ``--test``): the per-frame medians of the exemplar channel
+(pyramid HOG + all templates + the boxes' colour) and of the keypoint recognizer, against one
+plain OpenCV SIFT extraction, interleaved on the same test frames.
+
+The records (keypoint evidence, every template's best score a frame) are cached under
+``bench/out/exemplar``; the development's comparisons (other banks: ``VARIANTS``, other
+decisions) were made on them (docs/BENCHMARKS.md "Exemplar study").
 """
 
 from __future__ import annotations
@@ -48,7 +53,6 @@ from bench.vision_robot import (  # noqa: E402
     TEST_STEP,
     coil_view,
     robot_frames,
-    sift_time,
 )
 from wsrn.vision import DescriptorCloud, Recognizer, apply_motion_blur, build_cloud  # noqa: E402
 from wsrn.vision import _exemplar as ex  # noqa: E402
@@ -474,6 +478,35 @@ def _print(title: str, rows: list[dict]) -> None:
         print(f"  {r['method']:70s} {vals}")
 
 
+def timing(frames, bn: str = BANK, n: int = 40) -> dict:
+    """Median seconds a frame of one plain OpenCV SIFT extraction, the exemplar channel
+    (pyramid HOG, every template, the colour LLR of the boxes) and the keypoint recognizer,
+    interleaved frame by frame so that all three see the same machine load."""
+    rec, banks = _setup((bn,))
+    b, scales = banks[bn], scales_of(bn)
+    sift = cv2.SIFT_create()
+    t = {"opencv_sift_s": [], "exemplar_s": [], "keypoint_recognizer_s": []}
+    for _, _, f in frames[:n]:
+        t0 = time.perf_counter()
+        sift.detectAndCompute(cv2.cvtColor(f, cv2.COLOR_BGR2GRAY), None)
+        t1 = time.perf_counter()
+        d = ex.detect_templates(f, b, scales, len(KNOWN))
+        fc = FrameColour(f)
+        for o, bx in zip(b.obj, d["box"]):
+            if rec.colour_models[o] is not None:
+                fc.llr(int(o), rec.colour_models[o], tuple(bx))
+        t2 = time.perf_counter()
+        rec.recognize(f)
+        t3 = time.perf_counter()
+        for k, v in zip(t, (t1 - t0, t2 - t1, t3 - t2)):
+            t[k].append(v)
+    out = {k: float(np.median(v)) for k, v in t.items()}
+    s = out["opencv_sift_s"]
+    out.update({"exemplar_over_sift": out["exemplar_s"] / s, "keypoint_over_sift": out["keypoint_recognizer_s"] / s,
+                "both_over_sift": (out["exemplar_s"] + out["keypoint_recognizer_s"]) / s})
+    return out
+
+
 def main(test: bool = False) -> dict:
     t0 = time.perf_counter()
     budget = 70_000 - bytes_per_object(f"{BANK}@q4")
@@ -495,14 +528,8 @@ def main(test: bool = False) -> dict:
             _print(f"TEST, bench.vision_robot's frames ({len(tk)} + {len(ta)}), development thresholds, {label}",
                    rows)
             if bud is None:
-                kf, _ = frames_of(*TEST_SET)
-                t_sift = sift_time(kf)
-                t_ex = float(np.median([r[f"t_{bn}"] for r in tk]))
-                t_kp = float(np.median([r["t_kp"] for r in tk]))
-                res["time"] = {"opencv_sift_s": t_sift, "exemplar_s": t_ex, "keypoint_recognizer_s": t_kp,
-                               "exemplar_over_sift": t_ex / t_sift, "keypoint_over_sift": t_kp / t_sift,
-                               "both_over_sift": (t_ex + t_kp) / t_sift}
-                print("\ntime per frame (median; the records' own run):",
+                res["time"] = timing(frames_of(*TEST_SET)[0], bn)
+                print("\ntime per frame (median, interleaved on the same frames):",
                       {k: round(v, 4) for k, v in res["time"].items()})
     res["wall_s"] = time.perf_counter() - t0
     save("exemplar_study" + ("_test" if test else ""), res)
@@ -510,4 +537,7 @@ def main(test: bool = False) -> dict:
 
 
 if __name__ == "__main__":
-    main("--test" in sys.argv[1:])
+    if "--time" in sys.argv[1:]:  # the timing alone: python -m bench.exemplar_study --time
+        print(timing(frames_of(*TEST_SET)[0]))
+    else:
+        main("--test" in sys.argv[1:])
