@@ -192,7 +192,7 @@ CLOUD_OPTIONS = {
 }
 
 
-def robot_cloud(app, name: str, method: str = "sift"):
+def robot_cloud(app, name: str, method: str = "sift", **build_options):
     """An object's cloud for this rig, from its views 30 degrees apart.
 
     The photographs stand for about 2.5 m from the rig (a 0.25 m object ~100 px at f = 1000 px);
@@ -202,7 +202,7 @@ def robot_cloud(app, name: str, method: str = "sift"):
     views = [cv2.resize(app.views[int(a / 5)], None, fx=2.5, fy=2.5, interpolation=cv2.INTER_CUBIC)
              for a in CLOUD_ANGLES]
     return build_cloud(views, name, size_m=(0.2, 0.2, HEIGHT_M), per_view=10, distances=(1.0, 1.6, 2.5, 4.0),
-                       method=method, **CLOUD_OPTIONS[method])
+                       method=method, **{**CLOUD_OPTIONS[method], **build_options})
 
 
 def render_trial(base: Scene, app, rng: np.random.Generator, distance: float, light: Lighting, motion: Motion,

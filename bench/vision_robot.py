@@ -343,19 +343,20 @@ def main(quick: bool = False) -> dict:
     kf, kp, af, ap = _test_frames(quick)
     clouds = _clouds()
     rec = Recognizer(clouds)
-    res = {"frames_known": len(kf), "frames_absent": len(af), "cloud_kB": max(c.nbytes for c in clouds) / 1e3,
+    res = {"exemplar": rec.exemplar, "exemplar_threshold": rec.exemplar_threshold,
+           "cloud_bytes": [c.nbytes for c in clouds],
+           "exemplar_bytes": [0 if c.exemplars is None else c.exemplars.nbytes for c in clouds],
+           "frames_known": len(kf), "frames_absent": len(af), "cloud_kB": max(c.nbytes for c in clouds) / 1e3,
            "recognizer": {"min_inliers": rec.min_inliers, "feature_params": rec.feature_params},
            "cloud_build": clouds[0].build}
-    rows = [{"method": "wsrn defaults", **evaluate(rec, kf, af)}]
+    rows = [{"method": "wsrn defaults (exemplar channel + combined decision)", **evaluate(rec, kf, af)}]
     print(rows[-1], flush=True)
-    rows.append({"method": "wsrn defaults without the colour (Recognizer(colour=False))",
-                 **evaluate(Recognizer(clouds, colour=False), kf, af)})
+    rows.append({"method": "the same clouds, keypoints alone (Recognizer(exemplar=False))",
+                 **evaluate(Recognizer(clouds, exemplar=False), kf, af)})
     print(rows[-1], flush=True)
-    rows.append({"method": "wsrn defaults + guided matching (Recognizer(guided=True))",
-                 **evaluate(Recognizer(clouds, guided=True), kf, af)})
-    print(rows[-1], flush=True)
-    rows.append({"method": "selection clutter (the previous default)",
-                 **evaluate(Recognizer(_clouds(selection="clutter")), kf, af)})
+    bare = _clouds(exemplar=False)
+    rows.append({"method": "clouds without templates (cloud build --no-exemplar), keypoints: the previous default",
+                 "cloud_kB": max(c.nbytes for c in bare) / 1e3, **evaluate(Recognizer(bare), kf, af)})
     print(rows[-1], flush=True)
     base = Baseline(KNOWN)
     rows.append({"method": f"OpenCV SIFT baseline ({base.n_desc} descriptors)", **evaluate_baseline(base, kf, af)})
@@ -363,8 +364,9 @@ def main(quick: bool = False) -> dict:
     t_sift = sift_time(kf)
     res["speed"] = {"opencv_sift_s": t_sift, "recognize_s": rows[0]["s_per_frame"],
                     "recognize_over_sift": rows[0]["s_per_frame"] / t_sift,
-                    "no_colour_s": rows[1]["s_per_frame"], "no_colour_over_sift": rows[1]["s_per_frame"] / t_sift,
-                    "guided_s": rows[2]["s_per_frame"], "guided_over_sift": rows[2]["s_per_frame"] / t_sift}
+                    "keypoints_only_s": rows[1]["s_per_frame"], "keypoints_only_over_sift": rows[1]["s_per_frame"] / t_sift,
+                    "previous_default_s": rows[2]["s_per_frame"],
+                    "previous_default_over_sift": rows[2]["s_per_frame"] / t_sift}
     res["robot"] = rows
     res["blurred_half"] = blurred_half(clouds, kf, kp, af, ap)
     res["size_curve"] = size_curve(rec, angles)

@@ -23,3 +23,6 @@ DEFAULT_BLUR_DIRECTIONS = 1
 DEFAULT_PER_VIEW = 10
 #: What :func:`~wsrn.vision.build_cloud` can select by (``"auto"`` picks one from the photos).
 SELECTIONS = ("response", "distinctive", "spread", "clutter", "trained")
+#: :func:`build_cloud` carries the exemplar templates (whitened-HOG channel) by default
+#: (``bench.vision_robot``: docs/BENCHMARKS.md "Exemplar channel").
+DEFAULT_EXEMPLAR = True

@@ -212,6 +212,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--no-colour", dest="colour", action="store_false",
                    help="leave the object's colour model out of the cloud (default: recorded for colour photos "
                         "on a plain background; recognition then also uses the object's colours)")
+    q.add_argument("--no-exemplar", dest="exemplar", action="store_false",
+                   help="leave the exemplar templates (whitened HOG, 996 bytes a view) out of the cloud (default: "
+                        "carried for photos on a plain background; recognition then runs the exemplar channel)")
     _out(q, "file", "the cloud (default <name>.cloud in the current folder)")
     _json(q)
     _quiet(q)
@@ -360,6 +363,9 @@ def _recognizer_options(p: argparse.ArgumentParser, min_inliers_extra: str) -> N
                    help="ignore the clouds' colour models (default: used on colour frames where a cloud has one)")
     p.add_argument("--guided", action="store_true",
                    help="guided matching besides the plain pose fit (slower; docs/BENCHMARKS.md)")
+    p.add_argument("--no-exemplar", dest="exemplar", action="store_false",
+                   help="the keypoint decision alone (default: the exemplar channel and the combined decision "
+                        "when every cloud carries templates and there are at least two; docs/vision.md)")
 
 
 def _size_pair(text: str) -> tuple[int, int]:
@@ -861,7 +867,7 @@ def cmd_cloud_build(args: argparse.Namespace) -> int:
                             budget_bytes=args.budget, selection=args.selection,
                             background_level=args.plain_background, virtual_blur_px=args.virtual_blur,
                             virtual_blur_directions=args.blur_directions, distances=args.distances,
-                            colour=args.colour)
+                            colour=args.colour, exemplar=args.exemplar)
     out.parent.mkdir(parents=True, exist_ok=True)
     cloud.save(out)
     info = {"path": str(out), **cloud_info(cloud)}
@@ -885,6 +891,8 @@ def _cloud_text(info: dict[str, Any]) -> list[str]:
         f"{'views':>12}: {info['views_used']} of {info['views']} contribute",
         f"{'distances':>12}: " + ", ".join(f"{fmt_num(k)} m: {v}" for k, v in info["per_distance"].items()),
         f"{'keypoints':>12}: {'stored' if info['keypoints'] else 'not stored'}",
+        f"{'exemplars':>12}: " + (f"{info['exemplar_templates']} templates ({info['exemplar_bytes']} bytes)"
+                                  if info.get("exemplar_templates") else "none"),
         f"{'checksum':>12}: {info['checksum']}",
     ]
     for k, v in (info.get("build") or {}).items():
@@ -950,7 +958,9 @@ def cmd_recognize(args: argparse.Namespace) -> int:
         print(json.dumps(out, indent=2))
     else:
         for r in out["results"]:
-            dets = "; ".join(f"{d['object']}: {d['inliers']} inliers, {_box(d['bbox'])}" for d in r["detections"])
+            dets = "; ".join(f"{d['object']}: {d['inliers']} inliers, {_box(d['bbox'])}"
+                             + (f", log-odds {d['score']:.2f} (exemplar z {d['exemplar_z']:.1f})"
+                                if d.get("exemplar_z") is not None else "") for d in r["detections"])
             print(f"{r['image']}: " + (f"recognised {r['best']} ({dets})" if r["best"] else
                                        (f"nothing decided ({dets})" if dets else "nothing recognised")))
         if "sequence" in out:
@@ -972,7 +982,7 @@ def _recognizer(args: argparse.Namespace, clouds: Sequence[Path]) -> Any:
 
     fp = None if args.contrast_threshold is None else {"contrast_threshold": args.contrast_threshold}
     return Recognizer([DescriptorCloud.load(c) for c in clouds], min_inliers=args.min_inliers, method=args.method,
-                      feature_params=fp, colour=args.colour, guided=args.guided)
+                      feature_params=fp, colour=args.colour, guided=args.guided, exemplar=args.exemplar)
 
 
 def cmd_stereo_distance(args: argparse.Namespace) -> int:

@@ -146,8 +146,8 @@ def test_bad_magic() -> None:
 
 def test_future_version() -> None:
     b = bytearray(_cloud().to_bytes())
-    b[7] = 3
-    with pytest.raises(CloudError, match=r"^unsupported version 3: this reader knows versions 1 and 2$"):
+    b[7] = 4
+    with pytest.raises(CloudError, match=r"^unsupported version 4: this reader knows versions 1, 2 and 3$"):
         DescriptorCloud.from_bytes(bytes(b))
 
 
@@ -539,3 +539,130 @@ def test_library_defaults_are_the_cli_defaults() -> None:
     assert sig["per_view"].default == args.per_view and sig["budget_bytes"].default == args.budget
     assert sig["selection"].default == args.selection == "auto"
     assert sig["background_level"].default == args.plain_background == "auto"
+
+
+# ----------------------------------------------------------------------------- exemplar section
+
+
+def _with_templates(c: DescriptorCloud, t: int, bits: int, seed: int, n: int = 8, f: int = 31) -> DescriptorCloud:
+    from wsrn.vision._cloud import ExemplarTemplates
+
+    rng = np.random.default_rng(seed)
+    c.build = c.build or {"selection": "spread"}
+    c.exemplars = ExemplarTemplates(levels=rng.integers(0, 2**bits, (t, n, n, f), dtype=np.uint8),
+                                    scale=rng.uniform(1e-4, 1.0, t).astype(np.float32),
+                                    view=rng.integers(0, c.n_views, t).astype(np.uint16), cell=8, bits=bits)
+    return c
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    n=st.integers(0, 20),
+    t=st.integers(1, 14),
+    bits=st.sampled_from([4, 8]),
+    cells=st.integers(1, 9),
+    feats=st.integers(1, 33),
+    keypoints=st.booleans(),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_exemplar_section_round_trip(n, t, bits, cells, feats, keypoints, seed) -> None:
+    c = _with_templates(_cloud(n, keypoints, "tmpl", seed), t, bits, seed, cells, feats)
+    b = c.to_bytes()
+    assert b[7] == 3 and len(b) == c.nbytes
+    per = (cells * cells * feats * bits + 7) // 8
+    rec = len(c._record())
+    assert c.exemplars.nbytes == 6 + t * (6 + per)
+    assert len(b) == cloud_nbytes(n, 4, 3, keypoints, rec, (6 + t * (6 + per),))
+    back = DescriptorCloud.from_bytes(b)
+    _assert_same(c, back)
+    np.testing.assert_array_equal(back.exemplars.levels, c.exemplars.levels)
+    np.testing.assert_array_equal(back.exemplars.scale, c.exemplars.scale)
+    np.testing.assert_array_equal(back.exemplars.view, c.exemplars.view)
+    assert back.exemplars.bits == bits and back.build == c.build and back.to_bytes() == b
+    # every truncation is a CloudError naming a field and its offset
+    for cut in sorted({len(b) - 1, len(b) - 5, len(b) - 6 - c.exemplars.nbytes // 2, len(b) - 10 - c.exemplars.nbytes}):
+        with pytest.raises(CloudError, match=r"truncated: field '[\w. ]+' needs \d+ bytes at offset \d+"):
+            DescriptorCloud.from_bytes(b[:cut])
+
+
+def _recrc_bytes(b: bytes) -> bytes:
+    return b[:-4] + zlib.crc32(b[:-4]).to_bytes(4, "little")
+
+
+def test_exemplar_section_corruption_names_the_field_and_offset() -> None:
+    c = _with_templates(_cloud(5, True, "tmpl", 1), 3, 4, 2)
+    b = bytearray(c.to_bytes())
+    sec = len(b) - 4 - c.exemplars.nbytes  # the payload's first byte
+    t = 3
+    # a bad section tag, a repeated section count, bad bits, a zero scale, a short length field
+    bad_tag = bytearray(b)
+    bad_tag[sec - 5] = 9
+    with pytest.raises(CloudError, match=rf"unknown section tag 9 at offset {sec - 5}"):
+        DescriptorCloud.from_bytes(_recrc_bytes(bytes(bad_tag)))
+    bad_bits = bytearray(b)
+    bad_bits[sec + 3] = 5
+    with pytest.raises(CloudError, match=rf"bits must be one of \(4, 8\), got 5 at offset {sec + 3}"):
+        DescriptorCloud.from_bytes(_recrc_bytes(bytes(bad_bits)))
+    bad_scale = bytearray(b)
+    off = sec + 6 + 2 * t + 4
+    bad_scale[off : off + 4] = np.float32(0).tobytes()
+    with pytest.raises(CloudError, match=rf"scale\[1\] = 0.0 at offset {off}"):
+        DescriptorCloud.from_bytes(_recrc_bytes(bytes(bad_scale)))
+    long_len = bytearray(b)
+    long_len[sec - 4 : sec] = (c.exemplars.nbytes + 1).to_bytes(4, "little")
+    with pytest.raises(CloudError, match=rf"truncated: field 'section 1' needs {c.exemplars.nbytes + 1} bytes at "
+                                         rf"offset {sec}"):
+        DescriptorCloud.from_bytes(_recrc_bytes(bytes(long_len)))
+    short_len = bytearray(b)
+    short_len[sec - 4 : sec] = (c.exemplars.nbytes - 1).to_bytes(4, "little")
+    with pytest.raises(CloudError, match=rf"the exemplar section at offset {sec}|trailing|inconsistent counts"):
+        DescriptorCloud.from_bytes(_recrc_bytes(bytes(short_len)))
+    count = bytearray(b)
+    count[sec + 4 : sec + 6] = (t + 1).to_bytes(2, "little")
+    with pytest.raises(CloudError, match=r"truncated: field 'exemplars\.\w+' needs \d+ bytes at offset \d+"):
+        DescriptorCloud.from_bytes(_recrc_bytes(bytes(count)))
+    flipped = bytearray(b)
+    flipped[sec + 20] ^= 0xFF
+    with pytest.raises(CloudError, match="checksum mismatch"):
+        DescriptorCloud.from_bytes(bytes(flipped))
+
+
+def test_old_versions_still_read_and_write_byte_for_byte() -> None:
+    v1 = _cloud(6, True, "old", 3)
+    b1 = v1.to_bytes()
+    assert b1[7] == 1 and DescriptorCloud.from_bytes(b1).to_bytes() == b1
+    v1.build = {"selection": "spread"}
+    b2 = v1.to_bytes()
+    assert b2[7] == 2 and DescriptorCloud.from_bytes(b2).to_bytes() == b2
+    assert DescriptorCloud.from_bytes(b2).exemplars is None and DescriptorCloud.from_bytes(b2).version == 2
+    # the same cloud with templates: version 3, the v2 bytes plus the section (and a new CRC)
+    v3 = _with_templates(DescriptorCloud.from_bytes(b2), 2, 4, 4)
+    b3 = v3.to_bytes()
+    assert b3[7] == 3 and b3[8:len(b2) - 4] == b2[8:-4] and len(b3) == len(b2) + 6 + v3.exemplars.nbytes
+    with pytest.raises(CloudError, match="need a build record"):
+        _with_templates(_cloud(2, True, "x", 1), 1, 4, 1).__class__(
+            name="x", size_m=(0.1, 0.1, 0.1), descriptors=np.zeros((0, 128), np.uint8), view_index=[],
+            distance_tag=[], n_views=1, exemplars=v3.exemplars)
+
+
+def test_build_cloud_carries_templates_by_default_within_the_budget() -> None:
+    img = _textured_object()
+    views = [img, np.ascontiguousarray(img[:, ::-1])]
+    kw = dict(distances=(1.0, 2.0), per_view=30, train_frames=2, budget_bytes=8_000)
+    c = build_cloud(views, "x", **kw)
+    assert c.exemplars is not None and c.exemplars.n_templates == 2 and c.exemplars.bits == 4
+    assert c.version == 3 and c.nbytes <= 8_000 and len(c.to_bytes()) == c.nbytes
+    assert c.build["exemplar"]["bits"] == 4 and c.build["exemplar"]["threshold"] > 0
+    off = build_cloud(views, "x", exemplar=False, **kw)
+    assert off.exemplars is None and "exemplar" not in off.build and off.version == 2
+    assert len(off) > len(c)  # the templates take descriptors' room
+    np.testing.assert_array_equal(c.exemplars.view, [0, 1])
+    again = build_cloud(views, "x", **kw)
+    np.testing.assert_array_equal(again.exemplars.levels, c.exemplars.levels)  # seeded
+    # no plain background: no templates
+    from wsrn.vision._synthetic import cluttered_background
+
+    plain = build_cloud([cluttered_background((128, 128), 4)], "p", distances=(1.0,), per_view=5)
+    assert plain.exemplars is None
+    with pytest.raises(CloudError, match="exemplar must be True or False"):
+        build_cloud(views, "x", exemplar="yes", **kw)

@@ -125,7 +125,9 @@ def test_build_records_the_colour_of_the_object_only():
 def two_clouds():
     objs = [_plain_object(11), _plain_object(12)]
     objs[1][24:104, 24:104, 0] = 250  # a bluer object
-    return objs, [build_cloud([im], f"o{i}", virtual_blur_px=0.0, selection="spread") for i, im in enumerate(objs)]
+    # the keypoint decision's colour rule (step 4): clouds without exemplar templates
+    return objs, [build_cloud([im], f"o{i}", virtual_blur_px=0.0, selection="spread", exemplar=False)
+                  for i, im in enumerate(objs)]
 
 
 def _fake_evidence(rec, obj: int, box_px: float, n_inliers: int):

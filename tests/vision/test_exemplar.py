@@ -113,3 +113,37 @@ def test_template_finds_its_view_in_clutter_and_not_an_absent_object(bank, blur)
     other = ex.detect_templates(absent, bank, scales)["score"][0]
     clutter = ex.detect_templates(cluttered_background((240, 320), 14), bank, scales)["score"][0]
     assert score[0] > other + 2.0 and score[0] > clutter + 2.0
+
+
+@pytest.mark.parametrize(("shape", "seed", "blur"), [((96, 128), 1, None), ((83, 61), 2, 9.0), ((240, 320), 3, None),
+                                                     ((61, 200), 4, 4.0)])
+def test_fast_hog_equals_the_reference(shape, seed, blur):
+    img = cluttered_background(shape, seed)
+    if blur:
+        img = apply_motion_blur(img, blur, 0.7)
+    for im in (img, cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)):
+        np.testing.assert_allclose(ex.hog(im), ex.hog_reference(im), rtol=1e-5, atol=1e-6)
+
+
+def test_robot_statistics_are_deterministic_and_the_frame_pyramid_covers_the_sizes():
+    st = ex.robot_statistics()
+    assert st.mu.shape == (ex.N_FEATURES,) and st.radius == ex.TEMPLATE_CELLS
+    assert ex.robot_statistics() is st  # computed once a process
+    ex.robot_statistics.cache_clear()
+    again = ex.robot_statistics()
+    np.testing.assert_array_equal(again.gamma, st.gamma)
+    small = ex.frame_scales((240, 320))
+    assert small[0] == pytest.approx(1.0) and small[-1] == pytest.approx(0.5)  # 64–128 px
+    big = ex.frame_scales((778, 1032))  # rendered frames: objects up to a third of 778 px
+    assert big[0] == pytest.approx(1.0) and 64 / big[-1] >= 250
+    hint = ex.frame_scales((778, 1032), (40.0, 80.0))
+    assert 64 / hint[0] <= 40 and 64 / hint[-1] >= 80
+    with pytest.raises(VisionError):
+        ex.frame_scales((240, 320), (0.0, 10.0))
+
+
+def test_decision_log_odds():
+    o, m = ex.posterior_margin(np.array([5.0, 1.0, 1.0]))
+    assert o == 0 and m == pytest.approx(4.0 - np.log(2.0))
+    e = ex.evidence(np.array([1.0, 2.0]), np.array([np.nan, 2.0]), np.array([10, 1]))
+    np.testing.assert_allclose(e, [1.0 + 0.5 * 6, 2.0 + 1.0 + 0.5])

@@ -143,7 +143,8 @@ def test_recognize_images_json(synth, tmp_path):
     assert r0["image"] == str(f1) and r0["best"] == "syn0"
     assert set(r0) == {"image", "best", "detections"}
     det = r0["detections"][0]
-    assert set(det) == {"object", "score", "inliers", "bbox", "log_nfa", "colour_llr"} and det["object"] == "syn0"
+    assert set(det) == {"object", "score", "inliers", "bbox", "log_nfa", "colour_llr", "exemplar_z"}
+    assert det["object"] == "syn0" and det["exemplar_z"] is None  # no templates (no plain background)
     assert len(det["bbox"]) == 4 and isinstance(det["inliers"], int)
     assert r1["image"] == str(f2) and r1["best"] is None
     with pytest.raises(VisionError):
@@ -515,3 +516,64 @@ def test_distinct_positions_is_unique_rows_of_the_rounded_points():
             xy[rng.integers(0, n, n // 3)] = xy[rng.integers(0, n, n // 3)] + rng.uniform(-0.06, 0.06, (n // 3, 2))
         _, first = np.unique(np.round(xy, 1), axis=0, return_index=True)
         assert np.array_equal(_distinct_positions(xy), np.sort(first)), t
+
+
+# --------------------------------------------------------------------------- the exemplar channel
+
+
+def _plain_object(kind: int) -> np.ndarray:
+    from tests.vision.test_exemplar import _object
+
+    return _object(kind)
+
+
+@pytest.fixture(scope="module")
+def exemplar_clouds():
+    views = {k: [np.ascontiguousarray(np.rot90(_plain_object(k), r)) for r in range(2)] for k in (0, 1)}
+    return [build_cloud(v, f"obj{k}", distances=(1.0, 2.0), per_view=20, train_frames=2) for k, v in views.items()]
+
+
+def test_exemplar_channel_detects_with_a_box_and_can_be_turned_off(exemplar_clouds):
+    from dataclasses import replace as _replace
+
+    clouds = exemplar_clouds
+    assert all(c.exemplars is not None for c in clouds)
+    rec = Recognizer(clouds)
+    assert rec.exemplar and rec.exemplar_threshold == pytest.approx(clouds[0].build["exemplar"]["threshold"])
+    size, xy = 96, (170, 90)
+    frame, box = paste_object(cluttered_background((240, 320), 31), _plain_object(0), size / 128, xy)
+    frame = apply_motion_blur(frame, 6.0, 0.4)  # blurred: keypoints alone rarely fit
+    r = rec.recognize(frame)
+    assert r.best == "obj0" and len(r.detections) == 1
+    d = r.detections[0]
+    assert d.exemplar_z is not None and d.exemplar_z > 3 and d.score >= rec.exemplar_threshold
+    assert _iou(d.bbox, box) > 0.3
+    j = d.as_json()
+    assert j["object"] == "obj0" and j["exemplar_z"] == pytest.approx(d.exemplar_z, abs=1e-3) and len(j["bbox"]) == 4
+    # plain clutter: nothing
+    assert rec.recognize(cluttered_background((240, 320), 32)).best is None
+    # exemplar=False is the recognizer of the same clouds without their templates
+    off = Recognizer(clouds, exemplar=False)
+    bare = Recognizer([DescriptorCloud(**{**{f: getattr(c, f) for f in ("name", "size_m", "descriptors",
+                                                                          "view_index", "distance_tag", "distances",
+                                                                          "n_views", "keypoints", "method", "build")},
+                                          "exemplars": None}) for c in clouds])
+    assert not off.exemplar and not bare.exemplar
+    for f in (frame, cluttered_background((240, 320), 33)):
+        assert off.recognize(f) == bare.recognize(f)
+    # one cloud: the keypoint decision (the log-odds need other known objects)
+    assert not Recognizer(clouds[:1]).exemplar
+    with pytest.raises(VisionError, match="exemplar must be True or False"):
+        Recognizer(clouds, exemplar="no")
+    with pytest.raises(VisionError, match="exemplar_threshold"):
+        Recognizer(clouds, exemplar_threshold=float("nan"))
+    del _replace
+
+
+def test_exemplar_channel_follows_roi_and_expected_size(exemplar_clouds):
+    rec = Recognizer(exemplar_clouds)
+    size, xy = 80, (40, 30)
+    frame, box = paste_object(cluttered_background((480, 640), 41), _plain_object(1), size / 128, xy)
+    r = rec.recognize(frame, roi=(0, 0, 200, 180), expected_size_px=size)
+    assert r.best == "obj1"
+    assert _iou(r.detections[0].bbox, box) > 0.3

@@ -257,7 +257,8 @@ def test_cli_sequence_json_schema(cli_files, capsys):
     for r in out["results"]:
         assert set(r) == {"image", "best", "detections"}
         for d in r["detections"]:
-            assert set(d) == {"object", "score", "inliers", "bbox", "log_nfa", "colour_llr"} and d["inliers"] >= 6
+            assert set(d) == {"object", "score", "inliers", "bbox", "log_nfa", "colour_llr", "exemplar_z"}
+            assert d["inliers"] >= 6
     q = out["sequence"]
     assert {"best", "frames_used", "score"} <= set(q)
     assert q["best"] == "syn1" and q["frames_used"] == 4 and q["score"] >= q["threshold"]

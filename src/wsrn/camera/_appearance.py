@@ -77,8 +77,11 @@ CLOUD_DISTANCES_M = (1.0, 3.0, 5.0)
 #: SPEC §4: about 10 descriptors per image.
 CLOUD_PER_VIEW = 10
 #: The selection measured best on rendered scenes (docs/BENCHMARKS.md, Vision): keypoints that
-#: survive a paste into clutter, outline keypoints on the black background dropped.
-CLOUD_OPTIONS: dict[str, Any] = {"selection": "clutter", "background_level": BACKGROUND_LEVEL}
+#: survive a paste into clutter, outline keypoints on the black background dropped. No exemplar
+#: templates: the mission looks for one target at a time (a one-cloud recognizer, where the
+#: exemplar channel's decision, log-odds against the other known objects, does not run), so
+#: they would only take 12 kB of descriptors (docs/BENCHMARKS.md "Exemplar channel").
+CLOUD_OPTIONS: dict[str, Any] = {"selection": "clutter", "background_level": BACKGROUND_LEVEL, "exemplar": False}
 
 _WORDS = ("ACME", "NOVA", "ZETA", "ORBIT", "PIXEL", "DELTA", "LUMEN", "VIVO", "KORA", "TEMPO", "RIVA", "SOLO",
           "QUARK", "MIRA", "BOREAL", "FJORD", "GAMMA", "HELIX", "IONIC", "JUNO", "KAPPA", "LYNX", "MAGMA", "NEXO",

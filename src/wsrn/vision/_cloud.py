@@ -46,15 +46,16 @@ What "informative" means (``selection``)
     ``"spread"``. The clutter is seeded (``seed``), so the cloud is reproducible; it costs
     ``len(clutter_scales) * clutter_trials`` extra extractions per (view, distance) image.
 
-Binary format (versions 1 and 2, all integers little-endian)
-------------------------------------------------------------
+Binary format (versions 1, 2 and 3, all integers little-endian)
+---------------------------------------------------------------
 ``N`` descriptors, ``L`` name bytes, ``K`` virtual distances; ``D = 128``.
 
 ==============  ============  ===========  ====================================================
 offset          size (bytes)  type         field
 ==============  ============  ===========  ====================================================
 0               7             bytes        magic ``b"WSRNCLD"``
-7               1             u8           version (``1``; ``2`` with a build record)
+7               1             u8           version (``1``; ``2`` with a build record; ``3``
+                                           with a build record and extension sections)
 8               1             u8           flags (bit 0: keypoint block present)
 9               1             u8           method (0 = ``"sift"``, 1 = ``"mobif"``)
 10              2             u16          name length ``L`` (UTF-8 bytes)
@@ -66,18 +67,44 @@ offset          size (bytes)  type         field
 22              12            3 × f32      object size (width, depth, height) in metres
 34              4·K           K × f32      virtual distances in metres (tag ``t`` → entry t)
 34+4K           L             bytes        object name, UTF-8
-…               2 + R         u16 + bytes  version 2 only: build record length ``R``, then
+…               2 + R         u16 + bytes  versions 2, 3: build record length ``R``, then
                                            the record (UTF-8 JSON object)
 …               N·D           N×D u8       descriptors, row-major
 …               2·N           N × u16      view index of each descriptor
 …               N             N × u8       distance tag of each descriptor
 …               8·N or 0      N×4 f16      keypoint x, y, scale, angle (only if flags bit 0)
+…               1             u8           version 3 only: number of sections ``S`` (≥ 1)
+…               5 + Lₛ each   u8, u32, …   version 3 only: each section's tag, its length
+                                           ``Lₛ`` and its ``Lₛ`` bytes (tags in increasing
+                                           order, each at most once)
 end − 4         4             u32          CRC-32 (zlib) of every byte before it
 ==============  ============  ===========  ====================================================
 
+Section tag 1, the exemplar templates (:class:`ExemplarTemplates`; :mod:`wsrn.vision._exemplar`):
+``T`` templates of ``n × n`` cells of ``F`` HOG features, ``b`` bits a value, ``P =
+ceil(n·n·F·b / 8)`` bytes a template:
+
+==============  ============  ===========  ====================================================
+offset          size (bytes)  type         field (from the section's first byte)
+==============  ============  ===========  ====================================================
+0               1             u8           cells a side ``n``
+1               1             u8           pixels a cell
+2               1             u8           features a cell ``F``
+3               1             u8           bits a value ``b`` (4 or 8)
+4               2             u16          template count ``T``
+6               2·T           T × u16      view index of each template
+6 + 2T          4·T           T × f32      scale of each template (value = level × scale)
+6 + 6T          P·T           u8           the levels, row-major (cell rows, cell columns,
+                                           features); at 4 bits two a byte, the first in the
+                                           low nibble
+==============  ============  ===========  ====================================================
+
 Total: ``38 + 4K + L + N·(D + 3) (+ 8N with keypoints)`` bytes (version 2: ``2 + R`` more,
-about 250 for :func:`build_cloud`'s record); with keypoints a descriptor
-costs 139 bytes, so 70 kB holds about 500 of them (131 B and about 530 without keypoints).
+about 250 for :func:`build_cloud`'s record; version 3: ``1 + Σ (5 + Lₛ)`` more, the exemplar
+section ``6 + T·(6 + P)``: 11,982 bytes, 11,988 with its tag and length, for 12 templates of
+8 × 8 × 31 at 4 bits); with
+keypoints a descriptor costs 139 bytes, so 70 kB holds about 500 of them (131 B and about
+530 without keypoints), or about 410 beside the exemplar templates.
 Keypoint x, y and scale are in the pixels of the (rescaled) image the descriptor came from;
 the angle is in degrees, as OpenCV reports it.
 
@@ -86,7 +113,7 @@ background level, virtual blur, per-view quota, the photos' SIFT contrast thresh
 the robot should do with its frames to match it (``frame_features``, ``min_inliers``,
 ``max_log_nfa``), which
 :class:`~wsrn.vision.Recognizer` adopts when it is not told otherwise. A cloud without a
-record is written as version 1, byte for byte as before.
+record is written as version 1, one without templates as version 2, byte for byte as before.
 """
 
 from __future__ import annotations
@@ -106,6 +133,7 @@ from wsrn._cloud_defaults import (  # noqa: F401  (re-exported: the defaults' ho
     DEFAULT_BLUR_DIRECTIONS,
     DEFAULT_BUDGET_BYTES,
     DEFAULT_DISTANCES_M,
+    DEFAULT_EXEMPLAR,
     DEFAULT_PER_VIEW,
     DEFAULT_VIRTUAL_BLUR_PX,
     FLASH_LIMIT_BYTES,
@@ -153,6 +181,8 @@ __all__ = [
     "TRAIN_SCALES",
     "CloudError",
     "DescriptorCloud",
+    "ExemplarTemplates",
+    "SECTION_EXEMPLARS",
     "ExtractFn",
     "sift_extract",
     "build_cloud",
@@ -161,9 +191,11 @@ __all__ = [
 ]
 
 CLOUD_MAGIC = b"WSRNCLD"
-CLOUD_VERSION = 2
-#: Versions this reader knows (1: no build record).
-CLOUD_VERSIONS = (1, 2)
+CLOUD_VERSION = 3
+#: Versions this reader knows (1: no build record; 2: no sections).
+CLOUD_VERSIONS = (1, 2, 3)
+#: Extension section tags (version 3).
+SECTION_EXEMPLARS = 1
 DESCRIPTOR_LENGTH = 128
 #: L2 distance between uint8 SIFT descriptors (norm ≈ 512) below which two are "the same";
 #: matches of one physical point across 5° of rotation are typically 100–250 apart.
@@ -227,8 +259,141 @@ class CloudError(WsrnError, ValueError):
     """
 
 
+_SECTION_HEAD = struct.Struct("<BI")  # tag, length
+_EXEMPLAR_HEAD = struct.Struct("<BBBBH")  # n, cell, features, bits, count
+_EXEMPLAR_BITS = (4, 8)
+
+
+@dataclass(eq=False)
+class ExemplarTemplates:
+    """The exemplar templates a cloud carries (section tag 1; :mod:`wsrn.vision._exemplar`):
+    one quantised exemplar HOG feature ``x`` a view, ``x ≈ levels · scale``.
+
+    Parameters
+    ----------
+    levels : numpy.ndarray
+        ``(T, n, n, F)`` uint8, each below ``2 ** bits``.
+    scale : numpy.ndarray
+        ``(T,)`` float32, finite and > 0.
+    view : numpy.ndarray
+        ``(T,)`` uint16, the view each template was made from.
+    cell : int
+        HOG cell side in pixels.
+    bits : int
+        Bits a level on the wire (4 or 8).
+    """
+
+    levels: np.ndarray
+    scale: np.ndarray
+    view: np.ndarray
+    cell: int = 8
+    bits: int = 4
+
+    def __post_init__(self) -> None:
+        self.levels = np.ascontiguousarray(self.levels, dtype=np.uint8)
+        self.scale = np.ascontiguousarray(self.scale, dtype=np.float32).reshape(-1)
+        self.view = np.ascontiguousarray(self.view, dtype=np.uint16).reshape(-1)
+        self.cell, self.bits = int(self.cell), int(self.bits)
+        self._check()
+
+    def _check(self) -> None:
+        q = self.levels
+        if q.ndim != 4 or q.shape[1] != q.shape[2] or not 1 <= q.shape[1] <= 255 or not 1 <= q.shape[3] <= 255:
+            raise CloudError(f"exemplars: levels must be (T, n, n, F) with 1 <= n, F <= 255, got {q.shape}")
+        t = q.shape[0]
+        if not 1 <= t <= _U16_MAX:
+            raise CloudError(f"exemplars: 1..65535 templates needed, got {t}")
+        if self.scale.shape != (t,) or self.view.shape != (t,):
+            raise CloudError(f"exemplars: {t} templates but {self.scale.shape[0]} scales and "
+                             f"{self.view.shape[0]} views")
+        if self.bits not in _EXEMPLAR_BITS:
+            raise CloudError(f"exemplars: bits must be one of {_EXEMPLAR_BITS}, got {self.bits}")
+        if not 1 <= self.cell <= 255:
+            raise CloudError(f"exemplars: cell must be 1..255 px, got {self.cell}")
+        if t and int(q.max()) >= 2 ** self.bits:
+            raise CloudError(f"exemplars: level {int(q.max())} does not fit {self.bits} bits")
+        if not (np.isfinite(self.scale).all() and (self.scale > 0).all()):
+            raise CloudError("exemplars: every scale must be finite and > 0")
+
+    @property
+    def n_templates(self) -> int:
+        return int(self.levels.shape[0])
+
+    def _per_template(self) -> int:
+        return (int(np.prod(self.levels.shape[1:])) * self.bits + 7) // 8
+
+    @property
+    def nbytes(self) -> int:
+        """The section's payload bytes (without its 5-byte tag and length)."""
+        return _EXEMPLAR_HEAD.size + self.n_templates * (6 + self._per_template())
+
+    def features(self) -> list[np.ndarray]:
+        """The dequantised ``x`` of each template, ``(n, n, F)`` float32."""
+        return [q.astype(np.float32) * np.float32(s) for q, s in zip(self.levels, self.scale)]
+
+    def to_bytes(self) -> bytes:
+        t, n, _, f = self.levels.shape
+        flat = self.levels.reshape(t, -1)
+        if self.bits == 4:
+            if flat.shape[1] % 2:
+                flat = np.concatenate([flat, np.zeros((t, 1), np.uint8)], axis=1)
+            packed = (flat[:, 0::2] | (flat[:, 1::2] << 4)).astype(np.uint8)
+        else:
+            packed = flat
+        return b"".join([_EXEMPLAR_HEAD.pack(n, self.cell, f, self.bits, t), self.view.astype("<u2").tobytes(),
+                         self.scale.astype("<f4").tobytes(), packed.tobytes()])
+
+    @classmethod
+    def from_bytes(cls, b: bytes, base: int = 0) -> ExemplarTemplates:
+        """Parse a section's payload; ``base``: its offset in the cloud (for the messages).
+
+        Raises
+        ------
+        CloudError
+            A truncated field (named, with its offset), trailing bytes or bad values.
+        """
+        def need(fname: str, off: int, size: int) -> None:
+            if len(b) < off + size:
+                raise CloudError(f"truncated: field {fname!r} needs {size} bytes at offset {base + off}, "
+                                 f"got {max(len(b) - off, 0)}")
+
+        need("exemplars.header", 0, _EXEMPLAR_HEAD.size)
+        n, cell, f, bits, t = _EXEMPLAR_HEAD.unpack_from(b, 0)
+        if bits not in _EXEMPLAR_BITS:
+            raise CloudError(f"exemplars: bits must be one of {_EXEMPLAR_BITS}, got {bits} at offset {base + 3}")
+        if n < 1 or f < 1 or t < 1:
+            raise CloudError(f"exemplars: n, features and count must be >= 1, got {n}, {f}, {t} at offset {base}")
+        off = _EXEMPLAR_HEAD.size
+        need("exemplars.view", off, 2 * t)
+        view = np.frombuffer(b, dtype="<u2", count=t, offset=off).astype(np.uint16)
+        off += 2 * t
+        need("exemplars.scale", off, 4 * t)
+        scale = np.frombuffer(b, dtype="<f4", count=t, offset=off).astype(np.float32)
+        off += 4 * t
+        values = n * n * f
+        per = (values * bits + 7) // 8
+        need("exemplars.levels", off, per * t)
+        raw = np.frombuffer(b, dtype=np.uint8, count=per * t, offset=off).reshape(t, per)
+        off += per * t
+        if len(b) != off:
+            raise CloudError(f"inconsistent counts: the exemplar section at offset {base} describes {off} bytes, "
+                             f"has {len(b)}")
+        if bits == 4:
+            lv = np.empty((t, 2 * per), np.uint8)
+            lv[:, 0::2] = raw & 0x0F
+            lv[:, 1::2] = raw >> 4
+            lv = lv[:, :values]
+        else:
+            lv = raw.copy()
+        if not (np.isfinite(scale).all() and (scale > 0).all()):
+            i = int(np.flatnonzero(~(np.isfinite(scale) & (scale > 0)))[0])
+            raise CloudError(f"exemplars: scale[{i}] = {float(scale[i])!r} at offset {base + 6 + 2 * t + 4 * i} "
+                             "is not finite and > 0")
+        return cls(levels=lv.reshape(t, n, n, f), scale=scale, view=view, cell=cell, bits=bits)
+
+
 def cloud_nbytes(count: int, name_len: int, n_distances: int, keypoints: bool = True,
-                 record_len: int | None = None) -> int:
+                 record_len: int | None = None, sections: Sequence[int] = ()) -> int:
     """Serialized size in bytes of a cloud with the given counts.
 
     Parameters
@@ -243,14 +408,19 @@ def cloud_nbytes(count: int, name_len: int, n_distances: int, keypoints: bool = 
         Whether the keypoint block is present.
     record_len : int, optional
         Length of the build record in bytes (version 2); ``None``: no record (version 1).
+    sections : sequence of int
+        Payload lengths of the extension sections (version 3, which has a record).
 
     Returns
     -------
     int
-        ``34 + 4K + L + N·(131 + 8·keypoints) + 4`` (``+ 2 + R`` with a record).
+        ``34 + 4K + L + N·(131 + 8·keypoints) + 4`` (``+ 2 + R`` with a record, ``+ 1 +
+        Σ (5 + Lₛ)`` with sections).
     """
     per = DESCRIPTOR_LENGTH + 3 + (8 if keypoints else 0)
     extra = 0 if record_len is None else 2 + int(record_len)
+    if len(sections):
+        extra += 1 + sum(_SECTION_HEAD.size + int(v) for v in sections)
     return _FIXED_HEADER.size + 4 * n_distances + name_len + extra + per * count + _CRC.size
 
 
@@ -281,6 +451,8 @@ class DescriptorCloud:
     build : dict
         How the cloud was built (JSON-serialisable; see the module docstring); empty for a
         cloud of unknown origin (written as version 1).
+    exemplars : ExemplarTemplates or None
+        The exemplar templates (section tag 1; needs a build record: version 3).
     """
 
     name: str
@@ -293,6 +465,7 @@ class DescriptorCloud:
     keypoints: np.ndarray | None = None
     method: str = "sift"
     build: dict = field(default_factory=dict)
+    exemplars: ExemplarTemplates | None = None
 
     def __post_init__(self) -> None:
         self.build = dict(self.build or {})
@@ -324,6 +497,16 @@ class DescriptorCloud:
                 raise CloudError(f"keypoints[{i}]: x, y must be >= 0 and the scale > 0, got {kp[i].tolist()}")
         if self.method not in METHODS:
             raise CloudError(f"unknown method {self.method!r}: expected one of {METHODS}")
+        if self.exemplars is not None:
+            if not isinstance(self.exemplars, ExemplarTemplates):
+                raise CloudError(f"exemplars must be ExemplarTemplates, got {type(self.exemplars).__name__}")
+            if not self.build:
+                raise CloudError("exemplars need a build record (version 3)")
+            ev = self.exemplars.view
+            if ev.size and int(ev.max()) >= max(self.n_views, 1):
+                raise CloudError(f"inconsistent counts: exemplar view {int(ev.max())} but only {self.n_views} views")
+            if self.exemplars.nbytes > 0xFFFFFFFF:
+                raise CloudError("the exemplar section is longer than 4 GB")
         if len(self.name.encode("utf-8")) > _U16_MAX:
             raise CloudError("name is longer than 65535 UTF-8 bytes")
         if len(self._record()) > _U16_MAX:
@@ -386,7 +569,16 @@ class DescriptorCloud:
         """Serialized size in bytes."""
         rec = self._record()
         return cloud_nbytes(len(self), len(self.name.encode("utf-8")), len(self.distances), self.keypoints is not None,
-                            len(rec) if rec else None)
+                            len(rec) if rec else None, self._sections())
+
+    def _sections(self) -> tuple[int, ...]:
+        return () if self.exemplars is None else (self.exemplars.nbytes,)
+
+    @property
+    def version(self) -> int:
+        """The format version :meth:`to_bytes` writes: 1 without a build record, 2 with
+        one, 3 with extension sections (the exemplar templates)."""
+        return 3 if self.exemplars is not None else (2 if self.build else 1)
 
     def to_bytes(self) -> bytes:
         """Serialize to the versioned binary format (see the module docstring).
@@ -402,7 +594,7 @@ class DescriptorCloud:
         record = self._record()
         head = _FIXED_HEADER.pack(
             CLOUD_MAGIC,
-            2 if record else 1,
+            self.version,
             flags,
             METHODS.index(self.method),
             len(name_b),
@@ -424,6 +616,9 @@ class DescriptorCloud:
         ]
         if self.keypoints is not None:
             parts.append(self.keypoints.astype("<f2").tobytes())
+        if self.exemplars is not None:
+            sec = self.exemplars.to_bytes()
+            parts += [bytes([1]), _SECTION_HEAD.pack(SECTION_EXEMPLARS, len(sec)), sec]
         body = b"".join(parts)
         return body + _CRC.pack(zlib.crc32(body) & 0xFFFFFFFF)
 
@@ -469,7 +664,7 @@ class DescriptorCloud:
             if len(b) < off + size:
                 raise CloudError(f"truncated: field {fname!r} needs {size} bytes at offset {off}, got {len(b) - off}")
             if fname == "version" and b[off] not in CLOUD_VERSIONS:
-                raise CloudError(f"unsupported version {b[off]}: this reader knows versions 1 and 2")
+                raise CloudError(f"unsupported version {b[off]}: this reader knows versions 1, 2 and 3")
             off += size
         (_, _, flags, method_code, name_len, count, dlen, n_views, n_dist, _reserved, *size_m) = (
             _FIXED_HEADER.unpack_from(b, 0)
@@ -505,12 +700,41 @@ class DescriptorCloud:
         ]
         if has_kp:
             blocks.append(("keypoints", 8 * count))
-        blocks.append(("crc32", _CRC.size))
         for fname, size in blocks:
             if len(b) < off + size:
                 raise CloudError(f"truncated: field {fname!r} needs {size} bytes at offset {off}, got {len(b) - off}")
             spans[fname] = (off, off + size)
             off += size
+        sections: dict[int, tuple[int, int]] = {}
+        if version >= 3:
+            if len(b) < off + 1:
+                raise CloudError(f"truncated: field 'section_count' needs 1 bytes at offset {off}, got {len(b) - off}")
+            n_sec = b[off]
+            if n_sec < 1:
+                raise CloudError(f"inconsistent counts: version 3 with 0 sections at offset {off}")
+            off += 1
+            last = 0
+            for _ in range(n_sec):
+                if len(b) < off + _SECTION_HEAD.size:
+                    raise CloudError(f"truncated: field 'section_header' needs {_SECTION_HEAD.size} bytes at offset "
+                                     f"{off}, got {len(b) - off}")
+                tag, length = _SECTION_HEAD.unpack_from(b, off)
+                if tag != SECTION_EXEMPLARS:
+                    raise CloudError(f"unknown section tag {tag} at offset {off}: this reader knows tag "
+                                     f"{SECTION_EXEMPLARS} (exemplars)")
+                if tag <= last:
+                    raise CloudError(f"section tag {tag} at offset {off} repeated or out of order")
+                last = tag
+                off += _SECTION_HEAD.size
+                if len(b) < off + length + _CRC.size:
+                    raise CloudError(f"truncated: field 'section {tag}' needs {length} bytes at offset {off}, "
+                                     f"got {max(len(b) - off - _CRC.size, 0)}")
+                sections[tag] = (off, off + length)
+                off += length
+        if len(b) < off + _CRC.size:
+            raise CloudError(f"truncated: field 'crc32' needs {_CRC.size} bytes at offset {off}, got {len(b) - off}")
+        spans["crc32"] = (off, off + _CRC.size)
+        off += _CRC.size
         if len(b) != off:
             raise CloudError(f"inconsistent counts: header describes {off} bytes, got {len(b)} ({len(b) - off} extra)")
         (expected,) = _CRC.unpack_from(b, off - _CRC.size)
@@ -533,6 +757,10 @@ class DescriptorCloud:
         kps = None
         if has_kp:
             kps = np.frombuffer(block("keypoints"), dtype="<f2").reshape(count, 4).astype(np.float32)
+        exemplars = None
+        if SECTION_EXEMPLARS in sections:
+            s0, s1 = sections[SECTION_EXEMPLARS]
+            exemplars = ExemplarTemplates.from_bytes(b[s0:s1], s0)
         build: dict = {}
         if "record" in spans:
             try:
@@ -552,6 +780,7 @@ class DescriptorCloud:
             keypoints=kps,
             method=METHODS[method_code],
             build=build,
+            exemplars=exemplars,
         )
 
     def save(self, path: str | Path) -> None:
@@ -1081,6 +1310,7 @@ def build_cloud(
     seed: int = 0,
     train_frames: int = TRAIN_FRAMES_PER_VIEW,
     colour: bool = True,
+    exemplar: bool = DEFAULT_EXEMPLAR,
 ) -> DescriptorCloud:
     """Build an object's descriptor cloud from photos of it.
 
@@ -1160,6 +1390,14 @@ def build_cloud(
         budget) when the photos are in colour and have a plain background (which tells the
         object's pixels); :class:`~wsrn.vision.Recognizer` then also uses the object's
         colour. Default on (``bench.vision_robot``, docs/BENCHMARKS.md "Colour").
+    exemplar : bool
+        Carry the exemplar templates (section tag 1, :class:`ExemplarTemplates`;
+        :mod:`wsrn.vision._exemplar`): one a view, the mean HOG of the view pasted into
+        synthetic clutter (seeded by ``seed``), quantised to 4 bits (996 bytes a view, out of
+        the budget: the descriptors make room). Only for photos on a plain background (which
+        tells the object's pixels); :class:`~wsrn.vision.Recognizer` then runs the exemplar
+        channel. Default on (docs/BENCHMARKS.md "Exemplar channel"); the record's
+        ``"exemplar"`` entry says so.
 
     Returns
     -------
@@ -1208,8 +1446,19 @@ def build_cloud(
         raise CloudError(
             f"budget {budget_bytes} bytes exceeds the mote's {FLASH_LIMIT_BYTES}-byte (1 MB) external flash"
         )
+    if not isinstance(exemplar, (bool, np.bool_)):
+        raise CloudError(f"exemplar must be True or False, got {exemplar!r}")
+    templates = None
+    if exemplar and background_level is not None:
+        from wsrn.vision import _exemplar as ex
+
+        xs = ex.cloud_exemplars([np.asarray(v) for v in views], int(seed))
+        qs = [ex.quantise(x, ex.DEFAULT_BITS) for x in xs]
+        templates = ExemplarTemplates(levels=np.stack([q for q, _ in qs]), scale=np.array([sc for _, sc in qs]),
+                                      view=np.arange(len(views)), cell=ex.CELL, bits=ex.DEFAULT_BITS)
+    sections = () if templates is None else (templates.nbytes,)
     name_len = len(name.encode("utf-8"))
-    empty = cloud_nbytes(0, name_len, len(dist), keep_keypoints)
+    empty = cloud_nbytes(0, name_len, len(dist), keep_keypoints, None, sections)
     if budget_bytes < empty:
         raise CloudError(f"budget {budget_bytes} bytes is below the {empty} bytes of an empty cloud")
     if selection == "trained" and int(train_frames) < 1:
@@ -1360,6 +1609,11 @@ def build_cloud(
                       seed=int(seed))
     if trained:
         record.update(train_frames=int(train_frames), candidate_frames=int(TRAIN_CANDIDATE_FRAMES), seed=int(seed))
+    if templates is not None:
+        from wsrn.vision import _exemplar as ex
+
+        record["exemplar"] = {"bits": int(ex.DEFAULT_BITS), "pastes": int(ex.N_PASTES), "seed": int(seed),
+                              "threshold": float(ex.DEFAULT_THRESHOLD)}
     if colour and background_level is not None:
         from wsrn.vision._colour import colour_model, model_to_record
 
@@ -1368,7 +1622,7 @@ def build_cloud(
         if model is not None:
             record["colour"] = model_to_record(model)
     rec_len = len(json.dumps(record, sort_keys=True, separators=(",", ":")).encode("utf-8"))
-    while n and cloud_nbytes(n, name_len, len(dist), keep_keypoints, rec_len) > budget_bytes:
+    while n and cloud_nbytes(n, name_len, len(dist), keep_keypoints, rec_len, sections) > budget_bytes:
         n -= 1  # the record's bytes come out of the budget
         kept_views.pop()
         kept_tags.pop()
@@ -1388,6 +1642,7 @@ def build_cloud(
         n_views=len(views),
         keypoints=(np.asarray(kept_kp, dtype=np.float32).reshape(-1, 4) if keep_keypoints else None),
         method=method,
+        exemplars=templates,
     )
 
 
@@ -1433,7 +1688,9 @@ def cloud_info(cloud: DescriptorCloud) -> dict:
         "name": cloud.name,
         "size_m": tuple(cloud.size_m),
         "method": cloud.method,
-        "version": 2 if cloud.build else 1,
+        "version": cloud.version,
+        "exemplar_templates": 0 if cloud.exemplars is None else cloud.exemplars.n_templates,
+        "exemplar_bytes": 0 if cloud.exemplars is None else cloud.exemplars.nbytes,
         "count": len(cloud),
         "bytes": len(b),
         "views": cloud.n_views,

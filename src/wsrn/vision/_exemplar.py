@@ -1,6 +1,9 @@
-"""Exemplar whitened-HOG detection: a non-keypoint evidence channel (prototype, issue 9 §6).
+"""Exemplar whitened-HOG detection: a non-keypoint evidence channel (issue 9 §6).
 
-A feasibility study, not used by the library's defaults. Keypoints fail on the robot's
+The recognizer's default second channel (:class:`~wsrn.vision.Recognizer`, ``exemplar=True``;
+the templates travel in the cloud, :class:`~wsrn.vision._cloud.ExemplarTemplates`; the
+product's part is at the end of this module, the study's in ``bench.exemplar_study``;
+docs/vision.md "The exemplar channel"). Keypoints fail on the robot's
 hardest frames (a 64–128 px object, a quarter hidden, half the frames motion-blurred): the
 true object often has no pose fit at all. A dense gradient template degrades gracefully with
 size and blur instead. This module is the exemplar-LDA detector of Hariharan, Malik and
@@ -41,12 +44,14 @@ Detection (:func:`detect`): a small pyramid of the frame (each level's HOG compu
 every ``n × n`` window scored by every template at once (one matrix product a level); an
 object's score is its best template's best window, with that window's box in frame pixels.
 
-What travels over the radio is ``x`` (non-negative, one byte a number after
-:func:`quantise`); the robot holds ``μ, Γ`` and computes ``w`` itself.
+What travels over the radio is ``x`` (non-negative, 4 bits a number after :func:`quantise`,
+with one float32 scale a template); the robot computes ``μ, Γ`` (:func:`robot_statistics`)
+and ``w`` itself.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -62,8 +67,17 @@ __all__ = [
     "TEMPLATE_CELLS",
     "BackgroundStats",
     "ExemplarBank",
+    "DEFAULT_BITS",
+    "DEFAULT_THRESHOLD",
     "background_statistics",
+    "bank_of",
+    "cloud_exemplars",
     "dequantise",
+    "evidence",
+    "frame_scales",
+    "hog_reference",
+    "posterior_margin",
+    "robot_statistics",
     "detect",
     "detect_templates",
     "exemplar_mean",
@@ -102,8 +116,10 @@ def _as_float(image: np.ndarray) -> np.ndarray:
     return img
 
 
-def hog(image: np.ndarray, cell: int = CELL) -> np.ndarray:
-    """The image's HOG, ``(H // cell, W // cell, N_FEATURES)`` float32 (see the module
+def hog_reference(image: np.ndarray, cell: int = CELL) -> np.ndarray:
+    """The reference implementation of :func:`hog` (per-pixel votes counted with
+    ``np.bincount``; slow on large frames, kept as the definition the fast one is tested
+    against). The image's HOG, ``(H // cell, W // cell, N_FEATURES)`` float32 (see the module
     docstring).
 
     A pixel's gradient is that of its colour channel with the largest gradient
@@ -121,19 +137,7 @@ def hog(image: np.ndarray, cell: int = CELL) -> np.ndarray:
     hc, wc = h // cell, w // cell
     if hc < 3 or wc < 3:
         raise VisionError(f"hog needs at least 3 x 3 cells of {cell} px, got a {w}x{h} image")
-    k = np.array([[-1.0, 0.0, 1.0]], np.float32)
-    gx = cv2.filter2D(img, -1, k, borderType=cv2.BORDER_REPLICATE).reshape(h, w, -1)
-    gy = cv2.filter2D(img, -1, k.T, borderType=cv2.BORDER_REPLICATE).reshape(h, w, -1)
-    m2 = gx * gx + gy * gy
-    best = np.argmax(m2, axis=2)[..., None]
-    gx = np.take_along_axis(gx, best, 2)[..., 0]
-    gy = np.take_along_axis(gy, best, 2)[..., 0]
-    mag = np.sqrt(np.take_along_axis(m2, best, 2)[..., 0])
-    b = (np.arctan2(gy, gx) % (2 * np.pi)) * (N_SIGNED / (2 * np.pi))
-    b0 = np.floor(b)
-    f = (b - b0).astype(np.float32)
-    b0 = b0.astype(np.int64) % N_SIGNED
-    b1 = (b0 + 1) % N_SIGNED
+    mag, b0, b1, f = _gradients(img)
     # bilinear votes into the four nearest cell centres, linear into the two nearest bins
     uy = (np.arange(h, dtype=np.float32) + 0.5) / cell - 0.5
     ux = (np.arange(w, dtype=np.float32) + 0.5) / cell - 0.5
@@ -151,6 +155,37 @@ def hog(image: np.ndarray, cell: int = CELL) -> np.ndarray:
             wts += [cell_w * (1 - f), cell_w * f]
     h18 = np.bincount(np.concatenate([a.ravel() for a in idx]), np.concatenate([a.ravel() for a in wts]),
                       minlength=hc * wc * N_SIGNED).astype(np.float32).reshape(hc, wc, N_SIGNED)
+    return _normalise(h18)
+
+
+def _gradients(img: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per pixel: the gradient magnitude of the channel with the largest one (centred
+    differences, replicated border), its two nearest orientation bins ``b0``, ``b1`` of
+    :data:`N_SIGNED` over ``[0, 2π)`` and the weight ``f`` of ``b1``."""
+    h, w = img.shape[:2]
+    k = np.array([[-1.0, 0.0, 1.0]], np.float32)
+    gx = cv2.filter2D(img, -1, k, borderType=cv2.BORDER_REPLICATE).reshape(h, w, -1)
+    gy = cv2.filter2D(img, -1, k.T, borderType=cv2.BORDER_REPLICATE).reshape(h, w, -1)
+    m2 = gx * gx + gy * gy
+    if m2.shape[2] > 1:
+        best = np.argmax(m2, axis=2)[..., None]
+        gx = np.take_along_axis(gx, best, 2)[..., 0]
+        gy = np.take_along_axis(gy, best, 2)[..., 0]
+        m2 = np.take_along_axis(m2, best, 2)[..., 0]
+    else:
+        gx, gy, m2 = gx[..., 0], gy[..., 0], m2[..., 0]
+    mag = np.sqrt(m2)
+    b = (np.arctan2(gy, gx) % (2 * np.pi)) * (N_SIGNED / (2 * np.pi))
+    b0 = np.floor(b)
+    f = (b - b0).astype(np.float32)
+    b0 = b0.astype(np.int64) % N_SIGNED
+    return mag, b0, (b0 + 1) % N_SIGNED, f
+
+
+def _normalise(h18: np.ndarray) -> np.ndarray:
+    """The 31 features a cell from its 18 contrast-sensitive orientation energies (see the
+    module docstring)."""
+    hc, wc = h18.shape[:2]
     h9 = h18[..., :N_UNSIGNED] + h18[..., N_UNSIGNED:]
     energy = np.pad((h9 * h9).sum(axis=2), 1, mode="edge")
     blocks = energy[:-1, :-1] + energy[1:, :-1] + energy[:-1, 1:] + energy[1:, 1:]  # (hc+1, wc+1)
@@ -163,6 +198,51 @@ def hog(image: np.ndarray, cell: int = CELL) -> np.ndarray:
             out[..., N_SIGNED : N_SIGNED + N_UNSIGNED] += 0.5 * np.minimum(h9 * n[..., None], TRUNCATE)
             out[..., N_SIGNED + N_UNSIGNED + 2 * dy + dx] = 0.2357 * s.sum(axis=2)
     return out
+
+
+def _cell_weights(n: int, cells: int, cell: int):
+    """The ``(cells, n)`` sparse matrix of a pixel row's (or column's) linear weights into
+    the two nearest cell centres (votes beyond the first or last centre's cell dropped, as
+    :func:`hog_reference` does)."""
+    from scipy import sparse
+
+    u = (np.arange(n, dtype=np.float32) + 0.5) / cell - 0.5
+    i0 = np.floor(u).astype(np.int64)
+    f = u - i0
+    rows = np.concatenate([i0, i0 + 1])
+    cols = np.concatenate([np.arange(n), np.arange(n)])
+    data = np.concatenate([1 - f, f]).astype(np.float32)
+    keep = (rows >= 0) & (rows < cells)
+    return sparse.csr_matrix((data[keep], (rows[keep], cols[keep])), shape=(cells, n))
+
+
+def hog(image: np.ndarray, cell: int = CELL) -> np.ndarray:
+    """The image's HOG, ``(H // cell, W // cell, N_FEATURES)`` float32 (see the module
+    docstring): :func:`hog_reference`'s features, computed separably. Each pixel's magnitude
+    goes into its two orientation images (18 of them), and the bilinear vote into the cells
+    is a product with two sparse matrices, ``Ky · O · Kxᵀ`` (two weights a pixel a
+    direction), instead of eight scattered votes a pixel (≈ 20 × faster on a 1032 × 778
+    frame; equal to the reference to float32 rounding, tested).
+
+    Raises
+    ------
+    VisionError
+        Not an image, or smaller than 3 × 3 cells.
+    """
+    img = _as_float(image)
+    h, w = img.shape[:2]
+    hc, wc = h // cell, w // cell
+    if hc < 3 or wc < 3:
+        raise VisionError(f"hog needs at least 3 x 3 cells of {cell} px, got a {w}x{h} image")
+    mag, b0, b1, f = _gradients(img)
+    o = np.zeros((h * w, N_SIGNED), np.float32)
+    rows = np.arange(h * w)
+    o[rows, b0.ravel()] = (mag * (1 - f)).ravel()
+    o[rows, b1.ravel()] = (mag * f).ravel()
+    a = _cell_weights(h, hc, cell) @ o.reshape(h, w * N_SIGNED)  # (hc, w·18)
+    a = np.ascontiguousarray(a.reshape(hc, w, N_SIGNED).transpose(1, 0, 2)).reshape(w, hc * N_SIGNED)
+    h18 = (_cell_weights(w, wc, cell) @ a).reshape(wc, hc, N_SIGNED).transpose(1, 0, 2)
+    return _normalise(np.ascontiguousarray(h18, dtype=np.float32))
 
 
 @dataclass(frozen=True)
@@ -447,16 +527,163 @@ def detect(image: np.ndarray, bank: ExemplarBank, scales: Sequence[float], n_obj
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each object's best score over the pyramid ``scales`` of ``image``, its box
     ``(x0, y0, x1, y1)`` in frame pixels (the template's square) and its template index:
-    ``(score (K,), box (K, 4), template (K,))``, ``K`` objects (``-inf`` where none fits)."""
+    ``(score (K,), box (K, 4), template (K,))``, ``K`` objects (``-inf`` where none fits).
+    One HOG a level (:func:`hog`), every window scored by every template at once."""
     k = int(bank.obj.max()) + 1 if n_objects is None else int(n_objects)
-    d = detect_templates(image, bank, scales, k)
-    score, boxes = d["score"], d["box"]
+    t = bank.W.shape[1]
+    tbest = np.full(t, -np.inf)
+    tbox = np.zeros((t, 4))
+    img = np.asarray(image)
+    for s in scales:
+        im = img if s == 1.0 else cv2.resize(img, None, fx=s, fy=s,
+                                             interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
+        if min(im.shape[:2]) < max(3, bank.n) * bank.cell:
+            continue
+        sm = score_maps(hog(im, bank.cell), bank)
+        if sm.size == 0:
+            continue
+        px = sm.shape[1]
+        flat = sm.reshape(-1, t)
+        arg = flat.argmax(axis=0)
+        top = flat[arg, np.arange(t)]
+        better = top > tbest
+        yy, xx = np.divmod(arg, px)
+        tbest[better] = top[better]
+        tbox[better] = np.stack([xx, yy, xx + bank.n, yy + bank.n], axis=1)[better] * (bank.cell / s)
     best = np.full(k, -np.inf)
     box = np.zeros((k, 4))
     tmpl = np.full(k, -1)
     for o in range(k):
         sel = np.flatnonzero(bank.obj == o)
         if sel.size:
-            j = sel[np.argmax(score[sel])]
-            best[o], box[o], tmpl[o] = score[j], boxes[j], j
+            j = sel[np.argmax(tbest[sel])]
+            best[o], box[o], tmpl[o] = tbest[j], tbox[j], j
     return best, box, tmpl
+
+
+# ----------------------------------------------------------------------------- the product
+#
+# What the cloud carries (``build_cloud``: one quantised ``x`` a view, :func:`cloud_exemplars`)
+# and what the robot does with it (:class:`~wsrn.vision.Recognizer`: :func:`robot_statistics`,
+# :func:`bank_of`, :func:`detect`, :func:`decide`); the settings are the exemplar study's
+# (bench.exemplar_study, docs/BENCHMARKS.md "Exemplar study").
+
+#: Synthetic clutter frames of the robot's background statistics (seeds far from any other use).
+STATS_SEEDS = tuple(range(50_000, 50_060))
+#: Their size, and the object sizes (pixels) and motion blur (pixels) their pyramid levels
+#: and blurred half stand for (the robot's first sight, bench.vision_robot).
+STATS_FRAME = (240, 320)
+STATS_SIZE_PX = (64.0, 128.0)
+STATS_BLUR_PX = (3.0, 15.0)
+#: Synthetic clutter pastes a view's ``x`` is the mean HOG of (every other one blurred).
+N_PASTES = 16
+#: Blur of the blurred pastes, template pixels.
+PASTE_BLUR_PX = (2.0, 12.0)
+#: Bits a quantised value of ``x`` (what the cloud carries; two values a byte).
+DEFAULT_BITS = 4
+#: The decision's weights: z + W_COLOUR · colour LLR + W_INLIERS · min(inliers, INLIER_CAP).
+W_COLOUR = 0.5
+W_INLIERS = 0.5
+INLIER_CAP = 6
+#: The decision's threshold on the best object's log-odds against the other known objects:
+#: ≤ 2 % false detections on the exemplar study's development absent frames (200 frames,
+#: 4-bit templates with clouds of 58 kB: 1.887).
+DEFAULT_THRESHOLD = 1.89
+#: Object sizes (pixels) searched when nothing is known: from the template's 64 px to a
+#: third of the frame's shorter side, at least 128 px.
+MIN_OBJECT_PX = 64.0
+MAX_OBJECT_FRACTION = 1.0 / 3.0
+MIN_MAX_OBJECT_PX = 128.0
+#: Pyramid levels an octave.
+PER_OCTAVE = 4
+
+
+@functools.lru_cache(maxsize=2)
+def robot_statistics(cell: int = CELL, n: int = TEMPLATE_CELLS) -> BackgroundStats:
+    """The robot's generic background statistics ``μ, Γ``: :func:`background_statistics` of
+    the 60 synthetic clutter frames :data:`STATS_SEEDS` (:func:`~wsrn.vision._synthetic.cluttered_background`,
+    320 × 240), each resized like one of the pyramid levels of a 64–128 px object, every
+    other one motion-blurred 3–15 px. Deterministic; computed once a process (about 1 s)
+    rather than shipped, so that they always follow this module's HOG."""
+    from wsrn.vision._features import apply_motion_blur
+    from wsrn.vision._synthetic import cluttered_background
+
+    rng = np.random.default_rng(STATS_SEEDS[0])
+    levels = pyramid_scales(STATS_SIZE_PX, n, cell)
+    ims = []
+    for k, s in enumerate(STATS_SEEDS):
+        im = cluttered_background(STATS_FRAME, s)
+        if k % 2:
+            im = apply_motion_blur(im, float(rng.uniform(*STATS_BLUR_PX)), float(rng.uniform(0, np.pi)))
+        f = levels[k % len(levels)]
+        ims.append(cv2.resize(im, None, fx=f, fy=f, interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR))
+    return background_statistics(ims, n, cell)
+
+
+@functools.lru_cache(maxsize=2)
+def _robot_sigma(lam: float = LAMBDA) -> tuple[np.ndarray, np.ndarray]:
+    st = robot_statistics()
+    sigma = window_covariance(st, TEMPLATE_CELLS)
+    return sigma, np.linalg.inv(sigma + lam * np.eye(sigma.shape[0]))
+
+
+def cloud_exemplars(views: Sequence[np.ndarray], seed: int = 0, n_pastes: int = N_PASTES
+                    ) -> list[np.ndarray]:
+    """Each view's exemplar feature ``x`` (:func:`exemplar_mean`): the view (a photo on a
+    plain dark background) pasted into ``n_pastes`` crops of synthetic clutter, every other
+    paste blurred by :data:`PASTE_BLUR_PX` (seeded by ``seed``)."""
+    from wsrn.vision._synthetic import cluttered_background
+
+    g = np.random.default_rng((int(seed), 4099))
+    side = (TEMPLATE_CELLS + 2) * CELL
+    out = []
+    for v in views:
+        bgs = [cluttered_background((side, side), g) for _ in range(int(n_pastes))]
+        blur = [None if i % 2 == 0 else float(g.uniform(*PASTE_BLUR_PX)) for i in range(int(n_pastes))]
+        out.append(exemplar_mean(np.asarray(v), bgs, TEMPLATE_CELLS, CELL, blur, g))
+    return out
+
+
+def bank_of(xs: Sequence[np.ndarray], obj: Sequence[int], view: Sequence[int], lam: float = LAMBDA) -> ExemplarBank:
+    """The LDA templates of exemplar features ``xs`` against :func:`robot_statistics`
+    (the regularised window covariance inverted once a process)."""
+    st = robot_statistics()
+    sigma, sigma_inv = _robot_sigma(float(lam))
+    ws, bs = [], []
+    for x in xs:
+        w, b = lda_template(x, st, sigma_inv, sigma, lam)
+        ws.append(w)
+        bs.append(b)
+    return ExemplarBank(W=np.stack(ws, axis=1), b=np.asarray(bs, np.float32), obj=np.asarray(obj),
+                        view=np.asarray(view), n=TEMPLATE_CELLS, cell=CELL)
+
+
+def frame_scales(shape: tuple[int, ...], size_px: tuple[float, float] | None = None) -> list[float]:
+    """The pyramid of a frame of ``shape``: :func:`pyramid_scales` of ``size_px`` (the object
+    sizes to look for, pixels), by default :data:`MIN_OBJECT_PX` to a third of the shorter side
+    (at least :data:`MIN_MAX_OBJECT_PX`); levels whose image is under a window are left out."""
+    h, w = int(shape[0]), int(shape[1])
+    if size_px is None:
+        size_px = (MIN_OBJECT_PX, max(MIN_MAX_OBJECT_PX, MAX_OBJECT_FRACTION * min(h, w)))
+    lo, hi = (float(v) for v in size_px)
+    if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo <= hi):
+        raise VisionError(f"size_px must be 0 < min <= max, got {size_px!r}")
+    side = TEMPLATE_CELLS * CELL
+    return [s for s in pyramid_scales((lo, hi), per_octave=PER_OCTAVE) if min(h, w) * s >= side]
+
+
+def posterior_margin(s: np.ndarray) -> tuple[int, float]:
+    """The best object of evidence ``s`` ``(K,)`` (K ≥ 2) and its log-odds against the
+    other known objects (softmax over objects): ``s_best − log Σ_{o ≠ best} exp(s_o)``."""
+    s = np.asarray(s, dtype=np.float64)
+    o = int(np.argmax(s))
+    rest = np.delete(s, o)
+    top = rest.max()
+    return o, float(s[o] - (top + np.log(np.exp(rest - top).sum())))
+
+
+def evidence(z: np.ndarray, colour_llr: np.ndarray, inliers: np.ndarray) -> np.ndarray:
+    """Per object: ``z + W_COLOUR · LLR + W_INLIERS · min(inliers, INLIER_CAP)`` (a missing
+    LLR, NaN, counts 0)."""
+    return (np.asarray(z, np.float64) + W_COLOUR * np.nan_to_num(np.asarray(colour_llr, np.float64))
+            + W_INLIERS * np.minimum(np.asarray(inliers, np.float64), INLIER_CAP))

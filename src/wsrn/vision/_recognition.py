@@ -48,6 +48,15 @@ partly occluded and motion-blurred. The pipeline of :class:`Recognizer`:
    fit has at least 2 inliers and the colours of its box favour it (``colour_llr`` > 0.75).
    Detections are sorted by ``colour_llr`` where they have one, then by score (then name);
    ``best`` is the first one's object, or ``None``.
+5. **The exemplar channel** (default, when every cloud carries exemplar templates, as
+   :func:`~wsrn.vision.build_cloud`'s do, and there are at least two; :mod:`wsrn.vision._exemplar`):
+   every cloud view's whitened-HOG template scores every window of the frame's pyramid;
+   per object ``e = z + 0.5 · LLR + 0.5 · min(inliers, 6)`` (``z`` its best template's
+   background z-score, ``LLR`` the colour evidence of that window, ``inliers`` the pose fit's
+   of step 3), and the best object is the one detection when its log-odds against the other
+   known objects, ``e_best − log Σ_{o ≠ best} exp(e_o)``, reach ``exemplar_threshold``
+   (1.89: ≤ 2 % false on development frames). This replaces step 4's decision;
+   ``exemplar=False`` keeps step 4.
 
 The region of a detection: ``bbox`` is the bounding box of the inlier frame keypoints,
 united with the projection (through the fitted transform) of the bounding box of all the
@@ -383,6 +392,13 @@ class Detection:
         Mean log-likelihood ratio of the object's colour model in its box against the
         frame's colours (:mod:`wsrn.vision._colour`; > 0: the box looks like the object);
         ``None`` without a colour model or a colour frame.
+    exemplar_z : float or None
+        The exemplar channel's score of the object (its best template's background z-score
+        over the frame's windows, :mod:`wsrn.vision._exemplar`) when the channel decided;
+        ``score`` is then the decision's log-odds, ``colour_llr`` that of the template's
+        window, and ``bbox`` the keypoint fit's box (and ``log_nfa`` its significance) where
+        the object has a fit of at least 2 inliers that is a keypoint detection itself or
+        lies in the window, else the window.
     """
 
     object: str
@@ -394,14 +410,16 @@ class Detection:
     log_nfa: float | None = None
     guided_log_nfa: float | None = None
     colour_llr: float | None = None
+    exemplar_z: float | None = None
 
     def as_json(self) -> dict:
         """What ``wsrn recognize --json`` and ``stereo-distance --json`` print of it (the box
         in frame pixels)."""
-        return {"object": self.object, "score": self.score, "inliers": self.inliers,
+        return {"object": self.object, "score": round(self.score, 3), "inliers": self.inliers,
                 "bbox": [round(v, 2) for v in self.bbox],
                 "log_nfa": None if self.log_nfa is None else round(self.log_nfa, 3),
-                "colour_llr": None if self.colour_llr is None else round(self.colour_llr, 3)}
+                "colour_llr": None if self.colour_llr is None else round(self.colour_llr, 3),
+                "exemplar_z": None if self.exemplar_z is None else round(self.exemplar_z, 3)}
 
 
 @dataclass(frozen=True)
@@ -485,6 +503,20 @@ class Recognizer:
         on: ``bench.vision_robot`` measured it best (docs/BENCHMARKS.md "Colour"). Clouds
         without a model, grey frames and ``recognize_features`` without the ``image`` are
         decided as without it.
+    exemplar : bool
+        Run the exemplar channel (:mod:`wsrn.vision._exemplar`) when every cloud carries
+        exemplar templates (:func:`~wsrn.vision.build_cloud`'s default) and there are at
+        least two of them, on frames given as images (:meth:`recognize`, or
+        ``recognize_features`` with ``image``). The decision is then the combined one: per
+        object ``e = z + 0.5 · colour LLR of z's window + 0.5 · min(pose-fit inliers, 6)``,
+        ``z`` its best template's background z-score over the frame's pyramid; the best
+        object is detected when its log-odds against the other known objects (softmax over
+        objects) reach ``exemplar_threshold``; at most one detection a frame. ``False``:
+        the keypoint decision alone (the behaviour before the channel). One cloud: the
+        keypoint decision (the log-odds need other known objects).
+    exemplar_threshold : float, optional
+        The combined decision's threshold; default the clouds' build records' (the largest
+        of them), else :data:`~wsrn.vision._exemplar.DEFAULT_THRESHOLD`.
 
     Raises
     ------
@@ -508,6 +540,8 @@ class Recognizer:
         guided: bool = False,
         guided_max_log_nfa: float | None = None,
         colour: bool = True,
+        exemplar: bool = True,
+        exemplar_threshold: float | None = None,
     ) -> None:
         clouds = list(clouds)
         records = [c.build for c in clouds if isinstance(getattr(c, "build", None), dict) and c.build]
@@ -581,6 +615,37 @@ class Recognizer:
         self.colour_models = [c.colour if colour else None for c in clouds]
         #: Whether any cloud's colour is used.
         self.colour = any(m is not None for m in self.colour_models)
+        if not isinstance(exemplar, (bool, np.bool_)):
+            raise VisionError(f"exemplar must be True or False, got {exemplar!r}")
+        thr = [float(r["exemplar"]["threshold"]) for r in records if isinstance(r.get("exemplar"), dict)
+               and isinstance(r["exemplar"].get("threshold"), (int, float))]
+        et = (max(thr) if thr else None) if exemplar_threshold is None else exemplar_threshold
+        from wsrn.vision import _exemplar as ex
+
+        try:
+            et = float(ex.DEFAULT_THRESHOLD if et is None else et)
+        except (TypeError, ValueError):
+            raise VisionError(f"exemplar_threshold must be a number, got {exemplar_threshold!r}") from None
+        if not np.isfinite(et):
+            raise VisionError(f"exemplar_threshold must be finite, got {exemplar_threshold!r}")
+        #: The combined decision's threshold on the best object's log-odds.
+        self.exemplar_threshold = et
+        #: Whether the exemplar channel runs (every cloud carries templates, at least two).
+        self.exemplar = bool(exemplar) and len(clouds) >= 2 and all(
+            getattr(c, "exemplars", None) is not None for c in clouds)
+        self._bank = None
+        if self.exemplar:
+            xs, obj, view = [], [], []
+            for i, c in enumerate(clouds):
+                t = c.exemplars
+                if t.levels.shape[1:] != (ex.TEMPLATE_CELLS, ex.TEMPLATE_CELLS, ex.N_FEATURES) or t.cell != ex.CELL:
+                    raise CloudError(f"{c.name}: exemplar templates of {t.levels.shape[1:]} cells x features at "
+                                     f"{t.cell} px; this recognizer knows {ex.TEMPLATE_CELLS} x {ex.TEMPLATE_CELLS} "
+                                     f"x {ex.N_FEATURES} at {ex.CELL} px")
+                xs += t.features()
+                obj += [i] * t.n_templates
+                view += t.view.tolist()
+            self._bank = ex.bank_of(xs, obj, view)
         self._n_groups = max(1, sum(max(1, int(c.n_views)) for c in clouds))
         px = [float(r["view_px"]) for r in records if isinstance(r.get("view_px"), (int, float))]
         #: The object size (frame pixels) a region is upsampled to (``expected_size_px``):
@@ -908,7 +973,11 @@ class Recognizer:
         feats, region_img, image_map = self.region_features(img, roi, upsample, expected_size_px, motion, psf)
         if region_img is None:
             return Recognition(best=None, detections=[], n_keypoints=0)
-        return self.recognize_features(feats, shape, image=region_img, image_map=image_map)
+        size_px = None  # the exemplar channel's pyramid: the expected size, in the region's pixels
+        if expected_size_px is not None:
+            e = float(expected_size_px) * float(image_map[0])
+            size_px = (max(e / np.sqrt(2.0), 8.0), max(e * np.sqrt(2.0), 8.0))
+        return self.recognize_features(feats, shape, image=region_img, image_map=image_map, size_px=size_px)
 
     def upsample_for(self, expected_size_px: float | None) -> float:
         """The factor :meth:`recognize` resizes a region by for an object expected at
@@ -1069,7 +1138,8 @@ class Recognizer:
         return out
 
     def recognize_features(self, feats: Features, shape: tuple[int, ...], image: np.ndarray | None = None,
-                           image_map: tuple[float, float, float] = (1.0, 0.0, 0.0)) -> Recognition:
+                           image_map: tuple[float, float, float] = (1.0, 0.0, 0.0),
+                           size_px: tuple[float, float] | None = None) -> Recognition:
         """Recognise the clouds' objects from a frame's already extracted features.
 
         The robot (or a benchmark) that extracts a frame's features once for several
@@ -1088,6 +1158,10 @@ class Recognizer:
         image_map : tuple of float
             ``(u, x0, y0)``: the image is the frame's region from ``(x0, y0)`` resized by
             ``u`` (what :meth:`recognize` passes for ``roi`` / ``upsample``).
+        size_px : tuple of float, optional
+            The exemplar channel's object sizes ``(min, max)`` in the image's pixels (its
+            pyramid, :func:`~wsrn.vision._exemplar.frame_scales`); default 64 px to a third
+            of the image's shorter side (at least 128).
 
         Returns
         -------
@@ -1112,7 +1186,7 @@ class Recognizer:
             )
         h, w = int(shape[0]), int(shape[1])
         n = len(feats)
-        if n == 0:
+        if n == 0 and not (self.exemplar and image is not None):
             return Recognition(best=None, detections=[], n_keypoints=0)
         fxy = feats.keypoints[:, :2].astype(np.float64)
         colour_img = None if not self.colour or image is None else np.asarray(image)
@@ -1121,7 +1195,10 @@ class Recognizer:
         fc = None  # the frame's colours, computed for the first fit that needs them
         u, mx0, my0 = (float(v) for v in image_map)
         dets: list[Detection] = []
-        for ev in self._evidence(feats, (h, w), image, image_map):
+        evs = self._evidence(feats, (h, w), image, image_map) if n else []
+        if self.exemplar and image is not None:
+            return self._combined(evs, fxy, (h, w), np.asarray(image), colour_img, image_map, size_px, n)
+        for ev in evs:
             o, inl, m, v, lnfa, g = ev["object"], ev["inliers"], ev["m"], ev["view"], ev["log_nfa"], ev["guided"]
             plain = inl.size >= self.min_inliers and not (
                 self.max_log_nfa is not None and lnfa is not None and lnfa > self.max_log_nfa)
@@ -1162,6 +1239,60 @@ class Recognizer:
             )
         dets.sort(key=lambda d: (d.colour_llr is None, -(d.colour_llr or 0.0), -d.score, -d.matches, d.object))
         return Recognition(best=dets[0].object if dets else None, detections=dets, n_keypoints=n)
+
+    def _combined(self, evs: list[dict], fxy: np.ndarray, shape: tuple[int, int], image: np.ndarray,
+                  colour_img: np.ndarray | None, image_map: tuple[float, float, float],
+                  size_px: tuple[float, float] | None, n_keypoints: int) -> Recognition:
+        """The exemplar channel and the combined decision (see the class docstring)."""
+        from wsrn.vision import _exemplar as ex
+
+        h, w = shape
+        u, mx0, my0 = (float(v) for v in image_map)
+        k = len(self.clouds)
+        if min(image.shape[:2]) < ex.TEMPLATE_CELLS * ex.CELL:
+            return Recognition(best=None, detections=[], n_keypoints=n_keypoints)
+        z, wbox, _ = ex.detect(image, self._bank, ex.frame_scales(image.shape, size_px), k)
+        if not np.isfinite(z).any():
+            return Recognition(best=None, detections=[], n_keypoints=n_keypoints)
+        llr = np.full(k, np.nan)
+        if colour_img is not None:
+            fc = FrameColour(colour_img)
+            for o in range(k):
+                if self.colour_models[o] is not None and np.isfinite(z[o]):
+                    v = fc.llr(o, self.colour_models[o], tuple(wbox[o]))
+                    llr[o] = np.nan if v is None else v
+        inl = np.zeros(k)
+        by_obj = {ev["object"]: ev for ev in evs}
+        for o, ev in by_obj.items():
+            inl[o] = ev["inliers"].size
+        o, margin = ex.posterior_margin(ex.evidence(np.where(np.isfinite(z), z, -1e9), llr, inl))
+        if margin < self.exemplar_threshold:
+            return Recognition(best=None, detections=[], n_keypoints=n_keypoints)
+        ev = by_obj.get(o)
+        box = None
+        lnfa = None
+        bx = wbox[o]
+        window = (bx[0] / u + mx0, bx[1] / u + my0, bx[2] / u + mx0, bx[3] / u + my0)  # in frame pixels
+        if ev is not None and ev["m"] is not None and ev["inliers"].size >= COLOUR_MIN_INLIERS:
+            # the fit's pose where it is a keypoint detection itself or lies in the window
+            pts = fxy[ev["inliers"]]
+            c = pts.mean(0)
+            significant = ev["inliers"].size >= self.min_inliers and not (
+                self.max_log_nfa is not None and ev["log_nfa"] is not None and ev["log_nfa"] > self.max_log_nfa)
+            if significant or (window[0] <= c[0] <= window[2] and window[1] <= c[1] <= window[3]):
+                box = self._fit_box(o, ev["m"], ev["view"], pts)
+                lnfa = ev["log_nfa"]
+        if box is None:
+            box = window
+            c = np.array([(box[0] + box[2]) / 2, (box[1] + box[3]) / 2])
+        lo = np.clip(np.asarray(box[:2], dtype=np.float64), 0.0, [w, h])
+        hi = np.clip(np.asarray(box[2:], dtype=np.float64), 0.0, [w, h])
+        det = Detection(object=self.names[o], score=float(margin), inliers=int(inl[o]),
+                        bbox=(float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])),
+                        centroid=(float(c[0]), float(c[1])), matches=int(ev["votes"]) if ev else 0,
+                        log_nfa=None if lnfa is None else float(lnfa),
+                        colour_llr=None if not np.isfinite(llr[o]) else float(llr[o]), exemplar_z=float(z[o]))
+        return Recognition(best=det.object, detections=[det], n_keypoints=n_keypoints)
 
 
 def _gray(image: np.ndarray) -> np.ndarray:

@@ -613,9 +613,12 @@ class SequenceRecognizer:
         """Build the per-frame :class:`Recognizer` the model needs, then the sequence recognizer.
 
         ``recognizer_params`` go to :class:`Recognizer` (not ``min_inliers`` or
-        ``feature_params``, which are the model's); ``kwargs`` to this class.
+        ``feature_params``, which are the model's); ``kwargs`` to this class. The exemplar
+        channel is off unless asked for (``exemplar=True``): the evidence model is calibrated
+        on the keypoint decision's per-frame inlier counts.
         """
         params = dict(recognizer_params or {})
+        params.setdefault("exemplar", False)
         for key in ("min_inliers", "feature_params"):
             if key in params:
                 raise VisionError(f"{key} comes from the evidence model; do not pass it")
