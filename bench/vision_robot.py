@@ -1,7 +1,7 @@
 """The robot's case on COIL with real clutter (issue 9 §4, §6): single frames, the defaults
 against a plain OpenCV SIFT baseline, and top-1 against the object's size in pixels.
 
-    python -m bench.vision_robot [--quick]
+    python -m bench.vision_robot [--quick | --only motion [--quick] | --only time]
 
 Frames (``robot_frames``): a COIL view between the cloud's views (clouds from views 30° apart)
 resized to 64–128 px, pasted at a random place into a 320×240 crop of a *real* photograph
@@ -334,6 +334,35 @@ def main_motion(quick: bool = False) -> dict:
     return res
 
 
+def interleaved_time(n: int = 40) -> dict:
+    """``--only time``: median seconds a frame of one plain OpenCV SIFT extraction, of
+    ``Recognizer(clouds).recognize`` (the defaults: exemplar channel), of the same clouds with
+    ``exemplar=False`` and of the previous default (clouds without templates), interleaved frame
+    by frame on the first ``n`` known test frames so that all four see the same machine load."""
+    t0 = time.perf_counter()
+    kf = _test_frames(False)[0][:n]
+    clouds = _clouds()
+    recs = {"defaults_s": Recognizer(clouds), "keypoints_only_s": Recognizer(clouds, exemplar=False),
+            "previous_default_s": Recognizer(_clouds(exemplar=False))}
+    sift = cv2.SIFT_create()
+    t: dict = {"opencv_sift_s": [], **{k: [] for k in recs}}
+    for _, _, f in kf:
+        a = time.perf_counter()
+        sift.detectAndCompute(cv2.cvtColor(f, cv2.COLOR_BGR2GRAY), None)
+        t["opencv_sift_s"].append(time.perf_counter() - a)
+        for k, r in recs.items():
+            a = time.perf_counter()
+            r.recognize(f)
+            t[k].append(time.perf_counter() - a)
+    out = {k: float(np.median(v)) for k, v in t.items()}
+    out.update({k.replace("_s", "_over_sift"): out[k] / out["opencv_sift_s"] for k in recs})
+    out["frames"] = len(kf)
+    out["wall_s"] = time.perf_counter() - t0
+    print(out)
+    save("vision_robot_time", out)
+    return out
+
+
 def main(quick: bool = False) -> dict:
     """The robot case (defaults vs the OpenCV baseline), the size curve, the speed ratio."""
     if not (DATA / "coil").is_dir():
@@ -386,5 +415,7 @@ if __name__ == "__main__":
 
     if sys.argv[1:3] == ["--only", "motion"]:  # python -m bench.vision_robot --only motion [--quick]
         main_motion("--quick" in sys.argv[3:])
+    elif sys.argv[1:3] == ["--only", "time"]:  # python -m bench.vision_robot --only time
+        interleaved_time()
     else:
         cli(main)

@@ -167,11 +167,14 @@ def _gradients(img: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
     gx = cv2.filter2D(img, -1, k, borderType=cv2.BORDER_REPLICATE).reshape(h, w, -1)
     gy = cv2.filter2D(img, -1, k.T, borderType=cv2.BORDER_REPLICATE).reshape(h, w, -1)
     m2 = gx * gx + gy * gy
-    if m2.shape[2] > 1:
-        best = np.argmax(m2, axis=2)[..., None]
-        gx = np.take_along_axis(gx, best, 2)[..., 0]
-        gy = np.take_along_axis(gy, best, 2)[..., 0]
-        m2 = np.take_along_axis(m2, best, 2)[..., 0]
+    if m2.shape[2] > 1:  # the first channel of the largest magnitude (as argmax picks it)
+        bx, by, bm = gx[..., 0], gy[..., 0], m2[..., 0]
+        for c in range(1, m2.shape[2]):
+            take = m2[..., c] > bm
+            bx = np.where(take, gx[..., c], bx)
+            by = np.where(take, gy[..., c], by)
+            bm = np.where(take, m2[..., c], bm)
+        gx, gy, m2 = bx, by, bm
     else:
         gx, gy, m2 = gx[..., 0], gy[..., 0], m2[..., 0]
     mag = np.sqrt(m2)
