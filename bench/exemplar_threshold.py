@@ -10,8 +10,10 @@ frame's best object and its log-odds) of the library's default clouds on
 * development rendered frames of ``bench.render_threshold``'s scene (its 10 known and 10 unknown
   objects at 1–4 m, another seed than its held-out frames: 40 + 40).
 
-For each, the lowest threshold with at most 2 % of the absent (unknown) frames at or above it;
-the default (:data:`wsrn.vision._exemplar.DEFAULT_THRESHOLD`) is the larger of the two.
+For each, the lowest threshold with at most 2 % of the absent (unknown) frames at or above it,
+and the same on the two pooled (240 absent frames), which rounded up to 0.1 is the default
+(:data:`wsrn.vision._exemplar.DEFAULT_THRESHOLD`): 40 rendered frames alone cannot resolve 2 %
+(one frame is 2.5 %).
 """
 
 from __future__ import annotations
@@ -85,7 +87,8 @@ def main(quick: bool = False) -> dict:
     t0 = time.perf_counter()
     sets = {"coil_development": _coil(), "rendered_development": _rendered()}
     thr = {k: threshold_for([r["log_odds"] for r in v["absent"]]) for k, v in sets.items()}
-    chosen = max(thr.values())
+    thr["pooled"] = threshold_for([r["log_odds"] for v in sets.values() for r in v["absent"]])
+    chosen = float(np.ceil(thr["pooled"] * 10 - 1e-9) / 10)
     res = {"thresholds": thr, "chosen": chosen, "default": DEFAULT_THRESHOLD,
            "at_chosen": {k: _rates(v, chosen) for k, v in sets.items()},
            "at_default": {k: _rates(v, DEFAULT_THRESHOLD) for k, v in sets.items()},

@@ -588,10 +588,12 @@ DEFAULT_BITS = 4
 W_COLOUR = 0.5
 W_INLIERS = 0.5
 INLIER_CAP = 6
-#: The decision's threshold on the best object's log-odds against the other known objects:
-#: ≤ 2 % false detections on the exemplar study's development absent frames (200 frames,
-#: 4-bit templates with clouds of 58 kB: 1.887).
-DEFAULT_THRESHOLD = 1.89
+#: The decision's threshold on the best object's log-odds against the other known objects
+#: (``python -m bench.exemplar_threshold``): the lowest, rounded up to 0.1, with ≤ 2 % false
+#: detections on the pooled development absent frames of the library's clouds, 200 COIL robot
+#: frames and 40 rendered ones (2.46: 1.5 % and 2.5 %, one frame, there). The study's 1.89 (its
+#: development frames, its own templates) gave 3 % and 2.5 % false with the product's clouds.
+DEFAULT_THRESHOLD = 2.5
 #: Object sizes (pixels) searched when nothing is known: from the template's 64 px to a
 #: third of the frame's shorter side, at least 128 px.
 MIN_OBJECT_PX = 64.0

@@ -55,7 +55,7 @@ partly occluded and motion-blurred. The pipeline of :class:`Recognizer`:
    background z-score, ``LLR`` the colour evidence of that window, ``inliers`` the pose fit's
    of step 3), and the best object is the one detection when its log-odds against the other
    known objects, ``e_best − log Σ_{o ≠ best} exp(e_o)``, reach ``exemplar_threshold``
-   (1.89: ≤ 2 % false on development frames). This replaces step 4's decision;
+   (2.5: ≤ 2 % false on COIL and rendered development frames). This replaces step 4's decision;
    ``exemplar=False`` keeps step 4.
 
 The region of a detection: ``bbox`` is the bounding box of the inlier frame keypoints,
