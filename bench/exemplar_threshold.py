@@ -54,8 +54,18 @@ def _coil() -> dict:
 
 
 def _rendered() -> dict:
-    from bench.render import HEIGHT_M, OBJECTS, Lighting, Motion, Recognizer, coil_dir, load_coil_appearance, \
-        render_trial, robot_cloud, room_scene
+    from bench.render import (
+        HEIGHT_M,
+        OBJECTS,
+        Lighting,
+        Motion,
+        Recognizer,
+        coil_dir,
+        load_coil_appearance,
+        render_trial,
+        robot_cloud,
+        room_scene,
+    )
     from bench.render_threshold import UNKNOWN
     from wsrn.vision import extract
 

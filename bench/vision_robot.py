@@ -393,7 +393,8 @@ def main(quick: bool = False) -> dict:
     t_sift = sift_time(kf)
     res["speed"] = {"opencv_sift_s": t_sift, "recognize_s": rows[0]["s_per_frame"],
                     "recognize_over_sift": rows[0]["s_per_frame"] / t_sift,
-                    "keypoints_only_s": rows[1]["s_per_frame"], "keypoints_only_over_sift": rows[1]["s_per_frame"] / t_sift,
+                    "keypoints_only_s": rows[1]["s_per_frame"],
+                    "keypoints_only_over_sift": rows[1]["s_per_frame"] / t_sift,
                     "previous_default_s": rows[2]["s_per_frame"],
                     "previous_default_over_sift": rows[2]["s_per_frame"] / t_sift}
     res["robot"] = rows
