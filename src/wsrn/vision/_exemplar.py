@@ -472,6 +472,32 @@ def score_maps(feat: np.ndarray, bank: ExemplarBank) -> np.ndarray:
     return (cols @ bank.W + bank.b).reshape(py, px, -1)
 
 
+def _level_scores(image: np.ndarray, bank: ExemplarBank, scales: Sequence[float]):
+    """``(scale, scores (P, T), windows a row)`` of each pyramid level that holds a window:
+    the image resized by ``scale``, its HOG (:func:`hog`) scored by every template."""
+    img = np.asarray(image)
+    for s in scales:
+        im = img if s == 1.0 else cv2.resize(img, None, fx=s, fy=s,
+                                             interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
+        if min(im.shape[:2]) < max(3, bank.n) * bank.cell:
+            continue
+        sm = score_maps(hog(im, bank.cell), bank)
+        if sm.size == 0:
+            continue
+        yield s, sm.reshape(-1, sm.shape[-1]), sm.shape[1]
+
+
+def _keep_best(best: np.ndarray, box: np.ndarray, values: np.ndarray, px: int, s: float, bank: ExemplarBank) -> None:
+    """Update ``best`` (M,) and ``box`` (M, 4) in place with each column's best window of
+    ``values`` (P, M) at level ``s``, the box in frame pixels (the template's square)."""
+    arg = values.argmax(axis=0)
+    top = values[arg, np.arange(values.shape[1])]
+    better = top > best
+    yy, xx = np.divmod(arg, px)
+    best[better] = top[better]
+    box[better] = np.stack([xx, yy, xx + bank.n, yy + bank.n], axis=1)[better] * (bank.cell / s)
+
+
 def detect_templates(image: np.ndarray, bank: ExemplarBank, scales: Sequence[float], n_objects: int | None = None
                      ) -> dict[str, np.ndarray]:
     """Every template's and every object's best over the windows of the pyramid ``scales``.
@@ -492,23 +518,9 @@ def detect_templates(image: np.ndarray, bank: ExemplarBank, scales: Sequence[flo
     box = np.zeros((t, 4))
     mbest = np.full(k, -np.inf)
     mbox = np.zeros((k, 4))
-    img = np.asarray(image)
     groups = [np.flatnonzero(bank.obj == o) for o in range(k)]
-    for s in scales:
-        im = cv2.resize(img, None, fx=s, fy=s, interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
-        if min(im.shape[:2]) < max(3, bank.n) * bank.cell:
-            continue
-        sm = score_maps(hog(im, bank.cell), bank)
-        if sm.size == 0:
-            continue
-        px = sm.shape[1]
-        flat = sm.reshape(-1, t)
-        arg = flat.argmax(axis=0)
-        top = flat[arg, np.arange(t)]
-        better = top > best
-        yy, xx = np.divmod(arg, px)
-        best[better] = top[better]
-        box[better] = np.stack([xx, yy, xx + bank.n, yy + bank.n], axis=1)[better] * (bank.cell / s)
+    for s, flat, px in _level_scores(image, bank, scales):
+        _keep_best(best, box, flat, px, s, bank)
         per_obj = np.stack([flat[:, g].max(axis=1) if g.size else np.full(flat.shape[0], -np.inf)
                             for g in groups], axis=1)  # (P, K)
         if k > 1:
@@ -516,13 +528,7 @@ def detect_templates(image: np.ndarray, bank: ExemplarBank, scales: Sequence[flo
             other = np.where(per_obj >= order[:, -1:], order[:, -2:-1], order[:, -1:])
         else:
             other = np.zeros_like(per_obj)
-        marg = per_obj - other
-        parg = marg.argmax(axis=0)
-        ptop = marg[parg, np.arange(k)]
-        better = ptop > mbest
-        yy, xx = np.divmod(parg, px)
-        mbest[better] = ptop[better]
-        mbox[better] = np.stack([xx, yy, xx + bank.n, yy + bank.n], axis=1)[better] * (bank.cell / s)
+        _keep_best(mbest, mbox, per_obj - other, px, s, bank)
     return {"score": best, "box": box, "margin": mbest, "margin_box": mbox}
 
 
@@ -536,23 +542,8 @@ def detect(image: np.ndarray, bank: ExemplarBank, scales: Sequence[float], n_obj
     t = bank.W.shape[1]
     tbest = np.full(t, -np.inf)
     tbox = np.zeros((t, 4))
-    img = np.asarray(image)
-    for s in scales:
-        im = img if s == 1.0 else cv2.resize(img, None, fx=s, fy=s,
-                                             interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
-        if min(im.shape[:2]) < max(3, bank.n) * bank.cell:
-            continue
-        sm = score_maps(hog(im, bank.cell), bank)
-        if sm.size == 0:
-            continue
-        px = sm.shape[1]
-        flat = sm.reshape(-1, t)
-        arg = flat.argmax(axis=0)
-        top = flat[arg, np.arange(t)]
-        better = top > tbest
-        yy, xx = np.divmod(arg, px)
-        tbest[better] = top[better]
-        tbox[better] = np.stack([xx, yy, xx + bank.n, yy + bank.n], axis=1)[better] * (bank.cell / s)
+    for s, flat, px in _level_scores(image, bank, scales):
+        _keep_best(tbest, tbox, flat, px, s, bank)
     best = np.full(k, -np.inf)
     box = np.zeros((k, 4))
     tmpl = np.full(k, -1)
