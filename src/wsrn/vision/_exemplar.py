@@ -116,6 +116,17 @@ def _as_float(image: np.ndarray) -> np.ndarray:
     return img
 
 
+def _hog_input(image: np.ndarray, cell: int) -> tuple[np.ndarray, int, int, int, int]:
+    """The image as float (:func:`_as_float`), its size and its size in cells; raises
+    :class:`VisionError` when it holds fewer than 3 × 3 cells."""
+    img = _as_float(image)
+    h, w = img.shape[:2]
+    hc, wc = h // cell, w // cell
+    if hc < 3 or wc < 3:
+        raise VisionError(f"hog needs at least 3 x 3 cells of {cell} px, got a {w}x{h} image")
+    return img, h, w, hc, wc
+
+
 def hog_reference(image: np.ndarray, cell: int = CELL) -> np.ndarray:
     """The reference implementation of :func:`hog` (per-pixel votes counted with
     ``np.bincount``; slow on large frames, kept as the definition the fast one is tested
@@ -132,11 +143,7 @@ def hog_reference(image: np.ndarray, cell: int = CELL) -> np.ndarray:
     VisionError
         Not an image, or smaller than 3 × 3 cells.
     """
-    img = _as_float(image)
-    h, w = img.shape[:2]
-    hc, wc = h // cell, w // cell
-    if hc < 3 or wc < 3:
-        raise VisionError(f"hog needs at least 3 x 3 cells of {cell} px, got a {w}x{h} image")
+    img, h, w, hc, wc = _hog_input(image, cell)
     mag, b0, b1, f = _gradients(img)
     # bilinear votes into the four nearest cell centres, linear into the two nearest bins
     uy = (np.arange(h, dtype=np.float32) + 0.5) / cell - 0.5
@@ -232,11 +239,7 @@ def hog(image: np.ndarray, cell: int = CELL) -> np.ndarray:
     VisionError
         Not an image, or smaller than 3 × 3 cells.
     """
-    img = _as_float(image)
-    h, w = img.shape[:2]
-    hc, wc = h // cell, w // cell
-    if hc < 3 or wc < 3:
-        raise VisionError(f"hog needs at least 3 x 3 cells of {cell} px, got a {w}x{h} image")
+    img, h, w, hc, wc = _hog_input(image, cell)
     mag, b0, b1, f = _gradients(img)
     o = np.zeros((h * w, N_SIGNED), np.float32)
     rows = np.arange(h * w)
