@@ -1,29 +1,32 @@
-"""Several frames, not one: top-1 and false detections against the number of frames (COIL robot case).
+"""Several frames, not one: top-1 and false detections against the number of frames.
 
-    python -m bench.sequence [--quick]
+    python -m bench.sequence [--quick]                  # the defaults: combined decision
+    python -m bench.sequence --only keypoints [--quick] # the keypoint evidence model
 
-Writes ``bench/out/sequence.json`` (``sequence_quick.json``), the fitted evidence model
-``bench/out/sequence_model.json`` and the figure ``bench/out/sequence.png``.
+**The defaults** (``main``; ``bench/out/sequence.json``, the calibrated model
+``bench/out/sequence_combined_model.json``, the figure ``bench/out/sequence.png``): the robot
+case of ``bench.vision_robot`` (issue 9 §6: 10 known COIL objects, the library's default
+clouds from views 30° apart; 320×240 frames of real clutter, the object at 64–128 px, a
+quarter of it occluded, every other frame motion-blurred 3–15 px). A sequence is 10 frames
+of one object at consecutive in-between views (5° apart); its first ``K`` frames are the
+sequence of length ``K``. Two kinds: ``independent`` (every frame drawn afresh by
+``robot_frame``) and ``scene`` (``robot_scene``: one background and occluder, the object
+drifting). ``SequenceRecognizer(Recognizer(clouds))``, the library's defaults
+(:data:`~wsrn.vision._sequence.DEFAULT_COMBINED_MODEL`), decides; the same decision with the
+thresholds this run calibrates (``fit_combined_model`` on the calibration split: sequences of
+the absent objects 45 48 49 54 55, both kinds pooled) is what refits the default. Test: the
+known objects' sequences and those of the absent objects 60 62 65 71 90, never calibrated on.
+Compared: the single-frame decision of each frame (``any frame``: the object the frames'
+own decisions name most often).
 
-Set-up (the robot case of ``bench.vision``): clouds of the 10 known COIL objects from views
-30° apart (20 per view, clutter selection, ``virtual_blur_px=6``), frames 320×240 with the
-object at scale 0.5–0.8, 25 % of its box occluded, 3–7 px motion blur, extracted with
-contrast threshold 0.02. A sequence is ``K`` frames of one object at consecutive in-between
-views (5° apart, the cloud's own views skipped). Two kinds:
-
-* ``independent``: every frame drawn by ``bench.vision._frame`` (fresh clutter, placement,
-  scale, occluder and blur): the frames share only the object and its viewpoint;
-* ``scene``: one clutter background per sequence, the object drifting a few pixels and a few
-  per cent in scale between frames, the same occluder, fresh blur per frame
-  (``bench.vision``'s constants and ``wsrn.vision._synthetic``'s paste).
-
-Split: the evidence model and the calibrated thresholds are fitted on *calibration* data
-(known objects' frames at every third in-between view, sequences of unknown objects 45 48 49
-54 55), with their own seeds; the figures are measured on *test* sequences of the known
-objects and of the other unknown objects (60 62 65 71 90), never seen in calibration. The
-bound threshold is ``log(10 / 0.02)`` (stated false-alarm rate 2 %); the calibrated one is the
-conformal quantile per sequence length (``calibrate_threshold``); neither is tuned on the
-test sequences.
+**The keypoint evidence model** (``--only keypoints``, ``bench/out/sequence_keypoints.json``,
+the model ``bench/out/sequence_model.json``): the decision for clouds without exemplar
+templates, on the robot case of ``bench.vision`` (clouds of 20 per view, clutter selection,
+``virtual_blur_px=6``; frames 320×240 at scale 0.5–0.8, 25 % occluded, 3–7 px blur,
+contrast threshold 0.02); evidence model and calibrated thresholds fitted on known objects'
+frames at every third in-between view and sequences of the unknown objects 45 48 49 54 55;
+measured on the known objects' and the unknown objects 60 62 65 71 90's sequences. The
+bound threshold is ``log(10 / 0.02)``; the calibrated one the conformal quantile per length.
 """
 
 from __future__ import annotations
@@ -237,7 +240,7 @@ def _plot(rows: list[dict], quick: bool):
     fig.suptitle("COIL robot case: several frames of one object" + (" (quick subset)" if quick else ""))
     fig.tight_layout()
     OUT.mkdir(parents=True, exist_ok=True)
-    p = OUT / ("sequence_quick.png" if quick else "sequence.png")
+    p = OUT / ("sequence_keypoints_quick.png" if quick else "sequence_keypoints.png")
     fig.savefig(p, dpi=120)
     plt.close(fig)
     return p
@@ -251,7 +254,8 @@ def _calibrated(scores: list[float]) -> float:
         return float(np.nextafter(max(scores), np.inf))
 
 
-def main(quick: bool = False) -> dict:
+def main_keypoints(quick: bool = False) -> dict:
+    """``--only keypoints``: the keypoint evidence model (clouds without templates)."""
     if not (DATA / "coil").is_dir():
         print(f"bench.sequence: COIL not found under {DATA}; skipped")
         return {}
@@ -294,11 +298,165 @@ def main(quick: bool = False) -> dict:
            "sequences": {k: {"known": len(v[0]), "unknown": len(v[1])} for k, v in data.items()},
            "plot": str(plot), "wall_s": time.perf_counter() - t0}
     model.save(OUT / ("sequence_model_quick.json" if quick else "sequence_model.json"))
+    save("sequence_keypoints" + ("_quick" if quick else ""), res)
+    return res
+
+
+# --------------------------------------------------------------------------- the defaults
+
+#: Stated false-alarm rates the combined model is calibrated for.
+COMBINED_RATES = (0.01, 0.02, 0.05, 0.1)
+
+
+def _robot_sequence(o: int, start: int, kind: str, rng: np.random.Generator) -> list[np.ndarray]:
+    from bench import vision_robot as vr
+
+    n = len(vr.TEST_ANGLES)
+    angles = [vr.TEST_ANGLES[(start + i) % n] for i in range(max(FRAMES))]
+    if kind == "independent":
+        return [vr.robot_frame(vr.coil_view(o, a), rng, float(rng.uniform(*vr.ROBOT_SIZE_PX)),
+                               float(rng.uniform(*vr.ROBOT_BLUR_PX)) if i % 2 else None)
+                for i, a in enumerate(angles)]
+    return vr.robot_scene(o, angles, rng)
+
+
+def _starts(n: int) -> list[int]:
+    from bench.vision_robot import TEST_ANGLES
+
+    return [round(i * len(TEST_ANGLES) / n) for i in range(n)]
+
+
+def _majority(recs: list) -> str | None:
+    """The object the frames' own decisions name most often (ties: the first named)."""
+    names = [r.best for r in recs if r.best is not None]
+    if not names:
+        return None
+    return max(dict.fromkeys(names), key=names.count)
+
+
+def main(quick: bool = False) -> dict:
+    """The defaults: the combined decision over the robot case's sequences."""
+    from bench import vision_robot as vr
+    from wsrn.vision._sequence import DEFAULT_COMBINED_MODEL, fit_combined_model
+
+    if not (vr.DATA / "coil").is_dir():
+        print(f"bench.sequence: COIL not found under {vr.DATA}; skipped")
+        return {}
+    t0 = time.perf_counter()
+    rec = Recognizer(vr._clouds())
+    seq = SequenceRecognizer(rec)
+    known_starts = _starts(3 if quick else 12)
+    known_calib_starts = [s + 2 for s in known_starts]  # other views, other frames
+    null_starts = _starts(6 if quick else 24)
+    calib_objs, test_objs = vr.ABSENT[:5], vr.ABSENT[5:]
+    data: dict = {}
+    for ki, kind in enumerate(KINDS):
+        for split, objs, starts, seed in (("known", vr.KNOWN, known_starts, 3100),
+                                          ("known_calib", vr.KNOWN, known_calib_starts, 3400),
+                                          ("calib", calib_objs, null_starts, 3200),
+                                          ("null", test_objs, null_starts, 3300)):
+            rng = np.random.default_rng(seed + ki)
+            seqs = []
+            for o in objs:
+                for st in starts:
+                    frames = _robot_sequence(o, st, kind, rng)
+                    seqs.append((o, [rec.recognize(f) for f in frames], [frame_sharpness(f) for f in frames]))
+            data[(kind, split)] = seqs
+            print(f"{kind} {split}: {len(seqs)} sequences, {time.perf_counter() - t0:.0f} s", flush=True)
+    nan_row = [np.nan] * len(rec.names)
+
+    def ev_of(recs) -> np.ndarray:
+        return np.array([r.evidence if r.evidence is not None else nan_row for r in recs], dtype=np.float64)
+
+    arrays = {}
+    for (kind, split), seqs in data.items():  # the per-frame evidence, for studies of other decisions
+        arrays[f"{kind}_{split}_evidence"] = np.array([ev_of(recs) for _, recs, _ in seqs])
+        arrays[f"{kind}_{split}_sharpness"] = np.array([sharp for _, _, sharp in seqs])
+        arrays[f"{kind}_{split}_object"] = np.array([o for o, _, _ in seqs])
+        arrays[f"{kind}_{split}_best"] = np.array([[r.best or "" for r in recs] for _, recs, _ in seqs])
+    OUT.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(OUT / ("sequence_evidence_quick.npz" if quick else "sequence_evidence.npz"),
+                        names=np.array(rec.names), **arrays)
+    col = {n: j for j, n in enumerate(rec.names)}
+    known_fit = [(ev_of(r), s, col[f"obj{o}"]) for kind in KINDS
+                 for o, r, s in data[(kind, "known_calib")]]
+    null_fit = [(ev_of(r), s) for kind in KINDS for _, r, s in data[(kind, "calib")]]
+    rates = [a for a in COMBINED_RATES if int(np.ceil(1 / a)) - 1 <= len(null_fit)]  # what the split can calibrate
+    fitted = fit_combined_model(known_fit, null_fit, FRAMES, rates,
+                                note="bench.sequence calibration split (known objects at other views, absent "
+                                     "objects 45 48 49 54 55; both kinds), COIL robot case of bench.vision_robot, "
+                                     "default clouds")
+    print("fitted", fitted.to_dict(), flush=True)
+    deciders = {"defaults": (seq, True), "refit": (SequenceRecognizer(rec, fitted), True),
+                "equal_weights": (SequenceRecognizer(rec, fitted), False)}
+    rows = []
+    for kind in KINDS:
+        for k in FRAMES:
+            row: dict = {"kind": kind, "frames": k}
+            for label, (dec, weights) in deciders.items():
+                def best(recs, sharp, dec=dec, weights=weights, k=k):
+                    return dec.decide(recs[:k], sharp[:k] if weights else [1.0] * k, min(vr.FRAME)).best
+
+                bk = [(o, best(r, s)) for o, r, s in data[(kind, "known")]]
+                bu = [best(r, s) for _, r, s in data[(kind, "null")]]
+                row[f"top1_{label}"] = float(np.mean([b == f"obj{o}" for o, b in bk]))
+                row[f"wrong_{label}"] = float(np.mean([b not in (None, f"obj{o}") for o, b in bk]))
+                row[f"false_{label}"] = float(np.mean([b is not None for b in bu]))
+            row["top1_majority"] = float(np.mean([_majority(r[:k]) == f"obj{o}" for o, r, _ in data[(kind, "known")]]))
+            row["false_majority"] = float(np.mean([_majority(r[:k]) is not None for _, r, _ in data[(kind, "null")]]))
+            rows.append(row)
+            print(row, flush=True)
+    plot = _plot_combined(rows, quick)
+    cols = ["kind", "frames", "top1_defaults", "wrong_defaults", "false_defaults", "top1_refit", "false_refit",
+            "top1_equal_weights", "false_equal_weights", "top1_majority", "false_majority"]
+    print(table(rows, cols))
+    res = {"rows": rows, "model": fitted.to_dict(), "default_model": DEFAULT_COMBINED_MODEL.to_dict(),
+           "false_alarm": DEFAULT_FALSE_ALARM,
+           "sequences": {f"{k[0]}/{k[1]}": len(v) for k, v in data.items()}, "plot": str(plot),
+           "wall_s": time.perf_counter() - t0}
+    fitted.save(OUT / ("sequence_combined_model_quick.json" if quick else "sequence_combined_model.json"))
     save("sequence" + ("_quick" if quick else ""), res)
     return res
 
 
+def _plot_combined(rows: list[dict], quick: bool):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+    for kind, c in (("independent", "tab:blue"), ("scene", "tab:red")):
+        rs = [r for r in rows if r["kind"] == kind]
+        ks = [r["frames"] for r in rs]
+        ax1.plot(ks, [r["top1_defaults"] for r in rs], "-o", color=c, label=f"{kind}: defaults")
+        ax1.plot(ks, [r["top1_majority"] for r in rs], ":s", color=c, label=f"{kind}: most named by single frames")
+        ax2.plot(ks, [r["false_defaults"] for r in rs], "-o", color=c, label=f"{kind}: defaults")
+        ax2.plot(ks, [r["false_majority"] for r in rs], ":s", color=c, label=f"{kind}: most named by single frames")
+    ax2.axhline(DEFAULT_FALSE_ALARM, color="grey", lw=0.8, ls="--", label="stated false-alarm rate")
+    for ax, yl in ((ax1, "top-1 (known objects' sequences)"), (ax2, "false detections (absent objects)")):
+        ax.set_xlabel("frames per sequence")
+        ax.set_xticks(FRAMES)
+        ax.set_ylabel(yl)
+        ax.grid(alpha=0.3)
+    ax1.set_ylim(-0.02, 1.02)
+    ax1.legend(fontsize=7)
+    ax2.legend(fontsize=7)
+    fig.suptitle("COIL robot case: several frames, combined decision" + (" (quick subset)" if quick else ""))
+    fig.tight_layout()
+    OUT.mkdir(parents=True, exist_ok=True)
+    p = OUT / ("sequence_quick.png" if quick else "sequence.png")
+    fig.savefig(p, dpi=120)
+    plt.close(fig)
+    return p
+
+
 if __name__ == "__main__":
+    import sys
+
     from bench._common import cli
 
-    cli(main)
+    if sys.argv[1:3] == ["--only", "keypoints"]:  # python -m bench.sequence --only keypoints [--quick]
+        main_keypoints("--quick" in sys.argv[3:])
+    else:
+        cli(main)

@@ -105,6 +105,41 @@ def robot_frame(img: np.ndarray, rng: np.random.Generator, size_px: float, blur_
     return frame
 
 
+#: ``robot_scene``: per-frame drift of the object (pixels) and s.d. of its log size.
+SCENE_DRIFT_PX = 4
+SCENE_DRIFT_LOG_SIZE = 0.03
+
+
+def robot_scene(o: int, angles, rng: np.random.Generator, blur=ROBOT_BLUR_PX,
+                occlusion: float = ROBOT_OCCLUSION) -> list[np.ndarray]:
+    """The frames of one scene of the robot case: one real-clutter background and one
+    occluder for all of them, the object (COIL ``o`` at the views ``angles``, 64–128 px)
+    drifting up to :data:`SCENE_DRIFT_PX` and ~3 % in size a frame, every other frame
+    motion-blurred afresh (``blur`` a range, or None)."""
+    bg = real_clutter(FRAME, rng)
+    size = float(rng.uniform(*ROBOT_SIZE_PX))
+    x, y = int(rng.integers(0, FRAME[1] - round(size))), int(rng.integers(0, FRAME[0] - round(size)))
+    occ = occ_img = None
+    out = []
+    for i, a in enumerate(angles):
+        size = float(np.clip(size * np.exp(rng.normal(0.0, SCENE_DRIFT_LOG_SIZE)), *ROBOT_SIZE_PX))
+        side = round(size)
+        x = int(np.clip(x + rng.integers(-SCENE_DRIFT_PX, SCENE_DRIFT_PX + 1), 0, FRAME[1] - side))
+        y = int(np.clip(y + rng.integers(-SCENE_DRIFT_PX, SCENE_DRIFT_PX + 1), 0, FRAME[0] - side))
+        img = coil_view(o, a)
+        frame, bbox = paste_object(bg, img, size / img.shape[1], (x, y))
+        if occlusion > 0:
+            if occ is None:
+                occ = occluder_box(bbox, occlusion, rng)
+                occ_img = real_clutter((occ[3], occ[2]), rng)
+            ox, oy, ow, oh = occ
+            frame[oy : oy + oh, ox : ox + ow] = occ_img[: frame.shape[0] - oy, : frame.shape[1] - ox]
+        if blur is not None and i % 2 == 1:
+            frame = apply_motion_blur(frame, float(rng.uniform(*blur)), float(rng.uniform(0, np.pi)))
+        out.append(frame)
+    return out
+
+
 def robot_frames(objects, angles, seed: int, size_px=ROBOT_SIZE_PX, blur=ROBOT_BLUR_PX,
                  occlusion: float = ROBOT_OCCLUSION, info: list | None = None,
                  psfs: list | None = None) -> list[tuple[int, bool, np.ndarray]]:

@@ -228,7 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("recognize", help="recognise objects (by their descriptor clouds) in images (stdout only)")
     p.add_argument("--cloud", type=Path, action="append", required=True, help="an object's cloud (repeatable)")
     p.add_argument("images", nargs="+", type=Path, metavar="IMAGE")
-    _recognizer_options(p, "; 6 with --sequence")
+    _recognizer_options(p, "; with --sequence and the keypoint decision: 6 per image")
     p.add_argument("--roi", type=_bbox, default=None, metavar="X0,Y0,X1,Y1",
                    help="look only in this region of each image (where the radio map says the object is)")
     p.add_argument("--upsample", type=_positive_float, default=None, metavar="F",
@@ -241,7 +241,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--false-alarm", type=float, default=None, metavar="ALPHA",
                    help="with --sequence: stated false-alarm rate of the decision (default 0.02)")
     p.add_argument("--evidence-model", type=Path, default=None, metavar="MODEL.json",
-                   help="with --sequence: evidence model (default: the built-in COIL robot-case model)")
+                   help="with --sequence: evidence model (default: the built-in one for the clouds: combined "
+                        "decision for clouds with exemplar templates, else the keypoint model)")
     _json(p)
     _quiet(p)
     p.set_defaults(func=cmd_recognize)
@@ -951,9 +952,9 @@ def cmd_recognize(args: argparse.Namespace) -> int:
         with Progress("recognize --sequence", enabled=not args.quiet) as bar:
             bar.update(what=f"{len(images)} frames")
             out = recognize_sequence([str(p) for p in images], [str(c) for c in clouds],
-                                     min_inliers=6 if args.min_inliers is None else args.min_inliers,
+                                     min_inliers=args.min_inliers,
                                      false_alarm=DEFAULT_FALSE_ALARM if args.false_alarm is None else args.false_alarm,
-                                     model=args.evidence_model)
+                                     model=args.evidence_model, exemplar=args.exemplar)
     if args.json:
         print(json.dumps(out, indent=2))
     else:
@@ -966,9 +967,11 @@ def cmd_recognize(args: argparse.Namespace) -> int:
         if "sequence" in out:
             q = out["sequence"]
             best = q["best"] if q["best"] else "nothing recognised"
-            print(f"sequence of {len(out['results'])} frames ({q['frames_used']} used): {best}; "
-                  f"evidence {q['score']:.2f} (threshold {q['threshold']:.2f}, "
-                  f"false-alarm rate {fmt_num(q['false_alarm'])})")
+            score = "no frame usable" if q["score"] is None else (
+                f"evidence {q['score']:.2f} (threshold {q['threshold']:.2f}, "
+                f"false-alarm rate {fmt_num(q['false_alarm'])})")
+            print(f"sequence of {len(out['results'])} frames ({q['frames_used']} used, {q['mode']} decision): "
+                  f"{best}; {score}")
     return EXIT_OK
 
 

@@ -527,10 +527,7 @@ def _plain_object(kind: int) -> np.ndarray:
     return _object(kind)
 
 
-@pytest.fixture(scope="module")
-def exemplar_clouds():
-    views = {k: [np.ascontiguousarray(np.rot90(_plain_object(k), r)) for r in range(2)] for k in (0, 1)}
-    return [build_cloud(v, f"obj{k}", distances=(1.0, 2.0), per_view=20, train_frames=2) for k, v in views.items()]
+# the fixture exemplar_clouds (two clouds with templates) is in tests/vision/conftest.py
 
 
 def test_exemplar_channel_detects_with_a_box_and_can_be_turned_off(exemplar_clouds):

@@ -329,3 +329,170 @@ def test_calibrated_threshold_is_conformal():
         calibrate_threshold(null[:40], 0.02)
     # ties: a score equal to the order statistic never passes
     assert calibrate_threshold(np.zeros(100), 0.1) > 0.0
+
+
+# --------------------------------------------------------------------------- the combined decision
+
+from tests.vision.test_exemplar import _object as _plain_object  # noqa: E402
+from wsrn.vision._sequence import (  # noqa: E402
+    DEFAULT_COMBINED_MODEL,
+    LOG_ODDS_EDGES,
+    CombinedEvidenceModel,
+    fit_combined_model,
+    frame_log_odds,
+    load_evidence_model,
+    recognize_sequence,
+)
+
+#: Buckets at 1 and 3 nats: "not detected", [1, 3), >= 3; no look-alikes.
+TINY_TABLE = EvidenceModel(min_inliers=2, llr=(-0.5, 1.0, 4.0), absent_detect=0.05)
+TINY = CombinedEvidenceModel(evidence=TINY_TABLE, edges=(1.0, 3.0), frames=(1, 4), false_alarms=(0.01, 0.1),
+                             thresholds=((3.0, 2.0), (2.0, 1.0)))
+
+
+def test_frame_log_odds_against_the_other_objects():
+    e = np.array([[4.0, 0.0, -1.0], [np.nan, np.nan, np.nan], [2.0, -np.inf, 1.0]])
+    lo = frame_log_odds(e)
+    assert lo[0, 0] == pytest.approx(4.0 - np.log(np.exp(0.0) + np.exp(-1.0)))
+    assert lo[0, 2] == pytest.approx(-1.0 - np.log(np.exp(4.0) + np.exp(0.0)))
+    assert np.isnan(lo[1]).all()  # no channel on that frame
+    # an unscored object counts as the frame's least likely one (1.0 here)
+    assert lo[2, 1] == pytest.approx(1.0 - np.log(np.exp(2.0) + np.exp(1.0)))
+    # with two objects the log-odds are opposite
+    two = frame_log_odds(np.array([[2.5, 0.5]]))
+    assert two[0, 0] == pytest.approx(2.0) and two[0, 1] == pytest.approx(-2.0)
+    with pytest.raises(VisionError, match="M >= 2"):
+        frame_log_odds(e[:, :1])
+    with pytest.raises(VisionError, match=r"\+inf"):
+        frame_log_odds(np.array([[np.inf, 0.0]]))
+
+
+def test_combined_model_buckets_thresholds_and_files(tmp_path):
+    assert TINY.counts(np.array([-5.0, 0.99, 1.0, 2.9, 3.0, 50.0, np.nan])).tolist() == [0, 0, 2, 2, 3, 3, 0]
+    assert TINY.threshold(1, 0.01) == 3.0 and TINY.threshold(4, 0.1) == 1.0
+    assert TINY.threshold(2, 0.01) == pytest.approx(2.5)  # halfway in log K
+    assert TINY.threshold(100, 0.01) == 2.0 and TINY.threshold(1, math.sqrt(0.001)) == pytest.approx(2.5)
+    with pytest.raises(VisionError, match="calibrated for false-alarm rates 0.01 to 0.1"):
+        TINY.threshold(1, 0.2)
+    with pytest.raises(VisionError, match="must not increase"):
+        CombinedEvidenceModel(evidence=TINY_TABLE, edges=(1.0, 3.0), frames=(1,), false_alarms=(0.01, 0.1),
+                              thresholds=((1.0,), (2.0,)))
+    with pytest.raises(VisionError, match="frames must be increasing"):
+        CombinedEvidenceModel(evidence=TINY_TABLE, edges=(1.0, 3.0), frames=(3, 1), false_alarms=(0.1,),
+                              thresholds=((1.0, 1.0),))
+    with pytest.raises(VisionError, match="3 values"):
+        CombinedEvidenceModel(evidence=SYN_MODEL, edges=(1.0, 3.0), frames=(1,), false_alarms=(0.1,),
+                              thresholds=((1.0,),))
+    p = tmp_path / "c.json"
+    TINY.save(p)
+    assert load_evidence_model(p) == TINY
+    SYN_MODEL.save(p)
+    assert load_evidence_model(p) == SYN_MODEL
+    p.write_text('{"kind": "combined", "frames": [1]}')
+    with pytest.raises(VisionError, match="c.json: combined evidence model: bad field"):
+        load_evidence_model(p)
+    # the default covers the stated rate and every length, and its file round-trips
+    assert DEFAULT_COMBINED_MODEL.threshold(7, 0.02) > 0 and DEFAULT_COMBINED_MODEL.edges == LOG_ODDS_EDGES
+    assert CombinedEvidenceModel.from_dict(DEFAULT_COMBINED_MODEL.to_dict()) == DEFAULT_COMBINED_MODEL
+
+
+def _synthetic_sequences(rng: np.random.Generator, n: int, k: int, m: int, present: bool):
+    """Evidence of ``n`` sequences of ``k`` frames over ``m`` objects: noise, and (``present``)
+    object 0 clearly ahead in about half of the frames."""
+    out = []
+    for _ in range(n):
+        e = rng.normal(0.0, 1.0, (k, m))
+        if present:
+            e[rng.random(k) < 0.5, 0] += 5.0
+        out.append((e, np.ones(k)))
+    return out
+
+
+def test_fit_combined_model_tables_and_conformal_thresholds():
+    rng = np.random.default_rng(3)
+    known = [(e, s, 0) for e, s in _synthetic_sequences(rng, 60, 5, 4, True)]
+    null = _synthetic_sequences(rng, 199, 5, 4, False)
+    m = fit_combined_model(known, null, frames=(1, 5), false_alarms=(0.02, 0.1))
+    assert m.evidence.llr[-1] > 2 > m.evidence.llr[0] and m.evidence.llr[0] < 0
+    for j, k in enumerate((1, 5)):
+        sc = np.array([m.scores(e[:k], s[:k])[0].max() for e, s in null])
+        assert (sc >= m.thresholds[0][j]).sum() <= 4  # conformal: ceil(0.98 * 200) = 196th of 199
+        assert (sc >= m.thresholds[1][j]).sum() <= 20
+    assert all(a >= b for a, b in zip(*m.thresholds))
+    # held-out: five frames find the object far more often than one, at the stated rate
+    fresh_known = _synthetic_sequences(rng, 100, 5, 4, True)
+    fresh_null = _synthetic_sequences(rng, 400, 5, 4, False)
+
+    def named(seqs, k):
+        out = []
+        for e, s in seqs:
+            ev, used = m.scores(e[:k], s[:k])
+            out.append(int(np.argmax(ev)) if ev.max() >= m.threshold(used, 0.02) else None)
+        return out
+
+    assert np.mean([b == 0 for b in named(fresh_known, 5)]) > np.mean([b == 0 for b in named(fresh_known, 1)]) + 0.2
+    assert np.mean([b is not None for b in named(fresh_null, 5)]) <= 0.04
+    with pytest.raises(VisionError, match="need at least 99"):
+        fit_combined_model(known, null[:50], frames=(1,), false_alarms=(0.01,))
+    with pytest.raises(VisionError, match="at least 10 frames"):
+        fit_combined_model(known, null, frames=(1, 10), false_alarms=(0.1,))
+
+
+def _erec(best: str | None, evidence: tuple[float, ...] | None) -> Recognition:
+    return Recognition(best=best, detections=[], n_keypoints=10, evidence=evidence)
+
+
+def test_combined_sequence_decision(exemplar_clouds):
+    rec = Recognizer(exemplar_clouds)
+    seq = SequenceRecognizer(rec, TINY, false_alarm=0.1)
+    assert seq.mode == "combined" and seq.names == ["obj0", "obj1"]
+    # log-odds 2 (bucket [1, 3)): llr 1.0, below one frame's threshold 2.0
+    one = seq.decide([_erec(None, (1.0, -1.0))], [1.0], 240)
+    assert one.best is None and one.score == pytest.approx(1.0) and one.threshold == 2.0 and one.mode == "combined"
+    # three such frames (two without the channel): 3.0 nats against 3 frames' threshold
+    three = seq.decide([_erec(None, (1.0, -1.0))] * 3 + [_erec(None, None)] * 2, [1.0] * 5, 240)
+    assert three.frames_used == 3 and three.threshold == pytest.approx(TINY.threshold(3, 0.1))
+    assert three.best == "obj0" and three.score == pytest.approx(3.0)
+    # obj1 is "not detected" in those frames: 3 x the miss ratio
+    miss = math.log1p(-(1 - (1 - 0.05) * math.exp(-0.5))) - math.log1p(-0.05)
+    assert three.evidence["obj1"] == pytest.approx(3 * miss)
+    none = seq.decide([_erec(None, None)], [1.0], 240)
+    assert none.best is None and none.frames_used == 0 and none.score == -math.inf
+    with pytest.raises(VisionError, match="2 objects"):
+        seq.decide([_erec(None, (1.0, 0.0, 0.0))], [1.0], 240)
+    # the clouds choose the decision; a combined model needs the channel
+    assert SequenceRecognizer(rec).model is DEFAULT_COMBINED_MODEL
+    assert SequenceRecognizer.from_clouds(exemplar_clouds).mode == "combined"
+    assert SequenceRecognizer.from_clouds(exemplar_clouds, recognizer_params={"exemplar": False}).mode == "keypoints"
+    with pytest.raises(VisionError, match="runs the exemplar channel"):
+        SequenceRecognizer(Recognizer(exemplar_clouds, exemplar=False), TINY)
+    with pytest.raises(VisionError, match="calibrated for false-alarm rates"):
+        SequenceRecognizer(rec, TINY, false_alarm=0.5)
+
+
+def test_combined_sequence_end_to_end(exemplar_clouds, tmp_path):
+    """A scene of obj1, small and blurred, seen in 5 frames; a scene of clutter alone."""
+    seq = SequenceRecognizer.from_clouds(exemplar_clouds)
+    bg = cluttered_background((240, 320), 51)
+    rng = np.random.default_rng(2)
+    frames = [apply_motion_blur(paste_object(bg, _plain_object(1), 0.6, (120 + 3 * k, 70))[0], 5.0,
+                                float(rng.uniform(0, np.pi))) for k in range(5)]
+    dec = seq.recognize(frames)
+    assert dec.best == "obj1" and dec.frames_used >= 3 and dec.score >= dec.threshold
+    assert all(r.evidence is not None and len(r.evidence) == 2 for r in dec.recognitions)
+    assert seq.recognize([cluttered_background((240, 320), 60 + k) for k in range(5)]).best is None
+    # the CLI's JSON: per-image results are each frame's own decision
+    paths = []
+    for k, f in enumerate(frames):
+        paths.append(str(tmp_path / f"f{k}.png"))
+        cv2.imwrite(paths[-1], f)
+    cloud_paths = []
+    for c in exemplar_clouds:
+        cloud_paths.append(str(tmp_path / f"{c.name}.cloud"))
+        c.save(cloud_paths[-1])
+    out = recognize_sequence(paths, cloud_paths)
+    assert out["sequence"]["mode"] == "combined" and out["sequence"]["best"] == "obj1"
+    single = Recognizer(exemplar_clouds)
+    assert [r["best"] for r in out["results"]] == [single.recognize(cv2.imread(p)).best for p in paths]
+    kp = recognize_sequence(paths, cloud_paths, exemplar=False)
+    assert kp["sequence"]["mode"] == "keypoints"

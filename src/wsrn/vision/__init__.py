@@ -19,11 +19,13 @@ from wsrn.vision._fix import VisualFix, object_fix
 from wsrn.vision._prior import PredictedRegion, predicted_region
 from wsrn.vision._recognition import Detection, Recognition, Recognizer, log_nfa, recognize_images
 from wsrn.vision._sequence import (
+    CombinedEvidenceModel,
     EvidenceModel,
     SequenceDecision,
     SequenceRecognizer,
     accumulate_evidence,
     calibrate_threshold,
+    fit_combined_model,
     frame_sharpness,
     recognize_sequence,
 )
@@ -42,6 +44,7 @@ __all__ = [
     "MOBIF_RATIO",
     "BlurWindows",
     "CloudError",
+    "CombinedEvidenceModel",
     "Detection",
     "DescriptorCloud",
     "EvidenceModel",
@@ -67,6 +70,7 @@ __all__ = [
     "depth_from_disparity",
     "estimate_motion_blur",
     "extract",
+    "fit_combined_model",
     "frame_sharpness",
     "load_calibration",
     "load_features",

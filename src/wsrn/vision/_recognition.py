@@ -434,11 +434,19 @@ class Recognition:
         Detected objects, best first.
     n_keypoints : int
         Keypoints found in the frame.
+    evidence : tuple of float, optional
+        The combined decision's evidence of every cloud's object, in the recognizer's
+        ``names`` order (``e = z + 0.5 · colour LLR + 0.5 · min(inliers, 6)``, see
+        :class:`Recognizer`; an object without a template score gets ``-inf``), whether or
+        not the frame's best reached the threshold: what a decision over several frames
+        (:class:`~wsrn.vision.SequenceRecognizer`) adds up. ``None`` when the exemplar
+        channel did not run (keypoint decision, a frame too small for a template).
     """
 
     best: str | None
     detections: list[Detection] = field(default_factory=list)
     n_keypoints: int = 0
+    evidence: tuple[float, ...] | None = None
 
 
 class Recognizer:
@@ -1265,9 +1273,11 @@ class Recognizer:
         by_obj = {ev["object"]: ev for ev in evs}
         for o, ev in by_obj.items():
             inl[o] = ev["inliers"].size
-        o, margin = ex.posterior_margin(ex.evidence(np.where(np.isfinite(z), z, -1e9), llr, inl))
+        e = ex.evidence(np.where(np.isfinite(z), z, -1e9), llr, inl)
+        evidence = tuple(float(v) if np.isfinite(zv) else -math.inf for v, zv in zip(e, z))
+        o, margin = ex.posterior_margin(e)
         if margin < self.exemplar_threshold:
-            return Recognition(best=None, detections=[], n_keypoints=n_keypoints)
+            return Recognition(best=None, detections=[], n_keypoints=n_keypoints, evidence=evidence)
         ev = by_obj.get(o)
         box = None
         lnfa = None
@@ -1292,7 +1302,7 @@ class Recognizer:
                         centroid=(float(c[0]), float(c[1])), matches=int(ev["votes"]) if ev else 0,
                         log_nfa=None if lnfa is None else float(lnfa),
                         colour_llr=None if not np.isfinite(llr[o]) else float(llr[o]), exemplar_z=float(z[o]))
-        return Recognition(best=det.object, detections=[det], n_keypoints=n_keypoints)
+        return Recognition(best=det.object, detections=[det], n_keypoints=n_keypoints, evidence=evidence)
 
 
 def _gray(image: np.ndarray) -> np.ndarray:

@@ -1,9 +1,16 @@
 """Several frames, not one: accumulate recognition evidence over the frames of one scene.
 
-The robot sees its target in a sequence of frames; a single frame of a small, blurred,
-partly hidden object often gives the true object only two or three geometric inliers, no
-more than a wrong cloud collects by chance in clutter. One decision per *sequence* uses
-them all. The pipeline of :class:`SequenceRecognizer`:
+The robot sees its target in a sequence of frames; one decision per *sequence* uses them
+all. Two decisions, chosen by the clouds:
+
+* **Combined** (clouds with exemplar templates, the default build): each frame's combined
+  evidence (:attr:`~wsrn.vision.Recognition.evidence`) becomes per-object log-odds
+  (:func:`frame_log_odds`), quantised into buckets that play the part of the inlier counts
+  below; thresholds calibrated per sequence length (:class:`CombinedEvidenceModel`,
+  :func:`fit_combined_model`, :data:`DEFAULT_COMBINED_MODEL`).
+* **Keypoints** (clouds without templates): a single frame of a small, blurred, partly
+  hidden object often gives the true object only two or three geometric inliers, no more
+  than a wrong cloud collects by chance in clutter. The pipeline:
 
 1. **Per frame**, :class:`~wsrn.vision.Recognizer` (with a low ``min_inliers``, the
    model's floor, so that weak detections are seen) gives each object an inlier count
@@ -54,7 +61,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -65,15 +72,19 @@ from wsrn.vision._features import VisionError
 from wsrn.vision._recognition import Recognition, Recognizer
 
 __all__ = [
+    "DEFAULT_COMBINED_MODEL",
     "DEFAULT_FALSE_ALARM",
     "DEFAULT_MODEL",
+    "CombinedEvidenceModel",
     "EvidenceModel",
     "SequenceDecision",
     "SequenceRecognizer",
     "accumulate_evidence",
     "calibrate_threshold",
     "detection_arrays",
+    "fit_combined_model",
     "fit_evidence_model",
+    "load_evidence_model",
     "frame_sharpness",
     "recognize_sequence",
     "sharpness_weights",
@@ -218,13 +229,7 @@ class EvidenceModel:
 
     @classmethod
     def load(cls, path: str | Path) -> EvidenceModel:
-        try:
-            d = json.loads(Path(path).read_text())
-        except (OSError, ValueError, RecursionError) as e:  # ValueError: not UTF-8, not JSON, a 4300-digit int
-            raise VisionError(f"{path}: cannot read the evidence model ({str(e).split(';')[0]})") from None
-        if not isinstance(d, dict):
-            raise VisionError(f"{path}: an evidence model is a JSON object")
-        return cls.from_dict(d)
+        return cls.from_dict(_read_model(path))
 
 
 #: Fitted by ``python -m bench.sequence`` on its calibration split (COIL robot case: 10 clouds,
@@ -364,6 +369,305 @@ def calibrate_threshold(null_scores: Sequence[float] | np.ndarray, false_alarm: 
                           f"need at least {int(math.ceil(1 / float(false_alarm))) - 1}")
     # strictly above the r-th smallest would be exact for ties; the decision is score >= threshold
     return float(np.nextafter(s[r - 1], np.inf))
+
+
+# --------------------------------------------------------------------------- combined channel
+
+#: :class:`CombinedEvidenceModel`: edges (nats) of the per-frame log-odds buckets; below the
+#: first, the object is "not detected" in the frame.
+LOG_ODDS_EDGES = (1.0, 2.0, 3.0, 4.0, 6.0)
+
+
+def frame_log_odds(evidence: np.ndarray) -> np.ndarray:
+    """Per frame and object, the log-odds of the object against the other known objects
+    (softmax over objects) from the frames' combined evidence.
+
+    Parameters
+    ----------
+    evidence : numpy.ndarray
+        ``(K, M)`` per frame and object (:attr:`~wsrn.vision.Recognition.evidence`, M ≥ 2); a
+        row of NaN: the channel did not run on that frame (its row stays NaN); ``-inf``: an
+        object without a template score in that frame (it counts as the frame's least likely
+        object).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(K, M)``: ``e_o − log Σ_{p ≠ o} exp(e_p)``.
+    """
+    e = np.asarray(evidence, dtype=np.float64)
+    if e.ndim != 2 or e.shape[1] < 2:
+        raise VisionError(f"evidence must be (K, M) with M >= 2, got shape {e.shape}")
+    if np.isposinf(e).any():
+        raise VisionError("evidence must not be +inf")
+    out = np.full(e.shape, np.nan)
+    rows = ~np.isnan(e).all(1)
+    if not rows.any():
+        return out
+    er = e[rows]
+    fin = np.isfinite(er)
+    low = np.where(fin, er, np.inf).min(1, keepdims=True)
+    er = np.where(fin, er, np.where(np.isfinite(low), low, 0.0))
+    m = er.shape[1]
+    others = np.stack([np.logaddexp.reduce(np.delete(er, o, axis=1), axis=1) for o in range(m)], axis=1)
+    out[rows] = er - others
+    return out
+
+
+@dataclass(frozen=True)
+class CombinedEvidenceModel:
+    """The sequence decision over the combined (exemplar channel) evidence.
+
+    With clouds that carry exemplar templates each frame's :class:`~wsrn.vision.Recognition`
+    has an ``evidence`` vector, one value per known object, that the single-frame decision
+    turns into the log-odds of its best object against the others. Over a sequence, each
+    frame's log-odds of each object (:func:`frame_log_odds`) are quantised at ``edges``
+    (below the first edge: not detected in that frame; then one bucket per interval) and the
+    buckets play the part the inlier counts play in :class:`EvidenceModel`: the per-frame
+    likelihood ratios ``evidence.llr`` (fitted on labelled frames), the sharpness weights
+    and the look-alike mixture of the module docstring, summed over the frames
+    (:func:`accumulate_evidence`, without the pose bonus). A sum of log-odds or their mean
+    was measured worse (``bench.sequence``): one frame that shows the object well is worth
+    more than many frames that show it badly can take away, and the frames of one scene
+    repeat their look-alikes.
+
+    No independence holds between the frames of one scene, so the thresholds are
+    calibrated, not derived: for each stated false-alarm rate and sequence length, the
+    conformal quantile (:func:`calibrate_threshold`) of the scores of sequences that show
+    none of the objects (:func:`fit_combined_model`).
+
+    Attributes
+    ----------
+    evidence : EvidenceModel
+        The per-frame table over the buckets (``min_inliers`` 2: bucket ``b`` of
+        :meth:`counts` is the "count" ``b + 1``, 0 not detected).
+    edges : tuple of float
+        Bucket edges (nats), increasing.
+    frames : tuple of int
+        Sequence lengths the thresholds were calibrated for, increasing.
+    false_alarms : tuple of float
+        Stated false-alarm rates, increasing.
+    thresholds : tuple of tuple of float
+        ``thresholds[i][j]``: the score a sequence of ``frames[j]`` used frames must reach
+        at a false-alarm rate ``false_alarms[i]``; non-increasing in ``i``.
+    note : str
+        Where the model comes from.
+    """
+
+    evidence: EvidenceModel
+    edges: tuple[float, ...]
+    frames: tuple[int, ...]
+    false_alarms: tuple[float, ...]
+    thresholds: tuple[tuple[float, ...], ...]
+    note: str = ""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.evidence, EvidenceModel):
+            raise VisionError("combined evidence model: evidence must be an EvidenceModel")
+        try:
+            ed = tuple(float(v) for v in self.edges)
+            fr = tuple(int(k) for k in self.frames)
+            fa = tuple(float(a) for a in self.false_alarms)
+            th = tuple(tuple(float(v) for v in row) for row in self.thresholds)
+        except (TypeError, ValueError, OverflowError) as e:
+            raise VisionError(f"combined evidence model: bad field ({e})") from None
+        if not ed or not all(math.isfinite(v) for v in ed) or any(b <= a for a, b in zip(ed, ed[1:])):
+            raise VisionError(f"combined evidence model: edges must be increasing finite values, got {self.edges!r}")
+        if self.evidence.min_inliers != 2 or len(self.evidence.llr) != len(ed) + 1:
+            raise VisionError(f"combined evidence model: the table needs min_inliers 2 and {len(ed) + 1} values "
+                              f"(one per bucket of {len(ed)} edges, and not detected)")
+        if not fr or any(k < 1 for k in fr) or any(b <= a for a, b in zip(fr, fr[1:])):
+            raise VisionError(f"combined evidence model: frames must be increasing integers >= 1, got {self.frames!r}")
+        if not fa or not all(0.0 < a < 1.0 for a in fa) or any(b <= a for a, b in zip(fa, fa[1:])):
+            raise VisionError("combined evidence model: false_alarms must be increasing rates in (0, 1), got "
+                              f"{self.false_alarms!r}")
+        if len(th) != len(fa) or any(len(row) != len(fr) for row in th):
+            raise VisionError(f"combined evidence model: thresholds must be {len(fa)} rows of {len(fr)} values")
+        if not all(math.isfinite(v) for row in th for v in row):
+            raise VisionError("combined evidence model: thresholds must be finite")
+        if any(b[j] > a[j] + 1e-9 for a, b in zip(th, th[1:]) for j in range(len(fr))):
+            raise VisionError("combined evidence model: thresholds must not increase with the false-alarm rate")
+        object.__setattr__(self, "edges", ed)
+        object.__setattr__(self, "frames", fr)
+        object.__setattr__(self, "false_alarms", fa)
+        object.__setattr__(self, "thresholds", th)
+
+    def counts(self, log_odds: np.ndarray) -> np.ndarray:
+        """The buckets of per-frame log-odds as the table's pseudo-counts (0: below the
+        first edge or NaN; ``b + 1`` for the ``b``-th bucket, b ≥ 1)."""
+        lo = np.asarray(log_odds, dtype=np.float64)
+        b = np.searchsorted(np.asarray(self.edges), np.nan_to_num(lo, nan=-np.inf), side="right")
+        return np.where(b == 0, 0, b + 1).astype(np.int64)
+
+    def scores(self, evidence: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, int]:
+        """``((M,) accumulated evidence, frames used)`` of a sequence's ``(K, M)`` evidence
+        and ``(K,)`` weights; frames without evidence get weight 0."""
+        lo = frame_log_odds(evidence)
+        w = np.asarray(weights, dtype=np.float64).ravel()
+        if w.shape != (lo.shape[0],):
+            raise VisionError(f"weights must be ({lo.shape[0]},), got {w.shape}")
+        w = np.where(np.isnan(lo).all(1), 0.0, w)
+        return accumulate_evidence(self.counts(lo), w, self.evidence), int(np.count_nonzero(w))
+
+    def threshold(self, n_frames: int, false_alarm: float) -> float:
+        """The threshold for ``n_frames`` used frames at ``false_alarm``.
+
+        Linear in ``log K`` between the calibrated lengths (the first / last length's value
+        outside them) and in ``log alpha`` between the calibrated rates.
+
+        Raises
+        ------
+        VisionError
+            ``n_frames < 1``, or a rate outside the calibrated ones (calibrate your own with
+            :func:`fit_combined_model`, or pass ``threshold=`` to the recognizer).
+        """
+        if int(n_frames) < 1:
+            raise VisionError(f"n_frames must be >= 1, got {n_frames!r}")
+        a = float(false_alarm)
+        lo, hi = self.false_alarms[0], self.false_alarms[-1]
+        if not lo - 1e-12 <= a <= hi + 1e-12:
+            raise VisionError(f"the combined evidence model is calibrated for false-alarm rates {lo:g} to {hi:g}, "
+                              f"not {a:g}: calibrate one for it (fit_combined_model) or give a threshold")
+        lk = np.log(np.asarray(self.frames, dtype=np.float64))
+        per_rate = [float(np.interp(math.log(int(n_frames)), lk, row)) for row in self.thresholds]
+        return float(np.interp(math.log(min(max(a, lo), hi)), np.log(np.asarray(self.false_alarms)), per_rate))
+
+    def to_dict(self) -> dict:
+        return {"kind": "combined", "evidence": self.evidence.to_dict(), "edges": list(self.edges),
+                "frames": list(self.frames), "false_alarms": list(self.false_alarms),
+                "thresholds": [list(r) for r in self.thresholds], "note": self.note}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> CombinedEvidenceModel:
+        try:
+            ev = d["evidence"]
+            if not isinstance(ev, dict):
+                raise TypeError("evidence must be an object")
+            return cls(evidence=EvidenceModel.from_dict(ev), edges=tuple(d["edges"]), frames=tuple(d["frames"]),
+                       false_alarms=tuple(d["false_alarms"]), thresholds=tuple(tuple(r) for r in d["thresholds"]),
+                       note=str(d.get("note", "")))
+        except (KeyError, TypeError) as e:
+            raise VisionError(f"combined evidence model: bad field ({e})") from None
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+
+
+def _read_model(path: str | Path) -> dict:
+    """The JSON object of a saved evidence model."""
+    try:
+        d = json.loads(Path(path).read_text())
+    except (OSError, ValueError, RecursionError) as e:  # ValueError: not UTF-8, not JSON, a 4300-digit int
+        raise VisionError(f"{path}: cannot read the evidence model ({str(e).split(';')[0]})") from None
+    if not isinstance(d, dict):
+        raise VisionError(f"{path}: an evidence model is a JSON object")
+    return d
+
+
+def load_evidence_model(path: str | Path) -> EvidenceModel | CombinedEvidenceModel:
+    """An evidence model saved by :meth:`EvidenceModel.save` or :meth:`CombinedEvidenceModel.save`."""
+    d = _read_model(path)
+    try:
+        return CombinedEvidenceModel.from_dict(d) if d.get("kind") == "combined" else EvidenceModel.from_dict(d)
+    except VisionError as e:
+        raise VisionError(f"{path}: {e}") from None
+
+
+def fit_combined_model(
+    known: Sequence[tuple[np.ndarray, np.ndarray, int]],
+    null: Sequence[tuple[np.ndarray, np.ndarray]],
+    frames: Sequence[int] = (1, 3, 5, 10),
+    false_alarms: Sequence[float] = (0.01, 0.02, 0.05, 0.1),
+    edges: Sequence[float] = LOG_ODDS_EDGES,
+    note: str = "",
+) -> CombinedEvidenceModel:
+    """Fit a :class:`CombinedEvidenceModel` on labelled sequences.
+
+    Parameters
+    ----------
+    known : sequence of (evidence, sharpness, true)
+        Sequences that show a known object: ``(K, M)`` combined evidence per frame (NaN rows:
+        no channel), ``(K,)`` frame sharpness (:func:`frame_sharpness`), and the column of
+        the object shown. "Present": its bucket in every frame; "absent": the other objects'.
+    null : sequence of (evidence, sharpness)
+        Sequences that show none of the objects: every bucket is "absent"; the (sequence,
+        object) pairs detected in two frames or more are the look-alikes (their buckets the
+        look-alike table, their share ``(n + 0.5) / (pairs + 1)`` its prior); their scores,
+        on their first ``K`` frames, calibrate the thresholds per length ``K`` in ``frames``
+        (each sequence needs at least ``max(frames)`` frames).
+    frames, false_alarms
+        Calibrated lengths and rates (each rate needs at least ``ceil(1/alpha) - 1`` null
+        sequences).
+    edges, note
+        Stored in the model.
+
+    Raises
+    ------
+    VisionError
+        No sequences, too few null sequences for a rate, sequences shorter than the lengths.
+    """
+    if not known or not null:
+        raise VisionError("fit_combined_model needs known and null sequences")
+    frames = sorted(int(k) for k in frames)
+    edges = tuple(float(v) for v in edges)
+    probe = CombinedEvidenceModel(evidence=EvidenceModel(min_inliers=2, llr=(0.0,) * (len(edges) + 1)),
+                                  edges=edges, frames=(1,), false_alarms=(0.5,), thresholds=((0.0,),))
+    present: list[int] = []
+    absent: list[int] = []
+    for e, _, true in known:
+        c = probe.counts(frame_log_odds(e))
+        present.extend(c[:, int(true)].tolist())
+        absent.extend(np.delete(c, int(true), axis=1).ravel().tolist())
+    confuser: list[int] = []
+    pairs = episodes = 0
+    for e, sharp in null:
+        if len(sharp) < frames[-1] or np.asarray(e).shape[0] < frames[-1]:
+            raise VisionError(f"null sequences need at least {frames[-1]} frames")
+        c = probe.counts(frame_log_odds(e))
+        absent.extend(c.ravel().tolist())
+        for j in range(c.shape[1]):
+            pairs += 1
+            if int((c[:, j] > 0).sum()) >= 2:
+                episodes += 1
+                confuser.extend(c[:, j].tolist())
+    q = (episodes + 0.5) / (pairs + 1)
+    table = fit_evidence_model(np.array(present), np.array(absent),
+                               confuser=np.array(confuser) if episodes else None,
+                               confuser_prior=q if episodes else 0.0, min_inliers=2, max_inliers=len(edges) + 1,
+                               note="per-frame log-odds buckets")
+    probe = replace(probe, evidence=table)
+    rows = []
+    for a in sorted(float(x) for x in false_alarms):
+        row = []
+        for k in frames:
+            sc = [float(probe.scores(np.asarray(e)[:k], sharpness_weights(np.asarray(s)[:k]))[0].max())
+                  for e, s in null]
+            row.append(calibrate_threshold(sc, a))
+        rows.append(row)
+    th = np.minimum.accumulate(np.asarray(rows), axis=0)
+    return CombinedEvidenceModel(evidence=table, edges=edges, frames=tuple(frames),
+                                 false_alarms=tuple(sorted(float(x) for x in false_alarms)),
+                                 thresholds=tuple(tuple(math.ceil(v * 1e4) / 1e4 for v in r) for r in th), note=note)
+
+
+#: Fitted by ``python -m bench.sequence`` on its calibration split (``fit_combined_model``: the
+#: COIL robot case of ``bench.vision_robot`` with the library's default clouds of the 10 known
+#: objects; known objects' sequences at views the test does not use, sequences of the absent
+#: objects 45 48 49 54 55; independent frames and one-scene sequences pooled).
+DEFAULT_COMBINED_MODEL = CombinedEvidenceModel(
+    evidence=EvidenceModel(min_inliers=2, llr=(-1.6382, 3.4209, 4.8658, 5.8407, 8.2894, 9.7356),
+                           confuser_llr=(-0.4573, 4.1041, 4.4835, 4.5374, 4.59, 4.59),
+                           confuser_prior=0.019366930445647648, absent_detect=0.00534,
+                           note="per-frame log-odds buckets"),
+    edges=LOG_ODDS_EDGES,
+    frames=(1, 3, 5, 10),
+    false_alarms=(0.01, 0.02, 0.05, 0.1),
+    thresholds=((4.8146, 6.012, 6.6322, 5.8338),
+                (3.8743, 4.9465, 4.3902, 5.2711),
+                (2.6536, 2.2723, 1.3566, 0.659),
+                (2.6536, 1.322, 0.6236, -1.1345)),
+    note="bench.sequence calibration split, COIL robot case, default clouds",
+)
 
 
 # --------------------------------------------------------------------------- sharpness
@@ -526,19 +830,24 @@ class SequenceDecision:
     best : str or None
         The object with the most evidence if it reaches ``threshold``, else ``None``.
     score : float
-        The largest evidence (nats), the best object's when there is one.
+        The decision score (nats): the largest evidence (keypoint model), or the log-odds
+        of the mean combined evidence's best object (combined model); ``-inf`` when no
+        frame could be used.
     threshold : float
-        ``log(M / false_alarm)``, or the threshold the recognizer was given.
+        The threshold the score had to reach.
     false_alarm : float
         The stated false-alarm rate.
     frames_used : int
-        Frames with a non-zero weight.
+        Frames that took part (non-zero weight; with the combined model also evidence).
     evidence : dict
-        Evidence per object name.
+        Evidence per object name (keypoint model: accumulated nats; combined model: the
+        weighted mean of the frames' combined evidence; NaN when no frame was used).
     weights : tuple of float
         Per-frame weights.
     recognitions : list of Recognition
-        The per-frame results (detections down to the model's ``min_inliers``).
+        The per-frame results.
+    mode : str
+        ``"keypoints"`` (:class:`EvidenceModel`) or ``"combined"`` (:class:`CombinedEvidenceModel`).
     """
 
     best: str | None
@@ -549,26 +858,40 @@ class SequenceDecision:
     evidence: dict[str, float]
     weights: tuple[float, ...]
     recognitions: list[Recognition] = field(default_factory=list, repr=False)
+    mode: str = "keypoints"
 
 
 class SequenceRecognizer:
     """Recognise one object from the frames of one scene, with a stated false-alarm rate.
 
+    Two decisions, chosen by the model (and so by the clouds, :meth:`from_clouds`):
+
+    * :class:`CombinedEvidenceModel` (clouds with exemplar templates, the default build):
+      the frames' combined evidence vectors (:attr:`~wsrn.vision.Recognition.evidence`)
+      averaged with the sharpness weights, the best object named when its log-odds reach
+      the threshold calibrated for that many frames and the stated rate;
+    * :class:`EvidenceModel` (keypoint decision): per-frame inlier-count likelihood ratios,
+      pose consistency and the look-alike mixture of the module docstring, with the
+      threshold ``log(M / alpha)``.
+
     Parameters
     ----------
     recognizer : Recognizer
-        Per-frame recognizer; its ``min_inliers`` and ``feature_params`` must be the
-        model's (:meth:`from_clouds` builds one that is).
-    model : EvidenceModel
-        Per-frame likelihood ratios (default: :data:`DEFAULT_MODEL`).
+        Per-frame recognizer. With an :class:`EvidenceModel` its ``min_inliers`` and
+        ``feature_params`` must be the model's; with a :class:`CombinedEvidenceModel` its
+        exemplar channel must run (``recognizer.exemplar``).
+    model : EvidenceModel or CombinedEvidenceModel, optional
+        Default: :data:`DEFAULT_COMBINED_MODEL` when the recognizer runs the exemplar
+        channel, else :data:`DEFAULT_MODEL`.
     false_alarm : float
         Stated probability of naming an object in a sequence that shows none of them.
     threshold : float, optional
-        Overrides ``log(M / false_alarm)`` (e.g. one calibrated empirically).
+        Overrides the model's threshold (e.g. one calibrated on your own sequences), for
+        every sequence length.
     min_relative_sharpness : float
         See :func:`sharpness_weights`.
     use_pose : bool
-        Add the pose-consistency bonus.
+        Add the pose-consistency bonus (keypoint model).
 
     Raises
     ------
@@ -579,7 +902,7 @@ class SequenceRecognizer:
     def __init__(
         self,
         recognizer: Recognizer,
-        model: EvidenceModel = DEFAULT_MODEL,
+        model: EvidenceModel | CombinedEvidenceModel | None = None,
         false_alarm: float = DEFAULT_FALSE_ALARM,
         threshold: float | None = None,
         min_relative_sharpness: float = MIN_RELATIVE_SHARPNESS,
@@ -587,43 +910,72 @@ class SequenceRecognizer:
     ) -> None:
         if not isinstance(recognizer, Recognizer):
             raise VisionError(f"recognizer must be a Recognizer, got {type(recognizer).__name__}")
-        if not isinstance(model, EvidenceModel):
-            raise VisionError(f"model must be an EvidenceModel, got {type(model).__name__}")
-        if recognizer.min_inliers != model.min_inliers:
-            raise VisionError(f"the recognizer's min_inliers ({recognizer.min_inliers}) must be the evidence "
-                              f"model's ({model.min_inliers})")
-        if dict(recognizer.feature_params) != model.feature_params:
-            raise VisionError(f"the recognizer's feature_params {recognizer.feature_params} must be the evidence "
-                              f"model's {model.feature_params}")
+        if model is None:
+            model = DEFAULT_COMBINED_MODEL if recognizer.exemplar else DEFAULT_MODEL
+        if isinstance(model, CombinedEvidenceModel):
+            if not recognizer.exemplar:
+                raise VisionError("a combined evidence model needs a recognizer that runs the exemplar channel "
+                                  "(clouds with exemplar templates, at least two, exemplar=True)")
+        elif isinstance(model, EvidenceModel):
+            if recognizer.min_inliers != model.min_inliers:
+                raise VisionError(f"the recognizer's min_inliers ({recognizer.min_inliers}) must be the evidence "
+                                  f"model's ({model.min_inliers})")
+            if dict(recognizer.feature_params) != model.feature_params:
+                raise VisionError(f"the recognizer's feature_params {recognizer.feature_params} must be the "
+                                  f"evidence model's {model.feature_params}")
+        else:
+            raise VisionError(f"model must be an EvidenceModel or a CombinedEvidenceModel, got {type(model).__name__}")
         if not 0.0 <= float(min_relative_sharpness) < 1.0:
             raise VisionError(f"min_relative_sharpness must be in [0, 1), got {min_relative_sharpness!r}")
         self.recognizer = recognizer
         self.model = model
+        self.mode = "combined" if isinstance(model, CombinedEvidenceModel) else "keypoints"
         self.names = list(recognizer.names)
+        if not 0.0 < float(false_alarm) < 1.0:
+            raise VisionError(f"false_alarm must be in (0, 1), got {false_alarm!r}")
         self.false_alarm = float(false_alarm)
-        self.threshold = threshold_for(len(self.names), false_alarm) if threshold is None else float(threshold)
-        if not math.isfinite(self.threshold):
-            raise VisionError(f"threshold must be finite, got {threshold!r}")
+        if threshold is not None:
+            self.threshold: float | None = float(threshold)
+            if not math.isfinite(self.threshold):
+                raise VisionError(f"threshold must be finite, got {threshold!r}")
+        elif self.mode == "combined":
+            self.threshold = None  # by sequence length, from the model
+            model.threshold(1, self.false_alarm)  # type: ignore[union-attr]  # a rate it is calibrated for
+        else:
+            self.threshold = threshold_for(len(self.names), false_alarm)
         self.min_relative_sharpness = float(min_relative_sharpness)
         self.use_pose = bool(use_pose)
 
     @classmethod
-    def from_clouds(cls, clouds: Sequence[DescriptorCloud], model: EvidenceModel = DEFAULT_MODEL,
+    def from_clouds(cls, clouds: Sequence[DescriptorCloud], model: EvidenceModel | CombinedEvidenceModel | None = None,
                     recognizer_params: dict | None = None, **kwargs: object) -> SequenceRecognizer:
         """Build the per-frame :class:`Recognizer` the model needs, then the sequence recognizer.
 
-        ``recognizer_params`` go to :class:`Recognizer` (not ``min_inliers`` or
-        ``feature_params``, which are the model's); ``kwargs`` to this class. The exemplar
-        channel is off unless asked for (``exemplar=True``): the evidence model is calibrated
-        on the keypoint decision's per-frame inlier counts.
+        ``recognizer_params`` go to :class:`Recognizer`; ``kwargs`` to this class. Without a
+        model the clouds choose: the combined decision when the recognizer runs the exemplar
+        channel (clouds with templates, at least two, ``exemplar`` not turned off), else the
+        keypoint model :data:`DEFAULT_MODEL`. With an :class:`EvidenceModel` the recognizer
+        takes its ``min_inliers`` and ``feature_params`` (do not pass them) and the keypoint
+        decision alone.
         """
         params = dict(recognizer_params or {})
-        params.setdefault("exemplar", False)
+        if not isinstance(model, EvidenceModel):
+            rec = Recognizer(clouds, **params)  # type: ignore[arg-type]
+            if model is not None or rec.exemplar:
+                return cls(rec, model, **kwargs)  # type: ignore[arg-type]
+            model = DEFAULT_MODEL
+        params["exemplar"] = False
         for key in ("min_inliers", "feature_params"):
             if key in params:
                 raise VisionError(f"{key} comes from the evidence model; do not pass it")
         rec = Recognizer(clouds, min_inliers=model.min_inliers, feature_params=model.feature_params, **params)
         return cls(rec, model, **kwargs)  # type: ignore[arg-type]
+
+    def threshold_for_frames(self, n_frames: int) -> float:
+        """The threshold a sequence of ``n_frames`` used frames must reach."""
+        if self.threshold is not None:
+            return self.threshold
+        return self.model.threshold(max(1, int(n_frames)), self.false_alarm)  # type: ignore[union-attr]
 
     def decide(self, recognitions: Sequence[Recognition], sharpness: Sequence[float],
                frame_size: float) -> SequenceDecision:
@@ -637,20 +989,37 @@ class SequenceRecognizer:
         if len(sharpness) != len(recognitions):
             raise VisionError(f"{len(recognitions)} recognitions but {len(sharpness)} sharpness values")
         w = sharpness_weights(sharpness, self.min_relative_sharpness)
-        inl, cen = detection_arrays(recognitions, self.names)
-        ev = accumulate_evidence(inl, w, self.model, cen if self.use_pose else None, frame_size)
-        j = int(np.lexsort((np.arange(len(ev)), -ev))[0])
-        score = float(ev[j])
-        best = self.names[j] if score >= self.threshold else None
+        if self.mode == "combined":
+            m = len(self.names)
+            ev_rows = []
+            for r in recognitions:
+                e = r.evidence
+                if e is not None and len(e) != m:
+                    raise VisionError(f"a frame's evidence has {len(e)} values for {m} objects")
+                ev_rows.append([math.nan] * m if e is None else list(e))
+            ev, used = self.model.scores(np.asarray(ev_rows, dtype=np.float64), w)  # type: ignore[union-attr]
+            j = int(np.lexsort((np.arange(len(ev)), -ev))[0])
+            score = float(ev[j]) if used else -math.inf
+            threshold = self.threshold_for_frames(used)
+            best = self.names[j] if used and score >= threshold else None
+        else:
+            inl, cen = detection_arrays(recognitions, self.names)
+            ev = accumulate_evidence(inl, w, self.model, cen if self.use_pose else None, frame_size)  # type: ignore[arg-type]
+            j = int(np.lexsort((np.arange(len(ev)), -ev))[0])
+            score = float(ev[j])
+            used = int(np.count_nonzero(w))
+            threshold = self.threshold_for_frames(used)
+            best = self.names[j] if score >= threshold else None
         return SequenceDecision(
             best=best,
-            score=score,
-            threshold=self.threshold,
+            score=float(score),
+            threshold=float(threshold),
             false_alarm=self.false_alarm,
-            frames_used=int(np.count_nonzero(w)),
+            frames_used=int(used),
             evidence={n: float(e) for n, e in zip(self.names, ev)},
             weights=tuple(float(x) for x in w),
             recognitions=recognitions,
+            mode=self.mode,
         )
 
     def recognize(self, frames: Sequence[np.ndarray]) -> SequenceDecision:
@@ -676,9 +1045,10 @@ class SequenceRecognizer:
 def recognize_sequence(
     paths: Sequence[str | Path],
     clouds: Sequence[DescriptorCloud | str | Path],
-    min_inliers: int = 6,
+    min_inliers: int | None = None,
     false_alarm: float = DEFAULT_FALSE_ALARM,
-    model: EvidenceModel | str | Path | None = None,
+    model: EvidenceModel | CombinedEvidenceModel | str | Path | None = None,
+    exemplar: bool = True,
 ) -> dict:
     """``wsrn recognize --sequence --json``: per-image results plus one sequence decision.
 
@@ -687,30 +1057,28 @@ def recognize_sequence(
     paths : sequence of path-like
         The frames of one scene.
     clouds : sequence of DescriptorCloud or path-like
-    min_inliers : int
-        Per-image decision threshold of the ``results`` (as without ``--sequence``): an
-        image's detections are those of the sequence's recognizer with at least this many
-        inliers (it sees down to the model's ``min_inliers``).
+    min_inliers : int, optional
+        Combined decision (clouds with exemplar templates): the recognizer's ``min_inliers``
+        (default the clouds'), and the ``results`` are each image's own decision, what
+        ``wsrn recognize`` without ``--sequence`` gives. Keypoint decision: the per-image
+        threshold of the ``results`` (default 6; the recognizer sees down to the model's
+        ``min_inliers``).
     false_alarm : float
         Stated false-alarm rate of the sequence decision.
-    model : EvidenceModel or path-like, optional
-        Evidence model (a JSON file from :meth:`EvidenceModel.save`); default
-        :data:`DEFAULT_MODEL`.
+    model : EvidenceModel, CombinedEvidenceModel or path-like, optional
+        Evidence model (a JSON file from ``save``); default: the clouds choose
+        (:meth:`SequenceRecognizer.from_clouds`).
+    exemplar : bool
+        ``False``: the keypoint decision even for clouds with templates.
 
     Returns
     -------
     dict
         ``{"results": [...as recognize_images...], "sequence": {"best", "frames_used",
-        "score", "threshold", "false_alarm", "evidence": {NAME: nats}, "weights": [...]}}``.
+        "score", "threshold", "false_alarm", "mode", "evidence": {NAME: value}, "weights": [...]}}``.
     """
-    if int(min_inliers) < 2:
-        raise VisionError(f"min_inliers must be >= 2, got {min_inliers!r}")
-    if model is None:
-        model = DEFAULT_MODEL
-    elif not isinstance(model, EvidenceModel):
-        model = EvidenceModel.load(model)
-    if int(min_inliers) < model.min_inliers:
-        raise VisionError(f"min_inliers ({min_inliers}) must be >= the evidence model's ({model.min_inliers})")
+    if isinstance(model, (str, Path)):
+        model = load_evidence_model(model)
     paths = list(paths)
     if not paths:
         raise VisionError("a sequence needs at least one image")
@@ -718,25 +1086,41 @@ def recognize_sequence(
 
     frames = [_read_image(p) for p in paths]
     loaded = [c if isinstance(c, DescriptorCloud) else DescriptorCloud.load(c) for c in clouds]
-    seq = SequenceRecognizer.from_clouds(loaded, model, false_alarm=false_alarm)
+    keypoints = isinstance(model, EvidenceModel) or not exemplar
+    if keypoints:
+        km = model if isinstance(model, EvidenceModel) else DEFAULT_MODEL
+        cut = 6 if min_inliers is None else int(min_inliers)
+        if cut < km.min_inliers:
+            raise VisionError(f"min_inliers ({cut}) must be >= the evidence model's ({km.min_inliers})")
+        seq = SequenceRecognizer.from_clouds(loaded, km, false_alarm=false_alarm)
+    else:
+        if min_inliers is not None and int(min_inliers) < 2:
+            raise VisionError(f"min_inliers must be >= 2, got {min_inliers!r}")
+        seq = SequenceRecognizer.from_clouds(loaded, model, recognizer_params={"min_inliers": min_inliers},
+                                             false_alarm=false_alarm)
     dec = seq.recognize(frames)
     results = []
     for p, r in zip(paths, dec.recognitions):
-        dets = [d for d in r.detections if d.inliers >= int(min_inliers)]
+        dets = [d for d in r.detections if d.inliers >= cut] if seq.mode == "keypoints" else list(r.detections)
         results.append({
             "image": str(p),
             "best": dets[0].object if dets else None,
             "detections": [d.as_json() for d in dets],
         })
+
+    def num(v: float) -> float | None:
+        return round(v, 4) if math.isfinite(v) else None
+
     return {
         "results": results,
         "sequence": {
             "best": dec.best,
             "frames_used": dec.frames_used,
-            "score": round(dec.score, 4),
-            "threshold": round(dec.threshold, 4),
+            "score": num(dec.score),
+            "threshold": num(dec.threshold),
             "false_alarm": dec.false_alarm,
-            "evidence": {k: round(v, 4) for k, v in dec.evidence.items()},
+            "mode": dec.mode,
+            "evidence": {k: num(v) for k, v in dec.evidence.items()},
             "weights": [round(v, 4) for v in dec.weights],
         },
     }
