@@ -370,7 +370,10 @@ MOTION_RANGE_ERROR = 0.2  # the radio map's range to the target: relative error 
 
 def motion_main(quick: bool = False) -> dict:
     """SIFT, MoBIF (blind) and MoBIF with the PSF predicted from the robot's motion on the dim,
-    driving frames at 1-3 m, all against the SIFT clouds (frames at contrast 0.02, 4 inliers).
+    driving frames at 1-3 m, all against the SIFT clouds (frames at contrast 0.02, 4 inliers,
+    the keypoint decision), and the library's defaults on the same frames (``defaults``:
+    ``Recognizer(clouds).recognize(left)``, the exemplar channel and combined decision;
+    ``defaults_predicted_range``: the same with the predicted PSF for its keypoints).
 
     "predicted": :class:`wsrn.vision._blur.EgoMotion` from the renderer's (v, omega) and the
     frame's exposure, the rig's f and mounting offset, the translation part at the nominal 2 m
@@ -387,14 +390,16 @@ def motion_main(quick: bool = False) -> dict:
     apps = {o: load_coil_appearance(coil, o, HEIGHT_M) for o in OBJECTS}
     clouds = {o: robot_cloud(apps[o], f"obj{o}", "sift") for o in OBJECTS}
     rec = Recognizer([clouds[o] for o in OBJECTS], method="sift", feature_params={"contrast_threshold": 0.02},
-                     min_inliers=4)
+                     min_inliers=4, exemplar=False)
+    rec_default = Recognizer([clouds[o] for o in OBJECTS])
     light, motion = Lighting(level=0.05), Motion(v_m_s=0.3, omega_rad_s=0.15, max_subframe_shift_px=2.0,
                                                  max_subframes=12)
     n_objects = 3 if quick else 5  # 5 objects x 4 distances: about 15 min on the shared 2-core VM
     rng = np.random.default_rng(2013)
     calib = RIG.calibration()
     max_disp = RIG.f_px * RIG.baseline_m / 0.5
-    variants = ("sift", "mobif_blind", "mobif_predicted", "mobif_predicted_range")
+    variants = ("sift", "mobif_blind", "mobif_predicted", "mobif_predicted_range", "defaults",
+                "defaults_predicted_range")
     trials = []
     for d in MOTION_DISTANCES:
         for o in OBJECTS[:n_objects]:
@@ -406,7 +411,19 @@ def motion_main(quick: bool = False) -> dict:
             target = f"obj{o}"
             for var in variants:
                 t0 = time.perf_counter()
-                if var == "sift":
+                if var.startswith("defaults"):
+                    ego = None if var == "defaults" else EgoMotion(
+                        motion.v_m_s, motion.omega_rad_s, fr.exposure_s, f_px=RIG.f_px,
+                        principal_point=(RIG.cx, RIG.cy), forward_m=RIG.forward_m,
+                        depth_m=max(0.3, truth.depth_m * (1 + MOTION_RANGE_ERROR * rng_err)))
+                    r = rec_default.recognize(fr.left, motion=ego)
+                    t_ex = time.perf_counter() - t0
+                    det = next((x for x in r.detections if x.object == target), None)
+                    st = None if det is None else stereo_object_distance(
+                        fr.left, fr.right, calib, clouds[o], max_disparity_px=max_disp, spatial=True,
+                        region=det.bbox)
+                    feats = None
+                elif var == "sift":
                     feats = [rec.extract_frame(im) for im in (fr.left, fr.right)]
                 elif var == "mobif_blind":
                     feats = [extract(im, "mobif", contrast_threshold=0.02) for im in (fr.left, fr.right)]
@@ -416,12 +433,13 @@ def motion_main(quick: bool = False) -> dict:
                     ego = EgoMotion(motion.v_m_s, motion.omega_rad_s, fr.exposure_s, f_px=RIG.f_px,
                                     principal_point=(RIG.cx, RIG.cy), forward_m=RIG.forward_m, depth_m=depth)
                     feats = [rec.extract_frame(im, motion=ego) for im in (fr.left, fr.right)]
-                t_ex = (time.perf_counter() - t0) / 2
-                r = rec.recognize_features(feats[0], fr.left.shape)
-                det = next((x for x in r.detections if x.object == target), None)
-                st = None if det is None else stereo_object_distance(
-                    fr.left, fr.right, calib, clouds[o], max_disparity_px=max_disp, spatial=True, region=det.bbox,
-                    features=tuple(feats))
+                if feats is not None:
+                    t_ex = (time.perf_counter() - t0) / 2
+                    r = rec.recognize_features(feats[0], fr.left.shape)
+                    det = next((x for x in r.detections if x.object == target), None)
+                    st = None if det is None else stereo_object_distance(
+                        fr.left, fr.right, calib, clouds[o], max_disparity_px=max_disp, spatial=True,
+                        region=det.bbox, features=tuple(feats))
                 dist = None if st is None else st.distance_m
                 row = {"method": var, "distance_m": d, "object": o, "occluded": occluded,
                        "exposure_s": fr.exposure_s, "truth_depth_m": truth.depth_m, "extract_s": t_ex,
