@@ -213,7 +213,10 @@ def evaluate(seq: SequenceRecognizer, data: dict, variants: dict) -> list[dict]:
     return rows
 
 
-def _plot(rows: list[dict], quick: bool):
+def _plot(rows: list[dict], quick: bool, series: list[tuple[str, str, str]], title: str, name: str,
+          null_label: str = "unknown objects"):
+    """Top-1 and false detections against the frames per sequence, a line per kind and
+    ``(row key suffix, line style, label)`` of ``series``; saved as ``bench/out/NAME[_quick].png``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -223,24 +226,21 @@ def _plot(rows: list[dict], quick: bool):
     for kind, c in (("independent", "tab:blue"), ("scene", "tab:red")):
         rs = [r for r in rows if r["kind"] == kind]
         ks = [r["frames"] for r in rs]
-        ax1.plot(ks, [r["top1_evidence"] for r in rs], "-o", color=c, label=f"{kind}: evidence, log(M/alpha)")
-        ax1.plot(ks, [r["top1_calibrated"] for r in rs], "--^", color=c, label=f"{kind}: evidence, calibrated")
-        ax1.plot(ks, [r["top1_any_frame"] for r in rs], ":s", color=c, label=f"{kind}: any frame >= 3 inliers")
-        ax2.plot(ks, [r["false_evidence"] for r in rs], "-o", color=c, label=f"{kind}: evidence, log(M/alpha)")
-        ax2.plot(ks, [r["false_calibrated"] for r in rs], "--^", color=c, label=f"{kind}: evidence, calibrated")
-        ax2.plot(ks, [r["false_any_frame"] for r in rs], ":s", color=c, label=f"{kind}: any frame >= 3 inliers")
+        for key, style, label in series:
+            ax1.plot(ks, [r[f"top1_{key}"] for r in rs], style, color=c, label=f"{kind}: {label}")
+            ax2.plot(ks, [r[f"false_{key}"] for r in rs], style, color=c, label=f"{kind}: {label}")
     ax2.axhline(DEFAULT_FALSE_ALARM, color="grey", lw=0.8, ls="--", label="stated false-alarm rate")
-    for ax, yl in ((ax1, "top-1 (known objects' sequences)"), (ax2, "false detections (unknown objects)")):
+    for ax, yl in ((ax1, "top-1 (known objects' sequences)"), (ax2, f"false detections ({null_label})")):
         ax.set_xlabel("frames per sequence")
         ax.set_xticks(FRAMES)
         ax.set_ylabel(yl)
         ax.grid(alpha=0.3)
     ax1.set_ylim(-0.02, 1.02)
     ax2.legend(fontsize=7)
-    fig.suptitle("COIL robot case: several frames of one object" + (" (quick subset)" if quick else ""))
+    fig.suptitle(title + (" (quick subset)" if quick else ""))
     fig.tight_layout()
     OUT.mkdir(parents=True, exist_ok=True)
-    p = OUT / ("sequence_keypoints_quick.png" if quick else "sequence_keypoints.png")
+    p = OUT / (f"{name}_quick.png" if quick else f"{name}.png")
     fig.savefig(p, dpi=120)
     plt.close(fig)
     return p
@@ -286,7 +286,10 @@ def main_keypoints(quick: bool = False) -> dict:
     variants = {"evidence": {}, "calibrated": {"thresholds": thresholds}, "equal_weights": {"weights": False},
                 "no_pose": {"pose": False}, "no_lookalike": {"lookalike": False}}
     rows = evaluate(seq, data, variants)
-    plot = _plot(rows, quick)
+    plot = _plot(rows, quick, [("evidence", "-o", "evidence, log(M/alpha)"),
+                               ("calibrated", "--^", "evidence, calibrated"),
+                               ("any_frame", ":s", "any frame >= 3 inliers")],
+                 "COIL robot case: several frames of one object", "sequence_keypoints")
     cols = ["kind", "frames", "top1_evidence", "wrong_evidence", "false_evidence", "top1_calibrated",
             "wrong_calibrated", "false_calibrated", "top1_equal_weights",
             "false_equal_weights", "top1_no_pose", "false_no_pose", "top1_no_lookalike", "false_no_lookalike",
@@ -406,7 +409,8 @@ def main(quick: bool = False) -> dict:
             row["false_majority"] = float(np.mean([_majority(r[:k]) is not None for _, r, _ in data[(kind, "null")]]))
             rows.append(row)
             print(row, flush=True)
-    plot = _plot_combined(rows, quick)
+    plot = _plot(rows, quick, [("defaults", "-o", "defaults"), ("majority", ":s", "most named by single frames")],
+                 "COIL robot case: several frames, combined decision", "sequence", "absent objects")
     cols = ["kind", "frames", "top1_defaults", "wrong_defaults", "false_defaults", "top1_refit", "false_refit",
             "top1_equal_weights", "false_equal_weights", "top1_majority", "false_majority"]
     print(table(rows, cols))
@@ -417,38 +421,6 @@ def main(quick: bool = False) -> dict:
     fitted.save(OUT / ("sequence_combined_model_quick.json" if quick else "sequence_combined_model.json"))
     save("sequence" + ("_quick" if quick else ""), res)
     return res
-
-
-def _plot_combined(rows: list[dict], quick: bool):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
-    for kind, c in (("independent", "tab:blue"), ("scene", "tab:red")):
-        rs = [r for r in rows if r["kind"] == kind]
-        ks = [r["frames"] for r in rs]
-        ax1.plot(ks, [r["top1_defaults"] for r in rs], "-o", color=c, label=f"{kind}: defaults")
-        ax1.plot(ks, [r["top1_majority"] for r in rs], ":s", color=c, label=f"{kind}: most named by single frames")
-        ax2.plot(ks, [r["false_defaults"] for r in rs], "-o", color=c, label=f"{kind}: defaults")
-        ax2.plot(ks, [r["false_majority"] for r in rs], ":s", color=c, label=f"{kind}: most named by single frames")
-    ax2.axhline(DEFAULT_FALSE_ALARM, color="grey", lw=0.8, ls="--", label="stated false-alarm rate")
-    for ax, yl in ((ax1, "top-1 (known objects' sequences)"), (ax2, "false detections (absent objects)")):
-        ax.set_xlabel("frames per sequence")
-        ax.set_xticks(FRAMES)
-        ax.set_ylabel(yl)
-        ax.grid(alpha=0.3)
-    ax1.set_ylim(-0.02, 1.02)
-    ax1.legend(fontsize=7)
-    ax2.legend(fontsize=7)
-    fig.suptitle("COIL robot case: several frames, combined decision" + (" (quick subset)" if quick else ""))
-    fig.tight_layout()
-    OUT.mkdir(parents=True, exist_ok=True)
-    p = OUT / ("sequence_quick.png" if quick else "sequence.png")
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
-    return p
 
 
 if __name__ == "__main__":
