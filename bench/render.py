@@ -165,6 +165,12 @@ def _summarise(sel: list[dict]) -> dict:
         r[f"{key}_within_10pct"] = sum(abs(t[f"{key}_error_cm"]) <= 10 * t["truth_depth_m"] for t in ok) / len(sel)
     r["detected_median_abs_surface_cm"] = median([abs(t["detected_surface_error_cm"]) for t in sel
                                                   if t["detected_surface_error_cm"] is not None])
+    # of the trials where the object was detected: measured from the box match, within 3 % of the axis
+    det = [t for t in sel if t["detected"]]
+    r["detected_by_box"] = (sum(t.get("detected_distance_source") == "box" for t in det) / len(det)) if det else None
+    r["detected_within_3pct_axis"] = (sum(t["detected_error_cm"] is not None
+                                          and abs(t["detected_error_cm"]) <= 3 * t["truth_depth_m"] for t in det)
+                                      / len(det)) if det else None
     return r
 
 
@@ -321,6 +327,8 @@ def main(quick: bool = False, only: str | None = None, rounds: int | None = None
                                "detected": None if det is None else stereo_object_distance(
                                    fr.left, fr.right, calib, clouds[(m, o)], method=m, max_disparity_px=max_disp,
                                    spatial=True, region=det.bbox, features=feats)}
+                    row["detected_distance_source"] = None if results["detected"] is None else \
+                        results["detected"].distance_source
                     for key, res in results.items():
                         dist = None if res is None else res.distance_m
                         row[f"{key}_distance_m"] = dist
@@ -339,7 +347,8 @@ def main(quick: bool = False, only: str | None = None, rounds: int | None = None
                     rows.append({"condition": cond, "method": m, "distance_m": d, **_summarise(sel)})
     cols = ["condition", "method", "distance_m", "trials", "top1", "wrong_object", "detected",
             "detected_median_abs_cm", "detected_median_abs_pct", "detected_median_abs_surface_cm",
-            "detected_within_10pct", "spatial_within_10pct", "depth_only_within_10pct"]
+            "detected_within_10pct", "detected_within_3pct_axis", "detected_by_box", "spatial_within_10pct",
+            "depth_only_within_10pct"]
     text = table(rows, cols)
     print(text)
     speed = {}
@@ -445,6 +454,7 @@ def motion_main(quick: bool = False) -> dict:
                        "exposure_s": fr.exposure_s, "truth_depth_m": truth.depth_m, "extract_s": t_ex,
                        "recognised_top1": r.best == target, "false_best": r.best not in (None, target),
                        "inliers": 0 if det is None else det.inliers,
+                       "distance_source": None if st is None else st.distance_source,
                        "error_cm": None if dist is None else 100 * (dist - truth.depth_m)}
                 trials.append(row)
                 print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)

@@ -1027,6 +1027,7 @@ def cmd_stereo_distance(args: argparse.Namespace) -> int:
         "sigma_range_m": None if fix is None else fix.sigma_range_m,
         "sigma_bearing_rad": None if fix is None else fix.sigma_bearing_rad,
         "stereo_pairs": 0 if fix is None else fix.n_both,
+        "distance_source": None if fix is None else fix.distance_source,
         "features": counts,
     }
     if args.json:
@@ -1040,8 +1041,10 @@ def cmd_stereo_distance(args: argparse.Namespace) -> int:
             if fix.distance_m is None:
                 head += f", no distance ({fix.n_both} stereo pairs agree on a depth, 4 needed)"
             else:
+                how = (f"{fix.n_both} stereo pairs" if fix.distance_source == "pairs" else
+                       f"its box matched along the epipolar lines: {fix.n_both} stereo pairs agree, 4 needed")
                 head += (f" at {fix.distance_m:.2f} m (range {fix.range_m:.2f} ± {fix.sigma_range_m:.2f} m, "
-                         f"bearing {math.degrees(fix.bearing_rad):.1f}°, {fix.n_both} stereo pairs)")
+                         f"bearing {math.degrees(fix.bearing_rad):.1f}°, {how})")
         f = counts
         print(f"{head}; features: in both images {f['both']}, left only {f['left_only']}, "
               f"right only {f['right_only']}, background {f['background']}")

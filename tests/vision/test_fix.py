@@ -139,3 +139,22 @@ def test_a_far_object_is_fixed_in_the_region_its_radio_estimate_predicts(setup):
     with pytest.raises(VisionError, match="not with features"):
         object_fix(frame.left, frame.right, calib, rec, target.name, roi=pr.roi,
                    features=(rec.extract_frame(frame.left), rec.extract_frame(frame.right)))
+
+
+def test_too_few_pairs_fall_back_to_the_box_matched_distance(setup):
+    """min_both no pair set can reach: the detection's box block-matched gives the distance."""
+    sc, scene, rec = setup
+    target = sc.objects[0]
+    frame = render_stereo(scene, RIG, facing_pose(target.position[:2], 1.5, 80.0), Lighting(noise=True), rng=7)
+    truth = frame.objects[0]
+    pairs = object_fix(frame.left, frame.right, RIG.calibration(), rec, target.name)
+    assert pairs.distance_source == "pairs"
+    box = object_fix(frame.left, frame.right, RIG.calibration(), rec, target.name, min_both=10_000)
+    assert box.recognised and box.distance_source == "box"
+    assert box.distance_m == pytest.approx(truth.surface_depth_m, rel=0.05)
+    assert box.range_m == pytest.approx(box.distance_m / math.cos(box.bearing_rad))
+    # the box's centre column, a little less exact than the features' mean; a wider sigma than the pairs'
+    assert abs(math.degrees(box.bearing_rad - _visible_bearing(frame, 0))) < 3
+    assert box.sigma_range_m > pairs.sigma_range_m > 0
+    off = object_fix(frame.left, frame.right, RIG.calibration(), rec, target.name, min_both=10_000, box_stereo=False)
+    assert off.recognised and off.distance_m is None and off.distance_source is None

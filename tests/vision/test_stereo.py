@@ -272,3 +272,30 @@ def test_pfm_round_trip(tmp_path) -> None:
     assert b.dtype == np.float32 and np.array_equal(a, b)
     with pytest.raises(StereoError, match="2-D"):
         write_pfm(tmp_path / "e.pfm", np.zeros(3))
+
+
+def test_box_disparity_finds_a_sub_pixel_shift():
+    import cv2
+
+    from wsrn.vision._stereo import box_disparity
+
+    rng = np.random.default_rng(8)
+    tex = cv2.GaussianBlur(rng.uniform(0, 255, (240, 320)).astype(np.float32), (0, 0), 1.5)
+    background = cv2.GaussianBlur(rng.uniform(0, 255, (240, 320)).astype(np.float32), (0, 0), 1.5)
+    left = background.copy()
+    left[80:160, 140:220] = tex[80:160, 140:220]  # the object, in front of the background
+    d = 23.4
+    right = cv2.warpAffine(background, np.float32([[1, 0, -3.0], [0, 1, 0]]), (320, 240))  # the far background
+    obj = cv2.warpAffine(tex, np.float32([[1, 0, -d], [0, 1, 0]]), (320, 240))
+    inside = np.pad(np.ones((80, 80), np.float32), ((80, 80), (140, 100)))
+    m = cv2.warpAffine(inside, np.float32([[1, 0, -d], [0, 1, 0]]), (320, 240)) > 0.5
+    right[m] = obj[m]
+    disp, ncc = box_disparity(left, right, (130, 70, 230, 170), max_disparity_px=60)
+    assert disp == pytest.approx(d, abs=0.25) and ncc > 0.9
+    # a colour pair gives the same; a search too short for the shift, or a flat box, gives nothing
+    bgr = [np.repeat(np.clip(im, 0, 255).astype(np.uint8)[..., None], 3, axis=2) for im in (left, right)]
+    assert box_disparity(*bgr, (130, 70, 230, 170), max_disparity_px=60)[0] == pytest.approx(d, abs=0.3)
+    assert box_disparity(left, right, (130, 70, 230, 170), max_disparity_px=10) is None
+    assert box_disparity(np.full((240, 320), 90.0), right, (130, 70, 230, 170), max_disparity_px=60) is None
+    with pytest.raises(StereoError, match="box must be finite"):
+        box_disparity(left, right, (10, 10, 5, 20), max_disparity_px=60)

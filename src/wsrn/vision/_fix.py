@@ -44,7 +44,8 @@ from wsrn.vision._features import Features, VisionError
 from wsrn.vision._recognition import Detection, Recognizer
 from wsrn.vision._stereo import Rectifier, StereoCalibration, stereo_object_distance
 
-__all__ = ["CENTROID_SPREAD_FRACTION", "DISPARITY_RESOLUTION_PX", "MIN_DEPTH_M", "VisualFix", "object_fix"]
+__all__ = ["BOX_CENTRE_FRACTION", "BOX_DISPARITY_SIGMA_PX", "CENTROID_SPREAD_FRACTION", "DISPARITY_RESOLUTION_PX",
+           "MIN_DEPTH_M", "VisualFix", "object_fix"]
 
 #: Standard error of one keypoint's sub-pixel position, and hence of a disparity (pixels).
 DISPARITY_RESOLUTION_PX = 0.3
@@ -53,6 +54,11 @@ DISPARITY_RESOLUTION_PX = 0.3
 CENTROID_SPREAD_FRACTION = 0.5
 #: Nearest depth searched (metres): bounds the disparities paired (``f b / MIN_DEPTH_M``).
 MIN_DEPTH_M = 0.3
+#: A box-matched distance (``distance_source="box"``): its disparity's standard error (pixels;
+#: the box holds background at other depths and the object's own relief) and its centre
+#: column's, as a fraction of the box's width.
+BOX_DISPARITY_SIGMA_PX = 1.0
+BOX_CENTRE_FRACTION = 0.1
 
 
 @dataclass(frozen=True)
@@ -85,6 +91,11 @@ class VisualFix:
     detection : Detection or None
         The recognizer's detection of the target in the rectified left image (``None`` when
         not recognised): its significance and colour evidence besides score and box.
+    distance_source : str or None
+        ``"pairs"``: the distance is the RANSAC of the object's stereo feature pairs (eq. 8);
+        ``"box"``: too few pairs agreed, and the detection's box was block-matched along the
+        epipolar lines instead (:func:`~wsrn.vision._stereo.box_disparity`; the bearing is
+        then the box's centre column); ``None``: no distance.
     """
 
     recognised: bool
@@ -102,6 +113,7 @@ class VisualFix:
     kp_right: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
     class_right: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype="<U10"), repr=False)
     detection: Detection | None = None
+    distance_source: str | None = None
 
     def counts(self) -> dict[str, int]:
         """Table 2's counts: ``both`` (pairs), ``left_only``, ``right_only``, ``background`` (both images)."""
@@ -135,6 +147,7 @@ def object_fix(
     roi: tuple[float, float, float, float] | None = None,
     expected_size_px: float | None = None,
     upsample: float | None = None,
+    box_stereo: bool = True,
 ) -> VisualFix:
     """Recognise one object in a stereo pair and measure its depth, bearing and range.
 
@@ -175,6 +188,10 @@ def object_fix(
         same factor. Positions are mapped back to the whole frame's pixels, so the stereo
         pairing, the bearing and the returned keypoints are in frame pixels. Not with
         ``features``.
+    box_stereo : bool
+        When the target is detected but fewer than ``min_both`` stereo pairs agree (a blurred,
+        dim or far object the exemplar channel found), block-match its box along the epipolar
+        lines for the distance (``distance_source="box"``). ``False``: no distance then.
 
     Returns
     -------
@@ -236,16 +253,26 @@ def object_fix(
                          kp_right=kp_r, class_right=np.full(len(fr), "background", dtype="<U10"))
     st = stereo_object_distance(left, right, rect, cloud, method=recognizer.method, max_disparity_px=max_disp,
                                 min_both=min_both, tolerance=tolerance, spatial=True,
-                                region=det.bbox, features=(fl, fr))
+                                region=det.bbox, features=(fl, fr), box_fallback=box_stereo)
     classes = dict(kp_left=kp_l, class_left=_classes(len(fl), st.object_left, st.pairs[:, 0], "left"),
                    kp_right=kp_r, class_right=_classes(len(fr), st.object_right, st.pairs[:, 1], "right"))
-    if not st.recognised or st.distance_m is None:
-        return VisualFix(detection=det, recognised=True, score=det.score, inliers=det.inliers, bbox_left=det.bbox,
-                         distance_m=None,
-                         bearing_rad=None, range_m=None, sigma_range_m=None, sigma_bearing_rad=None,
-                         n_both=int(st.pair_inliers.sum()), **classes)
     f, b = rect.f_px, rect.baseline_m
     cx = float(rect.calib.K_left[0, 2]) if rect.identity else float(rect.P_left[0, 2])
+    if st.distance_source != "pairs":
+        z_box = st.distance_m if st.distance_source == "box" else None
+        if z_box is None or z_box < min_depth_m:
+            return VisualFix(detection=det, recognised=True, score=det.score, inliers=det.inliers,
+                             bbox_left=det.bbox, distance_m=None, bearing_rad=None, range_m=None, sigma_range_m=None,
+                             sigma_bearing_rad=None, n_both=int(st.pair_inliers.sum()), **classes)
+        u_box = 0.5 * (det.bbox[0] + det.bbox[2])
+        bearing = math.atan2(cx - u_box, f)
+        s_z = z_box * z_box * BOX_DISPARITY_SIGMA_PX / (f * b)
+        s_u = math.hypot(BOX_CENTRE_FRACTION * (det.bbox[2] - det.bbox[0]), disparity_resolution_px)
+        cos_b = math.cos(bearing)
+        return VisualFix(detection=det, recognised=True, score=det.score, inliers=det.inliers, bbox_left=det.bbox,
+                         distance_m=z_box, bearing_rad=bearing, range_m=z_box / cos_b, sigma_range_m=s_z / cos_b,
+                         sigma_bearing_rad=s_u * f / (f * f + (u_box - cx) ** 2),
+                         n_both=int(st.pair_inliers.sum()), distance_source="box", **classes)
     n = int(st.inlier_disparities.size)
     z = float(st.distance_m)
     u = st.inlier_left_xy[:, 0]
@@ -259,4 +286,4 @@ def object_fix(
     return VisualFix(detection=det, recognised=True, score=det.score, inliers=det.inliers, bbox_left=det.bbox,
                      distance_m=z,
                      bearing_rad=bearing, range_m=z / cos_b, sigma_range_m=s_z / cos_b,
-                     sigma_bearing_rad=s_bearing, n_both=n, **classes)
+                     sigma_bearing_rad=s_bearing, n_both=n, distance_source="pairs", **classes)

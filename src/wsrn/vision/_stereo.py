@@ -53,7 +53,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -587,6 +587,13 @@ class StereoResult:
         the ``both`` class.
     pair_inliers : numpy.ndarray
         ``(P,)`` bool, the pairs the RANSAC kept.
+    distance_source : str or None
+        ``"pairs"``: ``distance_m`` is the RANSAC inliers' (eq. 8); ``"box"``: fewer than
+        ``min_both`` pairs agreed and the region was block-matched instead
+        (:func:`box_disparity`; ``recognised`` stays ``False``: the pairs did not recognise
+        the object); ``None``: no distance.
+    box_ncc : float or None
+        The box match's correlation (``distance_source="box"``).
     """
 
     recognised: bool
@@ -600,6 +607,8 @@ class StereoResult:
     object_right: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=int))
     pair_inliers: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    distance_source: str | None = None
+    box_ncc: float | None = None
 
 
 def _object_mask(desc: np.ndarray, cloud_desc: np.ndarray, ratio: float) -> np.ndarray:
@@ -660,6 +669,7 @@ def stereo_object_distance(
     spatial: bool = False,
     region: tuple[float, float, float, float] | None = None,
     features: tuple[Features, Features] | None = None,
+    box_fallback: bool = True,
 ) -> StereoResult:
     """Recognise an object in a stereo pair and measure its distance.
 
@@ -698,6 +708,11 @@ def stereo_object_distance(
     features : tuple of Features, optional
         Features already extracted (with ``method``) from the *rectified* left and right
         images, to reuse one extraction for recognition and several measurements.
+    box_fallback : bool
+        With a ``region``: when fewer than ``min_both`` pairs agree on a depth (a blurred,
+        dim or far object that was recognised by its appearance), block-match the region
+        along the epipolar lines (:func:`box_disparity`) for the distance
+        (``distance_source="box"``). ``False``: no distance then.
 
     Returns
     -------
@@ -741,9 +756,20 @@ def stereo_object_distance(
         "background": int((len(fl) - il.size) + (len(fr) - ir.size)),
     }
     full_pairs = np.stack([il[pairs[:, 0]], ir[pairs[:, 1]]], axis=1).reshape(-1, 2)
+
+    def by_box(result: StereoResult) -> StereoResult:
+        """``result`` with the region's box-matched distance where the pairs gave none."""
+        if result.distance_m is not None or region is None or not box_fallback:
+            return result
+        bd = box_disparity(*rect.rectify(left, right), region, max_disp, max_dy_px)
+        z = None if bd is None else float(depth_from_disparity(bd[0], rect.f_px, rect.baseline_m, rect.doffs_px))
+        if z is None or not (math.isfinite(z) and z > 0):
+            return result
+        return replace(result, distance_m=z, distance_source="box", box_ncc=bd[1])
+
     if n_both == 0:
-        return StereoResult(recognised=False, distance_m=None, features=counts, object_left=il, object_right=ir,
-                            pairs=full_pairs)
+        return by_box(StereoResult(recognised=False, distance_m=None, features=counts, object_left=il,
+                                   object_right=ir, pairs=full_pairs))
     xy_l = fl.keypoints[il[pairs[:, 0]], :2].astype(np.float64)
     xy_r = fr.keypoints[ir[pairs[:, 1]], :2].astype(np.float64)
     disp = xy_l[:, 0] - xy_r[:, 0]
@@ -760,7 +786,7 @@ def stereo_object_distance(
         centroid = (float(xy_l[mask, 0].mean()), float(xy_l[mask, 1].mean()))
         if recognised:
             distance = float(depth_from_disparity(float(disp[mask].mean()), rect.f_px, rect.baseline_m, rect.doffs_px))
-    return StereoResult(
+    return by_box(StereoResult(
         recognised=recognised,
         distance_m=distance,
         features=counts,
@@ -772,7 +798,73 @@ def stereo_object_distance(
         object_right=ir,
         pairs=full_pairs,
         pair_inliers=mask,
-    )
+        distance_source=None if distance is None else "pairs",
+    ))
+
+
+#: :func:`box_disparity`: the central fraction of the box (each side) that is matched.
+BOX_CORE = 0.6
+#: :func:`box_disparity`: least normalised cross-correlation of an accepted match.
+BOX_MIN_NCC = 0.6
+
+
+def box_disparity(left: np.ndarray, right: np.ndarray, box: tuple[float, float, float, float],
+                  max_disparity_px: float, max_dy_px: float = 2.0, core: float = BOX_CORE,
+                  min_ncc: float = BOX_MIN_NCC) -> tuple[float, float] | None:
+    """Disparity of an object's box by block matching along the epipolar lines.
+
+    The central ``core`` of ``box`` (``(x0, y0, x1, y1)`` in the rectified left image: the
+    object's box less its margins, where the background at another depth lies) is matched
+    by normalised cross-correlation (zero-mean) against the rectified right image, along the
+    same rows (± ``max_dy_px``) and shifted left by 0 to ``max_disparity_px``; the best
+    shift, refined to sub-pixel by a parabola through its neighbours, is the disparity. For
+    objects found by their appearance (the exemplar channel) rather than by keypoints: a
+    blurred or dim object has too few keypoints to pair, but its whole patch still correlates.
+
+    Returns
+    -------
+    tuple of float or None
+        ``(disparity_px, ncc)``, or ``None`` when the box is too small, leaves the image, or
+        the best correlation is below ``min_ncc`` or lies at the search's end.
+    """
+    gl = _gray_f32(left)
+    gr = _gray_f32(right)
+    h, w = gl.shape
+    x0, y0, x1, y1 = (float(c) for c in box)
+    if not (all(math.isfinite(c) for c in (x0, y0, x1, y1)) and x1 > x0 and y1 > y0):
+        raise StereoError(f"box must be finite (x0, y0, x1, y1) with x1 > x0 and y1 > y0, got {box!r}")
+    cx, cy, hw, hh = (x0 + x1) / 2, (y0 + y1) / 2, core * (x1 - x0) / 2, core * (y1 - y0) / 2
+    tx0, tx1 = int(round(max(0.0, cx - hw))), int(round(min(float(w), cx + hw)))
+    ty0, ty1 = int(round(max(0.0, cy - hh))), int(round(min(float(h), cy + hh)))
+    if tx1 - tx0 < 8 or ty1 - ty0 < 8:
+        return None
+    templ = gl[ty0:ty1, tx0:tx1]
+    if float(templ.std()) < 1e-3:
+        return None
+    dy = int(math.ceil(max(0.0, max_dy_px)))
+    sy0, sy1 = max(0, ty0 - dy), min(h, ty1 + dy)
+    sx0 = max(0, tx0 - int(math.ceil(max_disparity_px)))
+    strip = gr[sy0:sy1, sx0:tx1]
+    if strip.shape[0] < templ.shape[0] or strip.shape[1] < templ.shape[1] + 2:
+        return None
+    ncc = cv2.matchTemplate(strip, templ, cv2.TM_CCOEFF_NORMED).max(axis=0)  # best row, per shift
+    j = int(np.argmax(ncc))
+    if not (0 < j < ncc.size - 1) or float(ncc[j]) < min_ncc:
+        return None
+    a, b, c = (float(v) for v in ncc[j - 1 : j + 2])
+    den = a - 2 * b + c
+    sub = 0.5 * (a - c) / den if den < 0 else 0.0
+    return float(tx0 - (sx0 + j + sub)), float(b)
+
+
+def _gray_f32(image: np.ndarray) -> np.ndarray:
+    img = np.asarray(image)
+    if img.ndim == 3:
+        img = cv2.cvtColor(img[..., :3] if img.dtype == np.uint8 else img[..., :3].astype(np.float32),
+                           cv2.COLOR_BGR2GRAY)
+    if img.ndim != 2:
+        raise StereoError(f"an image must be (H, W) or (H, W, 3), got shape {img.shape}")
+    return img.astype(np.float32)
 
 
 def stereo_distance_json(result: StereoResult) -> dict:
