@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import simpy
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from wsrn.config import from_dict
@@ -143,12 +143,28 @@ def test_truncated_and_garbled_frames_raise_decode_error(msg, data):
     frame = request_frame(1, MAC, msg) if isinstance(msg, DescriptorRequest) else data_frame(1, MAC, msg)
     mpdu = bytearray(encode_frame(frame))
     if data.draw(st.booleans()):
-        mpdu = mpdu[: data.draw(st.integers(0, len(mpdu) - 1))]
+        cut = data.draw(st.integers(0, len(mpdu) - 1))
+        # the CRC's one blind spot (test below): a cut that drops only zero bytes leaves a valid FCS
+        assume(any(mpdu[cut:]))
+        mpdu = mpdu[:cut]
     else:
         i = data.draw(st.integers(0, len(mpdu) - 1))
         mpdu[i] ^= data.draw(st.integers(1, 255))
-    with pytest.raises(DecodeError):  # the FCS catches every truncation and every garbled byte
+    with pytest.raises(DecodeError):  # the FCS catches every other truncation and every garbled byte
         decode_on_air(bytes(mpdu))
+
+
+def test_the_fcs_cannot_see_dropped_trailing_zero_bytes():
+    """The 802.15.4 FCS (CRC-16, initial value 0) leaves a register of 0 unchanged by a 0x00 byte,
+    so a frame whose FCS ends in 0x00 still checks with that byte cut off (hypothesis found
+    DescriptorData(4326, b"\\xa7E", 5323)); on air the PHY header's frame length tells the
+    receiver what it should have got, which is why the FCS alone is not asked to catch it."""
+    mpdu = encode_frame(data_frame(1, MAC, DescriptorData(index=4326, chunk=b"\xa7E", left=5323)))
+    assert mpdu[-1] == 0
+    frame, msg = decode_on_air(mpdu[:-1])  # accepted by the FCS: a different, shorter chunk
+    assert msg == DescriptorData(index=4326, chunk=b"\xa7", left=5323)
+    with pytest.raises(DecodeError):
+        decode_on_air(mpdu[:-2])
 
 
 @given(transfer_messages, st.data())
