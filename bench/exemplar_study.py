@@ -65,8 +65,8 @@ FALSE_BUDGET = 0.02
 #: Development frames: (views, known seed, absent seed).
 DEV_SETS = ((TEST_ANGLES[3::TEST_STEP], 2, 102), (TEST_ANGLES[5::TEST_STEP], 3, 103))
 TEST_SET = (TEST_ANGLES[::TEST_STEP], 1, 101)
-#: Synthetic clutter for the statistics and the template pastes (seeds far from any other use).
-STATS_SEEDS = range(50_000, 50_060)
+#: Synthetic clutter for the template pastes (seeds far from any other use; the statistics'
+#: are the library's, ``ex.STATS_SEEDS``).
 PASTE_SEED = 60_000
 N_PASTES = 16
 #: Blur of the blurred pastes, template pixels (the frames' 3–15 px at 64–128 px objects is
@@ -78,24 +78,9 @@ PASTE_BLUR = (2.0, 12.0)
 
 def clutter_statistics(cell: int = ex.CELL, n: int = ex.TEMPLATE_CELLS) -> ex.BackgroundStats:
     """μ, Γ from synthetic clutter frames, resized like the pyramid's levels and half of them
-    motion-blurred like the robot's frames (cached)."""
-    path = OUT / f"stats_c{cell}_n{n}.npz"
-    if path.exists():
-        z = np.load(path)
-        return ex.BackgroundStats(mu=z["mu"], gamma=z["gamma"], cell=int(z["cell"]))
-    rng = np.random.default_rng(STATS_SEEDS[0])
-    levels = ex.pyramid_scales(ROBOT_SIZE_PX, n, cell)
-    ims = []
-    for k, s in enumerate(STATS_SEEDS):
-        im = cluttered_background(FRAME, s)
-        if k % 2:
-            im = apply_motion_blur(im, float(rng.uniform(*ROBOT_BLUR_PX)), float(rng.uniform(0, np.pi)))
-        f = levels[k % len(levels)]
-        ims.append(cv2.resize(im, None, fx=f, fy=f, interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR))
-    st = ex.background_statistics(ims, n, cell)
-    OUT.mkdir(parents=True, exist_ok=True)
-    np.savez(path, mu=st.mu, gamma=st.gamma, cell=st.cell)
-    return st
+    motion-blurred like the robot's frames: the library's :func:`~wsrn.vision._exemplar.robot_statistics`
+    (the same 60 seeds, frame size, object sizes and blur this study used to compute here)."""
+    return ex.robot_statistics(cell, n)
 
 
 def paste_backgrounds(k: int, side: int, seed: int) -> list[np.ndarray]:
