@@ -61,7 +61,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import cv2
@@ -414,6 +414,13 @@ def frame_log_odds(evidence: np.ndarray) -> np.ndarray:
     return out
 
 
+def _bucket_counts(log_odds: np.ndarray, edges: Sequence[float]) -> np.ndarray:
+    """:meth:`CombinedEvidenceModel.counts` for bucket ``edges``."""
+    lo = np.asarray(log_odds, dtype=np.float64)
+    b = np.searchsorted(np.asarray(edges, dtype=np.float64), np.nan_to_num(lo, nan=-np.inf), side="right")
+    return np.where(b == 0, 0, b + 1).astype(np.int64)
+
+
 @dataclass(frozen=True)
 class CombinedEvidenceModel:
     """The sequence decision over the combined (exemplar channel) evidence.
@@ -495,9 +502,7 @@ class CombinedEvidenceModel:
     def counts(self, log_odds: np.ndarray) -> np.ndarray:
         """The buckets of per-frame log-odds as the table's pseudo-counts (0: below the
         first edge or NaN; ``b + 1`` for the ``b``-th bucket, b ≥ 1)."""
-        lo = np.asarray(log_odds, dtype=np.float64)
-        b = np.searchsorted(np.asarray(self.edges), np.nan_to_num(lo, nan=-np.inf), side="right")
-        return np.where(b == 0, 0, b + 1).astype(np.int64)
+        return _bucket_counts(log_odds, self.edges)
 
     def scores(self, evidence: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, int]:
         """``((M,) accumulated evidence, frames used)`` of a sequence's ``(K, M)`` evidence
@@ -610,12 +615,10 @@ def fit_combined_model(
         raise VisionError("fit_combined_model needs known and null sequences")
     frames = sorted(int(k) for k in frames)
     edges = tuple(float(v) for v in edges)
-    probe = CombinedEvidenceModel(evidence=EvidenceModel(min_inliers=2, llr=(0.0,) * (len(edges) + 1)),
-                                  edges=edges, frames=(1,), false_alarms=(0.5,), thresholds=((0.0,),))
     present: list[int] = []
     absent: list[int] = []
     for e, _, true in known:
-        c = probe.counts(frame_log_odds(e))
+        c = _bucket_counts(frame_log_odds(e), edges)
         present.extend(c[:, int(true)].tolist())
         absent.extend(np.delete(c, int(true), axis=1).ravel().tolist())
     confuser: list[int] = []
@@ -623,7 +626,7 @@ def fit_combined_model(
     for e, sharp in null:
         if len(sharp) < frames[-1] or np.asarray(e).shape[0] < frames[-1]:
             raise VisionError(f"null sequences need at least {frames[-1]} frames")
-        c = probe.counts(frame_log_odds(e))
+        c = _bucket_counts(frame_log_odds(e), edges)
         absent.extend(c.ravel().tolist())
         for j in range(c.shape[1]):
             pairs += 1
@@ -635,18 +638,17 @@ def fit_combined_model(
                                confuser=np.array(confuser) if episodes else None,
                                confuser_prior=q if episodes else 0.0, min_inliers=2, max_inliers=len(edges) + 1,
                                note="per-frame log-odds buckets")
-    probe = replace(probe, evidence=table)
-    rows = []
-    for a in sorted(float(x) for x in false_alarms):
-        row = []
-        for k in frames:
-            sc = [float(probe.scores(np.asarray(e)[:k], sharpness_weights(np.asarray(s)[:k]))[0].max())
-                  for e, s in null]
-            row.append(calibrate_threshold(sc, a))
-        rows.append(row)
-    th = np.minimum.accumulate(np.asarray(rows), axis=0)
-    return CombinedEvidenceModel(evidence=table, edges=edges, frames=tuple(frames),
-                                 false_alarms=tuple(sorted(float(x) for x in false_alarms)),
+    rates = sorted(float(x) for x in false_alarms)
+    probe = CombinedEvidenceModel(evidence=table, edges=edges, frames=(1,), false_alarms=(0.5,), thresholds=((0.0,),))
+    null_scores = {}  # per length, each null sequence's best score (as SequenceRecognizer.decide scores it)
+    for k in frames:
+        null_scores[k] = []
+        for e, s in null:
+            ev, used = probe.scores(np.asarray(e)[:k], sharpness_weights(np.asarray(s)[:k]))
+            null_scores[k].append(float(ev.max()) if used else -1e9)  # no frame used: never named
+    th = np.minimum.accumulate(np.asarray([[calibrate_threshold(null_scores[k], a) for k in frames] for a in rates]),
+                               axis=0)
+    return CombinedEvidenceModel(evidence=table, edges=edges, frames=tuple(frames), false_alarms=tuple(rates),
                                  thresholds=tuple(tuple(math.ceil(v * 1e4) / 1e4 for v in r) for r in th), note=note)
 
 
