@@ -168,9 +168,14 @@ def _summarise(sel: list[dict]) -> dict:
     # of the trials where the object was detected: measured from the box match, within 3 % of the axis
     det = [t for t in sel if t["detected"]]
     r["detected_by_box"] = (sum(t.get("detected_distance_source") == "box" for t in det) / len(det)) if det else None
-    r["detected_within_3pct_axis"] = (sum(t["detected_error_cm"] is not None
-                                          and abs(t["detected_error_cm"]) <= 3 * t["truth_depth_m"] for t in det)
-                                      / len(det)) if det else None
+    # the axis' depth (the surface's plus the profile's quarter width and depth), and the
+    # surface's own distance against the axis (what eq. 8 alone gives)
+    for name, key in (("detected_within_3pct_axis", "detected_axis_error_cm"),
+                      ("detected_surface_within_3pct_axis", "detected_error_cm")):
+        r[name] = (sum(t.get(key) is not None and abs(t[key]) <= 3 * t["truth_depth_m"] for t in det)
+                   / len(det)) if det else None
+    r["detected_axis_median_abs_cm"] = median([abs(t["detected_axis_error_cm"]) for t in det
+                                               if t.get("detected_axis_error_cm") is not None])
     return r
 
 
@@ -198,6 +203,15 @@ CLOUD_OPTIONS = {
 }
 
 
+def profile_size(app) -> tuple[float, float, float]:
+    """The object's profile as its mote states it: length and breadth (the widest and the
+    narrowest of its views: a convex object's extents along two perpendicular directions are
+    the widths seen across them) and height. Only the axis' depth reads the first two
+    (:func:`wsrn.vision.axis_offset_m`); the spatial RANSAC's extent is the largest side, the
+    0.25 m height here."""
+    return float(np.max(app.widths_m)), float(np.min(app.widths_m)), HEIGHT_M
+
+
 def robot_cloud(app, name: str, method: str = "sift", **build_options):
     """An object's cloud for this rig, from its views 30 degrees apart.
 
@@ -207,7 +221,7 @@ def robot_cloud(app, name: str, method: str = "sift", **build_options):
     """
     views = [cv2.resize(app.views[int(a / 5)], None, fx=2.5, fy=2.5, interpolation=cv2.INTER_CUBIC)
              for a in CLOUD_ANGLES]
-    return build_cloud(views, name, size_m=(0.2, 0.2, HEIGHT_M), per_view=10, distances=(1.0, 1.6, 2.5, 4.0),
+    return build_cloud(views, name, size_m=profile_size(app), per_view=10, distances=(1.0, 1.6, 2.5, 4.0),
                        method=method, **{**CLOUD_OPTIONS[method], **build_options})
 
 
@@ -334,6 +348,8 @@ def main(quick: bool = False, only: str | None = None, rounds: int | None = None
                         row[f"{key}_distance_m"] = dist
                         row[f"{key}_error_cm"] = None if dist is None else 100 * (dist - truth.depth_m)
                         row[f"{key}_surface_error_cm"] = None if dist is None else 100 * (dist - truth.surface_depth_m)
+                        axis = None if res is None else res.axis_distance_m
+                        row[f"{key}_axis_error_cm"] = None if axis is None else 100 * (axis - truth.depth_m)
                     trials.append(row)
                     print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
                 if cond == "lit, still" and trials[-1]["method"] == "sift, prior":
@@ -347,7 +363,8 @@ def main(quick: bool = False, only: str | None = None, rounds: int | None = None
                     rows.append({"condition": cond, "method": m, "distance_m": d, **_summarise(sel)})
     cols = ["condition", "method", "distance_m", "trials", "top1", "wrong_object", "detected",
             "detected_median_abs_cm", "detected_median_abs_pct", "detected_median_abs_surface_cm",
-            "detected_within_10pct", "detected_within_3pct_axis", "detected_by_box", "spatial_within_10pct",
+            "detected_within_10pct", "detected_axis_median_abs_cm", "detected_within_3pct_axis",
+            "detected_surface_within_3pct_axis", "detected_by_box", "spatial_within_10pct",
             "depth_only_within_10pct"]
     text = table(rows, cols)
     print(text)
@@ -455,7 +472,9 @@ def motion_main(quick: bool = False) -> dict:
                        "recognised_top1": r.best == target, "false_best": r.best not in (None, target),
                        "inliers": 0 if det is None else det.inliers,
                        "distance_source": None if st is None else st.distance_source,
-                       "error_cm": None if dist is None else 100 * (dist - truth.depth_m)}
+                       "error_cm": None if dist is None else 100 * (dist - truth.depth_m),
+                       "axis_error_cm": None if st is None or st.axis_distance_m is None
+                       else 100 * (st.axis_distance_m - truth.depth_m)}
                 trials.append(row)
                 print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
     rows = []
@@ -470,13 +489,17 @@ def motion_main(quick: bool = False) -> dict:
                          "wrong_object": float(np.mean([t["false_best"] for t in sel])),
                          "median_inliers": median([t["inliers"] for t in sel]),
                          "within_10pct": sum(abs(t["error_cm"]) <= 10 * t["truth_depth_m"] for t in ok) / len(sel),
+                         # of the recognitions: the axis' depth within 3 % of the axis
+                         "axis_within_3pct": (sum(t["axis_error_cm"] is not None and abs(t["axis_error_cm"])
+                                                  <= 3 * t["truth_depth_m"] for t in sel if t["recognised_top1"])
+                                              / max(1, sum(t["recognised_top1"] for t in sel))),
                          "extract_s": median([t["extract_s"] for t in sel])})
         sel = [t for t in trials if t["method"] == var]
         rows.append({"method": var, "distance_m": "1-3", "trials": len(sel),
                      "top1": float(np.mean([t["recognised_top1"] for t in sel])),
                      "wrong_object": float(np.mean([t["false_best"] for t in sel]))})
     text = table(rows, ["method", "distance_m", "trials", "top1", "wrong_object", "median_inliers", "within_10pct",
-                        "extract_s"])
+                        "axis_within_3pct", "extract_s"])
     print(text)
     out = {"rows": rows, "trials": trials, "markdown": text, "wall_s": time.perf_counter() - t_start}
     save("render_motion" + ("_quick" if quick else ""), out)

@@ -1028,6 +1028,7 @@ def cmd_stereo_distance(args: argparse.Namespace) -> int:
         "sigma_bearing_rad": None if fix is None else fix.sigma_bearing_rad,
         "stereo_pairs": 0 if fix is None else fix.n_both,
         "distance_source": None if fix is None else fix.distance_source,
+        "axis_distance_m": None if fix is None else fix.axis_distance_m,
         "features": counts,
     }
     if args.json:
@@ -1043,7 +1044,8 @@ def cmd_stereo_distance(args: argparse.Namespace) -> int:
             else:
                 how = (f"{fix.n_both} stereo pairs" if fix.distance_source == "pairs" else
                        f"its box matched along the epipolar lines: {fix.n_both} stereo pairs agree, 4 needed")
-                head += (f" at {fix.distance_m:.2f} m (range {fix.range_m:.2f} ± {fix.sigma_range_m:.2f} m, "
+                head += (f" at {fix.distance_m:.2f} m (its axis {fix.axis_distance_m:.2f} m; range "
+                         f"{fix.range_m:.2f} ± {fix.sigma_range_m:.2f} m, "
                          f"bearing {math.degrees(fix.bearing_rad):.1f}°, {how})")
         f = counts
         print(f"{head}; features: in both images {f['both']}, left only {f['left_only']}, "

@@ -383,6 +383,9 @@ def test_render_then_cloud_then_stereo_distance(tmp_path, capsys):
     # the features lie on the object's front surface, 0.1 m (half its width) before its axis
     assert obj["depth_m"] - obj["surface_depth_m"] == pytest.approx(0.1, abs=0.01)
     assert res["recognised"] and res["distance_m"] == pytest.approx(obj["surface_depth_m"], rel=0.03)
+    # the axis' depth: the surface's plus a quarter of the stated width and depth (0.1 m here)
+    assert res["axis_distance_m"] == pytest.approx(res["distance_m"] + 0.1)
+    assert res["axis_distance_m"] == pytest.approx(obj["depth_m"], rel=0.03)
 
 
 def test_render_rejects_bad_arguments(tmp_path, capsys, monkeypatch):

@@ -9,7 +9,7 @@ import pytest
 
 from tests.camera.test_appearance import FRAME_PARAMS, RIG, facing_pose, indoor_setup
 from wsrn.camera import Lighting, render_stereo
-from wsrn.vision import Recognizer, VisionError, VisualFix, object_fix, predicted_region
+from wsrn.vision import Recognizer, StereoError, VisionError, VisualFix, axis_offset_m, object_fix, predicted_region
 from wsrn.vision._fix import MIN_DEPTH_M
 
 
@@ -34,6 +34,11 @@ def test_fix_measures_depth_bearing_and_range(setup, distance, aim_deg):
     fix = object_fix(frame.left, frame.right, RIG.calibration(), rec, target.name)
     assert isinstance(fix, VisualFix) and fix.recognised and fix.inliers >= 4
     assert fix.distance_m == pytest.approx(truth.surface_depth_m, abs=0.03)
+    # the object's axis: the surface plus a quarter of the cloud's width and depth (this box's
+    # widest view, 0.32 m, seen nearly face-on): the centre, not the surface, 16 cm behind it
+    cloud = rec.clouds[rec.names.index(target.name)]
+    assert fix.axis_distance_m == pytest.approx(fix.distance_m + 0.25 * (cloud.size_m[0] + cloud.size_m[1]))
+    assert fix.axis_distance_m == pytest.approx(truth.depth_m, abs=0.03)
     # the features' mean column: the object's visible pixels' bearing to about a degree, the
     # object turned to the left of the axis when the robot aims to its right
     assert abs(math.degrees(fix.bearing_rad - _visible_bearing(frame, 0))) < 1.5
@@ -152,9 +157,21 @@ def test_too_few_pairs_fall_back_to_the_box_matched_distance(setup):
     box = object_fix(frame.left, frame.right, RIG.calibration(), rec, target.name, min_both=10_000)
     assert box.recognised and box.distance_source == "box"
     assert box.distance_m == pytest.approx(truth.surface_depth_m, rel=0.05)
+    assert box.axis_distance_m == pytest.approx(truth.depth_m, rel=0.05)
+    assert box.axis_distance_m - box.distance_m == pytest.approx(pairs.axis_distance_m - pairs.distance_m)
     assert box.range_m == pytest.approx(box.distance_m / math.cos(box.bearing_rad))
     # the box's centre column, a little less exact than the features' mean; a wider sigma than the pairs'
     assert abs(math.degrees(box.bearing_rad - _visible_bearing(frame, 0))) < 3
     assert box.sigma_range_m > pairs.sigma_range_m > 0
     off = object_fix(frame.left, frame.right, RIG.calibration(), rec, target.name, min_both=10_000, box_stereo=False)
     assert off.recognised and off.distance_m is None and off.distance_source is None
+    assert off.axis_distance_m is None
+
+
+def test_axis_offset_is_a_quarter_of_width_and_depth():
+    assert axis_offset_m((0.2, 0.2, 0.3)) == pytest.approx(0.1)  # a round object: its radius
+    assert axis_offset_m((0.3, 0.1)) == pytest.approx(0.1)  # a box of unknown orientation
+    assert axis_offset_m((0.3, 0.0, 0.1)) == pytest.approx(0.075)  # a profile without a depth
+    for bad in ((0.2,), (0.2, -0.1, 0.3), (0.2, float("nan"), 0.3), (1, 2, 3, 4)):
+        with pytest.raises(StereoError, match="size_m"):
+            axis_offset_m(bad)

@@ -192,13 +192,13 @@ class VisualPhase:
                                      None, None, None, None)
             return None
         from wsrn.mission._controller import _Fix
+        from wsrn.vision import axis_offset_m
 
         cam = self.m.config.camera
         z, b = float(fix.distance_m), float(fix.bearing_rad)
         surface = np.array([cam.forward_m + z, 0.5 * cam.baseline_m + z * math.tan(b)])
         u = surface / np.linalg.norm(surface)
-        w, d, _h = self._size(oid)
-        centre = surface + 0.25 * (w + d) * u
+        centre = surface + axis_offset_m(self._size(oid)) * u
         pose = self.m.estimated_pose()
         xy = pose[:2] + _rot(float(pose[2])) @ centre
         r = float(np.linalg.norm(centre))

@@ -42,7 +42,7 @@ import numpy as np
 from wsrn.vision._blur import EgoMotion
 from wsrn.vision._features import Features, VisionError
 from wsrn.vision._recognition import Detection, Recognizer
-from wsrn.vision._stereo import Rectifier, StereoCalibration, stereo_object_distance
+from wsrn.vision._stereo import Rectifier, StereoCalibration, axis_offset_m, stereo_object_distance
 
 __all__ = ["BOX_CENTRE_FRACTION", "BOX_DISPARITY_SIGMA_PX", "CENTROID_SPREAD_FRACTION", "DISPARITY_RESOLUTION_PX",
            "MIN_DEPTH_M", "VisualFix", "object_fix"]
@@ -96,6 +96,10 @@ class VisualFix:
         ``"box"``: too few pairs agreed, and the detection's box was block-matched along the
         epipolar lines instead (:func:`~wsrn.vision._stereo.box_disparity`; the bearing is
         then the box's centre column); ``None``: no distance.
+    axis_distance_m : float or None
+        Depth of the object's axis, ``distance_m`` plus
+        :func:`~wsrn.vision._stereo.axis_offset_m` of the target cloud's size (the object's
+        profile: eq. 8 measures the front surface); ``None`` with no distance.
     """
 
     recognised: bool
@@ -114,6 +118,7 @@ class VisualFix:
     class_right: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype="<U10"), repr=False)
     detection: Detection | None = None
     distance_source: str | None = None
+    axis_distance_m: float | None = None
 
     def counts(self) -> dict[str, int]:
         """Table 2's counts: ``both`` (pairs), ``left_only``, ``right_only``, ``background`` (both images)."""
@@ -272,7 +277,8 @@ def object_fix(
         return VisualFix(detection=det, recognised=True, score=det.score, inliers=det.inliers, bbox_left=det.bbox,
                          distance_m=z_box, bearing_rad=bearing, range_m=z_box / cos_b, sigma_range_m=s_z / cos_b,
                          sigma_bearing_rad=s_u * f / (f * f + (u_box - cx) ** 2),
-                         n_both=int(st.pair_inliers.sum()), distance_source="box", **classes)
+                         n_both=int(st.pair_inliers.sum()), distance_source="box",
+                         axis_distance_m=z_box + axis_offset_m(cloud.size_m), **classes)
     n = int(st.inlier_disparities.size)
     z = float(st.distance_m)
     u = st.inlier_left_xy[:, 0]
@@ -286,4 +292,5 @@ def object_fix(
     return VisualFix(detection=det, recognised=True, score=det.score, inliers=det.inliers, bbox_left=det.bbox,
                      distance_m=z,
                      bearing_rad=bearing, range_m=z / cos_b, sigma_range_m=s_z / cos_b,
-                     sigma_bearing_rad=s_bearing, n_both=n, distance_source="pairs", **classes)
+                     sigma_bearing_rad=s_bearing, n_both=n, distance_source="pairs",
+                     axis_distance_m=z + axis_offset_m(cloud.size_m), **classes)

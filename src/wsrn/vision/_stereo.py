@@ -468,6 +468,26 @@ class Rectifier:
 # --------------------------------------------------------------------------- depth
 
 
+def axis_offset_m(size_m: tuple[float, ...] | np.ndarray) -> float:
+    """How far an object's vertical axis lies behind its front surface (metres).
+
+    Eq. 8 measures the surface the features lie on; the object's centre (its axis, where the
+    map puts it) lies about half its horizontal extent further: ``0.25 (w + d)`` from the
+    profile's width and depth (a round object's radius; a box of unknown orientation, the
+    mean of its half-sides). With an accurate profile (``wsrn cloud build --size``) the axis
+    depth is ``Z + axis_offset_m(size_m)``.
+
+    Parameters
+    ----------
+    size_m : sequence of float
+        ``(w, d, h)`` (or ``(w, d)``) in metres, finite and >= 0 (a profile may leave a side 0).
+    """
+    size = [float(v) for v in size_m]
+    if len(size) not in (2, 3) or not all(math.isfinite(v) and v >= 0 for v in size):
+        raise StereoError(f"size_m must be (w, d[, h]) finite metres >= 0, got {size_m!r}")
+    return 0.25 * (size[0] + size[1])
+
+
 def depth_from_disparity(
     d_px: float | np.ndarray, f_px: float, baseline_m: float, doffs_px: float = 0.0
 ) -> float | np.ndarray:
@@ -594,6 +614,9 @@ class StereoResult:
         the object); ``None``: no distance.
     box_ncc : float or None
         The box match's correlation (``distance_source="box"``).
+    axis_distance_m : float or None
+        Depth of the object's axis: ``distance_m`` plus :func:`axis_offset_m` of the cloud's
+        size (the object's profile); ``None`` with no distance.
     """
 
     recognised: bool
@@ -609,6 +632,7 @@ class StereoResult:
     pair_inliers: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     distance_source: str | None = None
     box_ncc: float | None = None
+    axis_distance_m: float | None = None
 
 
 def _object_mask(desc: np.ndarray, cloud_desc: np.ndarray, ratio: float) -> np.ndarray:
@@ -758,14 +782,16 @@ def stereo_object_distance(
     full_pairs = np.stack([il[pairs[:, 0]], ir[pairs[:, 1]]], axis=1).reshape(-1, 2)
 
     def by_box(result: StereoResult) -> StereoResult:
-        """``result`` with the region's box-matched distance where the pairs gave none."""
-        if result.distance_m is not None or region is None or not box_fallback:
+        """``result`` with the region's box-matched distance where the pairs gave none, and
+        the axis' depth where there is a distance."""
+        if result.distance_m is None and region is not None and box_fallback:
+            bd = box_disparity(*rect.rectify(left, right), region, max_disp, max_dy_px)
+            z = None if bd is None else float(depth_from_disparity(bd[0], rect.f_px, rect.baseline_m, rect.doffs_px))
+            if z is not None and math.isfinite(z) and z > 0:
+                result = replace(result, distance_m=z, distance_source="box", box_ncc=bd[1])
+        if result.distance_m is None:
             return result
-        bd = box_disparity(*rect.rectify(left, right), region, max_disp, max_dy_px)
-        z = None if bd is None else float(depth_from_disparity(bd[0], rect.f_px, rect.baseline_m, rect.doffs_px))
-        if z is None or not (math.isfinite(z) and z > 0):
-            return result
-        return replace(result, distance_m=z, distance_source="box", box_ncc=bd[1])
+        return replace(result, axis_distance_m=result.distance_m + axis_offset_m(cloud.size_m))
 
     if n_both == 0:
         return by_box(StereoResult(recognised=False, distance_m=None, features=counts, object_left=il,
