@@ -936,8 +936,7 @@ def cmd_recognize(args: argparse.Namespace) -> int:
                 bar.update(k, what=str(p))
                 r = rec.recognize(_read_image(p), roi=args.roi, upsample=args.upsample,
                                   expected_size_px=args.expected_size)
-                results.append({"image": str(p), "best": r.best,
-                                "detections": [d.as_json() for d in r.detections]})
+                results.append({"image": str(p), **rec.result_json(r)})
             bar.update(len(images))
         out: dict[str, Any] = {"results": results}
     else:
@@ -962,8 +961,11 @@ def cmd_recognize(args: argparse.Namespace) -> int:
             dets = "; ".join(f"{d['object']}: {d['inliers']} inliers, {_box(d['bbox'])}"
                              + (f", log-odds {d['score']:.2f} (exemplar z {d['exemplar_z']:.1f})"
                                 if d.get("exemplar_z") is not None else "") for d in r["detections"])
+            c = r.get("candidate")
+            near = "" if r["best"] or c is None or c["log_odds"] is None else (
+                f"; closest {c['object']}, log-odds {c['log_odds']:.2f} ({c['threshold']:.2f} needed)")
             print(f"{r['image']}: " + (f"recognised {r['best']} ({dets})" if r["best"] else
-                                       (f"nothing decided ({dets})" if dets else "nothing recognised")))
+                                       (f"nothing decided ({dets})" if dets else "nothing recognised")) + near)
         if "sequence" in out:
             q = out["sequence"]
             best = q["best"] if q["best"] else "nothing recognised"

@@ -333,6 +333,16 @@ def test_recognize_defaults_come_from_the_clouds_and_the_region_options_work(tmp
                  "--contrast-threshold", "0.02", "--json"]) == 0
     res = json.loads(capsys.readouterr().out)["results"][0]
     assert res["best"] == "obj39" and all(0 <= v <= 128 for v in res["detections"][0]["bbox"])  # frame pixels
+    # an absent object (COIL 45): nothing named; JSON and text say which object came closest, how close
+    absent = str(coil / "obj45__0.png")
+    assert main(["recognize", *clouds, absent, "--json", "--quiet"]) == 0
+    res = json.loads(capsys.readouterr().out)["results"][0]
+    assert res["best"] is None and set(res["evidence"]) == {"obj13", "obj39"}
+    cand = res["candidate"]
+    assert cand["object"] in ("obj13", "obj39") and cand["log_odds"] < cand["threshold"] == 2.5
+    assert main(["recognize", *clouds, absent, "--quiet"]) == 0
+    assert (f"nothing recognised; closest {cand['object']}, log-odds {cand['log_odds']:.2f} (2.50 needed)"
+            in capsys.readouterr().out)
     assert main(["recognize", *clouds, "--sequence", img, "--roi", "0,0,64,64"]) == 2  # a usage error
     assert "not with --sequence" in capsys.readouterr().err
     with pytest.raises(SystemExit):

@@ -11,7 +11,7 @@ import pytest
 from tests.conftest import shared_dataset
 from wsrn.vision._cloud import CloudError, DescriptorCloud, build_cloud
 from wsrn.vision._features import VisionError, apply_motion_blur, extract
-from wsrn.vision._recognition import Recognizer, fit_similarity_consistent, recognize_images
+from wsrn.vision._recognition import Recognition, Recognizer, fit_similarity_consistent, recognize_images
 from wsrn.vision._synthetic import cluttered_background, paste_object
 
 # --------------------------------------------------------------------------- synthetic
@@ -141,7 +141,8 @@ def test_recognize_images_json(synth, tmp_path):
     assert set(out) == {"results"} and len(out["results"]) == 2
     r0, r1 = out["results"]
     assert r0["image"] == str(f1) and r0["best"] == "syn0"
-    assert set(r0) == {"image", "best", "detections"}
+    assert set(r0) == {"image", "best", "detections", "evidence", "candidate"}
+    assert r0["evidence"] is None and r0["candidate"] is None  # no templates: no channel, no evidence
     det = r0["detections"][0]
     assert set(det) == {"object", "score", "inliers", "bbox", "log_nfa", "colour_llr", "exemplar_z"}
     assert det["object"] == "syn0" and det["exemplar_z"] is None  # no templates (no plain background)
@@ -565,6 +566,33 @@ def test_exemplar_channel_detects_with_a_box_and_can_be_turned_off(exemplar_clou
     with pytest.raises(VisionError, match="exemplar_threshold"):
         Recognizer(clouds, exemplar_threshold=float("nan"))
     del _replace
+
+
+def test_result_json_states_the_candidate_and_how_near_it_came(exemplar_clouds):
+    """Named or not, the JSON says which object the evidence favours and its log-odds."""
+    from wsrn.vision._exemplar import posterior_margin
+
+    rec = Recognizer(exemplar_clouds)
+    frame, _ = paste_object(cluttered_background((240, 320), 31), _plain_object(0), 96 / 128, (170, 90))
+    r = rec.recognize(frame)
+    j = rec.result_json(r)
+    assert j["best"] == "obj0" and j["detections"] == [d.as_json() for d in r.detections]
+    assert set(j["evidence"]) == {"obj0", "obj1"} and j["evidence"]["obj0"] > j["evidence"]["obj1"]
+    o, margin = posterior_margin(np.asarray(r.evidence))
+    assert j["candidate"] == {"object": "obj0", "log_odds": pytest.approx(margin, abs=1e-3),
+                              "threshold": rec.exemplar_threshold}
+    assert j["candidate"]["log_odds"] == pytest.approx(r.detections[0].score, abs=1e-3)  # the decision's own
+    # a threshold no frame reaches: nothing named, the candidate still stated, below it
+    strict = Recognizer(exemplar_clouds, exemplar_threshold=1e6)
+    near = strict.result_json(strict.recognize(frame))
+    assert near["best"] is None and near["detections"] == []
+    assert near["candidate"]["object"] == "obj0" and near["candidate"]["log_odds"] < near["candidate"]["threshold"]
+    # one object scored: its log-odds against no other is not a number
+    one = rec.result_json(Recognition(best=None, evidence=(2.0, float("-inf"))))
+    assert one["candidate"] == {"object": "obj0", "log_odds": None, "threshold": rec.exemplar_threshold}
+    assert one["evidence"] == {"obj0": 2.0, "obj1": None}
+    assert rec.result_json(Recognition(best=None, evidence=(float("-inf"),) * 2))["candidate"] is None
+    json.dumps(j), json.dumps(near), json.dumps(one)  # plain JSON
 
 
 def test_exemplar_channel_follows_roi_and_expected_size(exemplar_clouds):

@@ -1145,6 +1145,32 @@ class Recognizer:
                 ev["guided"] = res.get(ev["object"])
         return out
 
+    def result_json(self, r: Recognition) -> dict:
+        """What ``wsrn recognize --json`` prints of one frame's :class:`Recognition` (beside
+        its ``image``): ``best``, ``detections`` (:meth:`Detection.as_json`) and, when the
+        exemplar channel ran (``r.evidence``), ``evidence`` (each object's, ``None`` where it
+        has no template score) and ``candidate``: the object of highest evidence with its
+        log-odds against the other known objects and the threshold they must reach, whether
+        or not it did (a near miss shows how near; ``log_odds`` ``None`` when no other object
+        has a score). Without the channel ``evidence`` and ``candidate`` are ``None``."""
+        out: dict = {"best": r.best, "detections": [d.as_json() for d in r.detections],
+                     "evidence": None, "candidate": None}
+        if r.evidence is None:
+            return out
+        from wsrn.vision._exemplar import posterior_margin
+
+        e = np.asarray(r.evidence, dtype=np.float64)
+        out["evidence"] = {n: (round(float(v), 3) if np.isfinite(v) else None) for n, v in zip(self.names, e)}
+        if np.isfinite(e).any():
+            if int(np.isfinite(e).sum()) >= 2:
+                o, margin = posterior_margin(e)
+                odds: float | None = round(float(margin), 3)
+            else:
+                o, odds = int(np.argmax(e)), None
+            out["candidate"] = {"object": self.names[o], "log_odds": odds,
+                                "threshold": float(self.exemplar_threshold)}
+        return out
+
     def recognize_features(self, feats: Features, shape: tuple[int, ...], image: np.ndarray | None = None,
                            image_map: tuple[float, float, float] = (1.0, 0.0, 0.0),
                            size_px: tuple[float, float] | None = None) -> Recognition:
@@ -1367,8 +1393,9 @@ def recognize_images(
     -------
     dict
         ``{"results": [{"image": PATH, "best": NAME or None, "detections": [{"object",
-        "score", "inliers", "bbox": [x0, y0, x1, y1], "log_nfa", "colour_llr"}, ...]}, ...]}``,
-        one result per image (:meth:`Detection.as_json`).
+        "score", "inliers", "bbox": [x0, y0, x1, y1], "log_nfa", "colour_llr"}, ...],
+        "evidence": …, "candidate": …}, ...]}``, one result per image
+        (:meth:`Recognizer.result_json`).
 
     Raises
     ------
@@ -1382,5 +1409,5 @@ def recognize_images(
     results = []
     for p in paths:
         r = rec.recognize(_read_image(p), roi=roi, upsample=upsample, expected_size_px=expected_size_px)
-        results.append({"image": str(p), "best": r.best, "detections": [d.as_json() for d in r.detections]})
+        results.append({"image": str(p), **rec.result_json(r)})
     return {"results": results}
