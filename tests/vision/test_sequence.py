@@ -255,7 +255,8 @@ def test_cli_sequence_json_schema(cli_files, capsys):
     assert set(out) == {"results", "sequence"}
     assert [r["image"] for r in out["results"]] == imgs
     for r in out["results"]:
-        assert set(r) == {"image", "best", "detections"}
+        assert set(r) == {"image", "best", "detections", "evidence", "candidate"}  # as `wsrn recognize`
+        assert r["evidence"] is None and r["candidate"] is None  # the keypoint model: no channel
         for d in r["detections"]:
             assert set(d) == {"object", "score", "inliers", "bbox", "log_nfa", "colour_llr", "exemplar_z"}
             assert d["inliers"] >= 6
@@ -494,5 +495,13 @@ def test_combined_sequence_end_to_end(exemplar_clouds, tmp_path):
     assert out["sequence"]["mode"] == "combined" and out["sequence"]["best"] == "obj1"
     single = Recognizer(exemplar_clouds)
     assert [r["best"] for r in out["results"]] == [single.recognize(cv2.imread(p)).best for p in paths]
+    # each image's result is `wsrn recognize`'s, evidence and candidate included
+    for r, p in zip(out["results"], paths):
+        want = {"image": p, **single.result_json(single.recognize(cv2.imread(p)))}
+        assert set(r) == set(want) and r["best"] == want["best"]
+        assert r["candidate"]["object"] == want["candidate"]["object"]
+        assert r["candidate"]["log_odds"] == pytest.approx(want["candidate"]["log_odds"], abs=0.01)
+        assert r["evidence"] == pytest.approx(want["evidence"], abs=0.01)
+    assert all(r["candidate"]["object"] == "obj1" for r in out["results"])
     kp = recognize_sequence(paths, cloud_paths, exemplar=False)
     assert kp["sequence"]["mode"] == "keypoints"

@@ -1103,12 +1103,11 @@ def recognize_sequence(
     dec = seq.recognize(frames)
     results = []
     for p, r in zip(paths, dec.recognitions):
-        dets = [d for d in r.detections if d.inliers >= cut] if seq.mode == "keypoints" else list(r.detections)
-        results.append({
-            "image": str(p),
-            "best": dets[0].object if dets else None,
-            "detections": [d.as_json() for d in dets],
-        })
+        one = seq.recognizer.result_json(r)  # what `wsrn recognize` gives of the image
+        if seq.mode == "keypoints":  # the detections the evidence model counts
+            dets = [d for d in r.detections if d.inliers >= cut]
+            one.update(best=dets[0].object if dets else None, detections=[d.as_json() for d in dets])
+        results.append({"image": str(p), **one})
 
     def num(v: float) -> float | None:
         return round(v, 4) if math.isfinite(v) else None
