@@ -33,7 +33,6 @@ import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from bench._common import save, table  # noqa: E402
@@ -88,10 +87,12 @@ class RobustScorer:
         self.sd = sd.astype(np.float32)
         self.hidden = self.hid.reshape(len(self.hid), -1).astype(np.float32)
 
-    def maps(self, feat: np.ndarray) -> np.ndarray | None:
-        n, d, c = self.bank.n, ex.N_FEATURES, self.bank.n // BLOCKS
+    def maps(self, feat: np.ndarray, bank: ex.ExemplarBank) -> np.ndarray:
+        """:func:`wsrn.vision._exemplar.score_maps`' shape, ``(py, px, T)``: each window's
+        best hypothesis z-score."""
+        n, d, c = bank.n, ex.N_FEATURES, bank.n // BLOCKS
         if feat.shape[0] < n or feat.shape[1] < n:
-            return None
+            return np.zeros((0, 0, bank.W.shape[1]), np.float32)
         win = np.lib.stride_tricks.sliding_window_view(feat, (n, n), axis=(0, 1))
         py, px = win.shape[:2]
         cols = np.ascontiguousarray(win.transpose(0, 1, 3, 4, 2)).reshape(py * px, BLOCKS, c, BLOCKS, c, d)
@@ -100,30 +101,14 @@ class RobustScorer:
         vis = s.sum(1)[:, None, :] - np.einsum("hb,pbt->pht", self.hidden, s)
         z = vis / self.sd[None]
         z[:, 1:, :] -= self.penalty
-        return z.max(1)
+        return z.max(1).reshape(py, px, -1)
 
     def detect(self, image, bank, scales, n_objects=None):
-        k = int(bank.obj.max()) + 1 if n_objects is None else int(n_objects)
-        t = bank.W.shape[1]
-        tbest, tbox = np.full(t, -np.inf), np.zeros((t, 4))
-        img = np.asarray(image)
-        for s in scales:
-            im = img if s == 1.0 else cv2.resize(img, None, fx=s, fy=s,
-                                                 interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
-            if min(im.shape[:2]) < max(3, bank.n) * bank.cell:
-                continue
-            feat = ex.hog(im, bank.cell)
-            z = self.maps(feat)
-            if z is None:
-                continue
-            ex._keep_best(tbest, tbox, z, feat.shape[1] - bank.n + 1, s, bank)
-        best, box, tmpl = np.full(k, -np.inf), np.zeros((k, 4)), np.full(k, -1)
-        for o in range(k):
-            sel = np.flatnonzero(bank.obj == o)
-            if sel.size:
-                j = sel[np.argmax(tbest[sel])]
-                best[o], box[o], tmpl[o] = tbest[j], tbox[j], j
-        return best, box, tmpl
+        """:func:`wsrn.vision._exemplar.detect` with this window score."""
+        return _LIBRARY_DETECT(image, bank, scales, n_objects, maps=self.maps)
+
+
+_LIBRARY_DETECT = ex.detect
 
 
 def _margins(rec: Recognizer, frames) -> list[tuple[str | None, float]]:

@@ -115,6 +115,18 @@ def test_template_finds_its_view_in_clutter_and_not_an_absent_object(bank, blur)
     assert score[0] > other + 2.0 and score[0] > clutter + 2.0
 
 
+def test_detect_scores_windows_with_the_given_maps(bank):
+    """``maps=`` replaces the window score; the default is :func:`score_maps`."""
+    frame, _ = paste_object(cluttered_background((240, 320), 12), _object(0), 96 / 128, (150, 70))
+    scales = ex.pyramid_scales((64, 128))
+    best, box, tmpl = ex.detect(frame, bank, scales)
+    same = ex.detect(frame, bank, scales, maps=ex.score_maps)
+    assert all(np.array_equal(a, b) for a, b in zip((best, box, tmpl), same))
+    # a score that prefers the second template everywhere: object 1 wins, at the same level's windows
+    flipped = ex.detect(frame, bank, scales, maps=lambda f, b: ex.score_maps(f, b)[..., ::-1].copy())
+    assert flipped[0][1] == pytest.approx(best[0]) and flipped[0][0] == pytest.approx(best[1])
+
+
 @pytest.mark.parametrize(("shape", "seed", "blur"), [((96, 128), 1, None), ((83, 61), 2, 9.0), ((240, 320), 3, None),
                                                      ((61, 200), 4, 4.0)])
 def test_fast_hog_equals_the_reference(shape, seed, blur):

@@ -475,16 +475,18 @@ def score_maps(feat: np.ndarray, bank: ExemplarBank) -> np.ndarray:
     return (cols @ bank.W + bank.b).reshape(py, px, -1)
 
 
-def _level_scores(image: np.ndarray, bank: ExemplarBank, scales: Sequence[float]):
+def _level_scores(image: np.ndarray, bank: ExemplarBank, scales: Sequence[float], maps=None):
     """``(scale, scores (P, T), windows a row)`` of each pyramid level that holds a window:
-    the image resized by ``scale``, its HOG (:func:`hog`) scored by every template."""
+    the image resized by ``scale``, its HOG (:func:`hog`) scored by every template
+    (``maps(feat, bank)``, default :func:`score_maps`)."""
+    maps = score_maps if maps is None else maps
     img = np.asarray(image)
     for s in scales:
         im = img if s == 1.0 else cv2.resize(img, None, fx=s, fy=s,
                                              interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
         if min(im.shape[:2]) < max(3, bank.n) * bank.cell:
             continue
-        sm = score_maps(hog(im, bank.cell), bank)
+        sm = maps(hog(im, bank.cell), bank)
         if sm.size == 0:
             continue
         yield s, sm.reshape(-1, sm.shape[-1]), sm.shape[1]
@@ -535,17 +537,19 @@ def detect_templates(image: np.ndarray, bank: ExemplarBank, scales: Sequence[flo
     return {"score": best, "box": box, "margin": mbest, "margin_box": mbox}
 
 
-def detect(image: np.ndarray, bank: ExemplarBank, scales: Sequence[float], n_objects: int | None = None
-           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def detect(image: np.ndarray, bank: ExemplarBank, scales: Sequence[float], n_objects: int | None = None,
+           maps=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each object's best score over the pyramid ``scales`` of ``image``, its box
     ``(x0, y0, x1, y1)`` in frame pixels (the template's square) and its template index:
     ``(score (K,), box (K, 4), template (K,))``, ``K`` objects (``-inf`` where none fits).
-    One HOG a level (:func:`hog`), every window scored by every template at once."""
+    One HOG a level (:func:`hog`), every window scored by every template at once:
+    ``maps(feat, bank)`` ``(Hc − n + 1, Wc − n + 1, T)``, default :func:`score_maps` (another
+    window score plugs in here, e.g. ``bench.occlusion_study``'s)."""
     k = int(bank.obj.max()) + 1 if n_objects is None else int(n_objects)
     t = bank.W.shape[1]
     tbest = np.full(t, -np.inf)
     tbox = np.zeros((t, 4))
-    for s, flat, px in _level_scores(image, bank, scales):
+    for s, flat, px in _level_scores(image, bank, scales, maps):
         _keep_best(tbest, tbox, flat, px, s, bank)
     best = np.full(k, -np.inf)
     box = np.zeros((k, 4))
