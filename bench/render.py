@@ -492,7 +492,7 @@ def motion_main(quick: bool = False) -> dict:
                          # of the recognitions: the axis' depth within 3 % of the axis
                          "axis_within_3pct": (sum(t["axis_error_cm"] is not None and abs(t["axis_error_cm"])
                                                   <= 3 * t["truth_depth_m"] for t in sel if t["recognised_top1"])
-                                              / max(1, sum(t["recognised_top1"] for t in sel))),
+                                              / n_rec) if (n_rec := sum(t["recognised_top1"] for t in sel)) else None,
                          "extract_s": median([t["extract_s"] for t in sel])})
         sel = [t for t in trials if t["method"] == var]
         rows.append({"method": var, "distance_m": "1-3", "trials": len(sel),

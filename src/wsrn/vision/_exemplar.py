@@ -475,11 +475,10 @@ def score_maps(feat: np.ndarray, bank: ExemplarBank) -> np.ndarray:
     return (cols @ bank.W + bank.b).reshape(py, px, -1)
 
 
-def _level_scores(image: np.ndarray, bank: ExemplarBank, scales: Sequence[float], maps=None):
+def _level_scores(image: np.ndarray, bank: ExemplarBank, scales: Sequence[float], maps=score_maps):
     """``(scale, scores (P, T), windows a row)`` of each pyramid level that holds a window:
     the image resized by ``scale``, its HOG (:func:`hog`) scored by every template
     (``maps(feat, bank)``, default :func:`score_maps`)."""
-    maps = score_maps if maps is None else maps
     img = np.asarray(image)
     for s in scales:
         im = img if s == 1.0 else cv2.resize(img, None, fx=s, fy=s,
@@ -538,7 +537,7 @@ def detect_templates(image: np.ndarray, bank: ExemplarBank, scales: Sequence[flo
 
 
 def detect(image: np.ndarray, bank: ExemplarBank, scales: Sequence[float], n_objects: int | None = None,
-           maps=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+           maps=score_maps) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each object's best score over the pyramid ``scales`` of ``image``, its box
     ``(x0, y0, x1, y1)`` in frame pixels (the template's square) and its template index:
     ``(score (K,), box (K, 4), template (K,))``, ``K`` objects (``-inf`` where none fits).

@@ -42,7 +42,7 @@ import numpy as np
 from wsrn.vision._blur import EgoMotion
 from wsrn.vision._features import Features, VisionError
 from wsrn.vision._recognition import Detection, Recognizer
-from wsrn.vision._stereo import Rectifier, StereoCalibration, axis_offset_m, stereo_object_distance
+from wsrn.vision._stereo import Rectifier, StereoCalibration, stereo_object_distance
 
 __all__ = ["BOX_CENTRE_FRACTION", "BOX_DISPARITY_SIGMA_PX", "CENTROID_SPREAD_FRACTION", "DISPARITY_RESOLUTION_PX",
            "MIN_DEPTH_M", "VisualFix", "object_fix"]
@@ -278,7 +278,7 @@ def object_fix(
                          distance_m=z_box, bearing_rad=bearing, range_m=z_box / cos_b, sigma_range_m=s_z / cos_b,
                          sigma_bearing_rad=s_u * f / (f * f + (u_box - cx) ** 2),
                          n_both=int(st.pair_inliers.sum()), distance_source="box",
-                         axis_distance_m=z_box + axis_offset_m(cloud.size_m), **classes)
+                         axis_distance_m=st.axis_distance_m, **classes)
     n = int(st.inlier_disparities.size)
     z = float(st.distance_m)
     u = st.inlier_left_xy[:, 0]
@@ -293,4 +293,4 @@ def object_fix(
                      distance_m=z,
                      bearing_rad=bearing, range_m=z / cos_b, sigma_range_m=s_z / cos_b,
                      sigma_bearing_rad=s_bearing, n_both=n, distance_source="pairs",
-                     axis_distance_m=z + axis_offset_m(cloud.size_m), **classes)
+                     axis_distance_m=st.axis_distance_m, **classes)

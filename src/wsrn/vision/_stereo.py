@@ -781,7 +781,7 @@ def stereo_object_distance(
     }
     full_pairs = np.stack([il[pairs[:, 0]], ir[pairs[:, 1]]], axis=1).reshape(-1, 2)
 
-    def by_box(result: StereoResult) -> StereoResult:
+    def completed(result: StereoResult) -> StereoResult:
         """``result`` with the region's box-matched distance where the pairs gave none, and
         the axis' depth where there is a distance."""
         if result.distance_m is None and region is not None and box_fallback:
@@ -794,7 +794,7 @@ def stereo_object_distance(
         return replace(result, axis_distance_m=result.distance_m + axis_offset_m(cloud.size_m))
 
     if n_both == 0:
-        return by_box(StereoResult(recognised=False, distance_m=None, features=counts, object_left=il,
+        return completed(StereoResult(recognised=False, distance_m=None, features=counts, object_left=il,
                                    object_right=ir, pairs=full_pairs))
     xy_l = fl.keypoints[il[pairs[:, 0]], :2].astype(np.float64)
     xy_r = fr.keypoints[ir[pairs[:, 1]], :2].astype(np.float64)
@@ -812,7 +812,7 @@ def stereo_object_distance(
         centroid = (float(xy_l[mask, 0].mean()), float(xy_l[mask, 1].mean()))
         if recognised:
             distance = float(depth_from_disparity(float(disp[mask].mean()), rect.f_px, rect.baseline_m, rect.doffs_px))
-    return by_box(StereoResult(
+    return completed(StereoResult(
         recognised=recognised,
         distance_m=distance,
         features=counts,
