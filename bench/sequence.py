@@ -16,8 +16,9 @@ drifting). ``SequenceRecognizer(Recognizer(clouds))``, the library's defaults
 thresholds this run calibrates (``fit_combined_model`` on the calibration split: sequences of
 the absent objects 45 48 49 54 55, both kinds pooled) is what refits the default. Test: the
 known objects' sequences and those of the absent objects 60 62 65 71 90, never calibrated on.
-Compared: the single-frame decision of each frame (``any frame``: the object the frames'
-own decisions name most often).
+Compared: the bucket statistic (``statistic="buckets"``, the default before ``"top2"``; with
+and without its sharpness weights) fitted on the same split, and the single-frame decision of
+each frame (``majority``: the object the frames' own decisions name most often).
 
 **The keypoint evidence model** (``--only keypoints``, ``bench/out/sequence_keypoints.json``,
 the model ``bench/out/sequence_model.json``): the decision for clouds without exemplar
@@ -390,8 +391,10 @@ def main(quick: bool = False) -> dict:
                                      "objects 45 48 49 54 55; both kinds), COIL robot case of bench.vision_robot, "
                                      "default clouds")
     print("fitted", fitted.to_dict(), flush=True)
+    buckets = fit_combined_model(known_fit, null_fit, FRAMES, rates, note=fitted.note, statistic="buckets")
     deciders = {"defaults": (seq, True), "refit": (SequenceRecognizer(rec, fitted), True),
-                "equal_weights": (SequenceRecognizer(rec, fitted), False)}
+                "buckets": (SequenceRecognizer(rec, buckets), True),
+                "buckets_equal_weights": (SequenceRecognizer(rec, buckets), False)}
     rows = []
     for kind in KINDS:
         for k in FRAMES:
@@ -412,9 +415,11 @@ def main(quick: bool = False) -> dict:
     plot = _plot(rows, quick, [("defaults", "-o", "defaults"), ("majority", ":s", "most named by single frames")],
                  "COIL robot case: several frames, combined decision", "sequence", "absent objects")
     cols = ["kind", "frames", "top1_defaults", "wrong_defaults", "false_defaults", "top1_refit", "false_refit",
-            "top1_equal_weights", "false_equal_weights", "top1_majority", "false_majority"]
+            "top1_buckets", "false_buckets", "top1_buckets_equal_weights", "false_buckets_equal_weights",
+            "top1_majority", "false_majority"]
     print(table(rows, cols))
-    res = {"rows": rows, "model": fitted.to_dict(), "default_model": DEFAULT_COMBINED_MODEL.to_dict(),
+    res = {"rows": rows, "model": fitted.to_dict(), "buckets_model": buckets.to_dict(),
+           "default_model": DEFAULT_COMBINED_MODEL.to_dict(),
            "false_alarm": DEFAULT_FALSE_ALARM,
            "sequences": {f"{k[0]}/{k[1]}": len(v) for k, v in data.items()}, "plot": str(plot),
            "wall_s": time.perf_counter() - t0}

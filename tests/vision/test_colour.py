@@ -97,6 +97,34 @@ def test_llr_against_a_direct_computation():
     assert colour_model([np.zeros((4, 4), np.uint8)], [np.ones((4, 4), bool)]) is None  # grey photos
 
 
+def test_intersection_counts_the_model_in_the_middle_of_the_box():
+    """Swain and Ballard's intersection of the box middle's histogram with the model, against
+    a direct count; the box's rim does not dilute it (the mean LLR's weakness)."""
+    from wsrn.vision._colour import INNER_FRACTION
+
+    frame = np.zeros((60, 100, 3), np.uint8)
+    frame[...] = _bgr(120, 255, 200, (60, 100))  # blue surroundings
+    frame[20:40, 40:60] = _bgr(0, 255, 200, (20, 20))  # a red object, 20 x 20
+    frame[30:40, 40:50] = _bgr(60, 255, 200, (10, 10))  # its green quarter
+    model = colour_model([frame[20:40, 40:60]], [np.ones((20, 20), bool)])  # 3/4 red, 1/4 green
+    fc = FrameColour(frame)
+    assert fc.intersection(model, (40, 20, 60, 40), inner=1.0) == pytest.approx(1.0)
+    # a box twice the object's side: with its middle (the object) all of the model is there ...
+    assert fc.intersection(model, (30, 10, 70, 50), inner=0.5) == pytest.approx(1.0)
+    # ... with the whole box a quarter of it, blue being no part of the model
+    assert fc.intersection(model, (30, 10, 70, 50), inner=1.0) == pytest.approx(0.25)
+    # against a direct count of an off-centre box with fractional corners (the default middle)
+    box = (33.3, 12.8, 61.9, 44.1)
+    cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
+    hw, hh = (box[2] - box[0]) * INNER_FRACTION / 2, (box[3] - box[1]) * INNER_FRACTION / 2
+    b = colour_bins(frame)[int(np.floor(cy - hh)):int(np.ceil(cy + hh)), int(np.floor(cx - hw)):int(np.ceil(cx + hw))]
+    h = np.bincount(b.ravel(), minlength=N_BINS) / b.size
+    assert fc.intersection(model, box) == pytest.approx(np.minimum(h, model).sum(), rel=1e-12)
+    # the object's colours elsewhere in the frame do not count; no region, no value
+    assert fc.intersection(model, (0, 0, 30, 60)) == pytest.approx(0.0)
+    assert fc.intersection(model, (98, 0, 140, 60)) is None
+
+
 def _plain_object(seed: int) -> np.ndarray:
     """A textured object on a black background (a COIL-style photo)."""
     img = np.zeros((128, 128, 3), np.uint8)

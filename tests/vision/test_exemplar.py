@@ -155,7 +155,14 @@ def test_robot_statistics_are_deterministic_and_the_frame_pyramid_covers_the_siz
 
 
 def test_decision_log_odds():
-    o, m = ex.posterior_margin(np.array([5.0, 1.0, 1.0]))
+    o, m = ex.posterior_margin(np.array([5.0, 1.0, 1.0]), unknown=-np.inf)  # the known objects alone
     assert o == 0 and m == pytest.approx(4.0 - np.log(2.0))
-    e = ex.evidence(np.array([1.0, 2.0]), np.array([np.nan, 2.0]), np.array([10, 1]))
-    np.testing.assert_allclose(e, [1.0 + 0.5 * 6, 2.0 + 1.0 + 0.5])
+    # the unknown object competes with evidence UNKNOWN_EVIDENCE
+    u = ex.UNKNOWN_EVIDENCE
+    o, m = ex.posterior_margin(np.array([u + 5.0, 1.0, 1.0]))
+    assert o == 0 and m == pytest.approx(u + 5.0 - np.log(2 * np.exp(1.0) + np.exp(u)))
+    # two objects, neither far above an unknown one: the best's log-odds stay low whatever the gap
+    _, m = ex.posterior_margin(np.array([u + 1.0, u - 3.0]))
+    assert m < 1.0 < ex.posterior_margin(np.array([u + 1.0, u - 3.0]), unknown=-np.inf)[1] - 2.9
+    e = ex.evidence(np.array([1.0, 2.0]), np.array([np.nan, 0.5]), np.array([10, 1]))
+    np.testing.assert_allclose(e, [1.0 + ex.W_INLIERS * ex.INLIER_CAP, 2.0 + ex.W_COLOUR * 0.5 + ex.W_INLIERS])

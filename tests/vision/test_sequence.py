@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -353,7 +354,13 @@ TINY = CombinedEvidenceModel(evidence=TINY_TABLE, edges=(1.0, 3.0), frames=(1, 4
 
 def test_frame_log_odds_against_the_other_objects():
     e = np.array([[4.0, 0.0, -1.0], [np.nan, np.nan, np.nan], [2.0, -np.inf, 1.0]])
-    lo = frame_log_odds(e)
+    # with the single-frame decision's unknown competitor: its posterior_margin
+    from wsrn.vision._exemplar import UNKNOWN_EVIDENCE, posterior_margin
+
+    lo_u = frame_log_odds(e + UNKNOWN_EVIDENCE, UNKNOWN_EVIDENCE)
+    assert lo_u[0, 0] == pytest.approx(posterior_margin(e[0] + UNKNOWN_EVIDENCE)[1])
+    assert lo_u[0, 0] == pytest.approx(4.0 - np.log(np.exp(0.0) + np.exp(-1.0) + 1.0))
+    lo = frame_log_odds(e)  # against the known objects alone (the default)
     assert lo[0, 0] == pytest.approx(4.0 - np.log(np.exp(0.0) + np.exp(-1.0)))
     assert lo[0, 2] == pytest.approx(-1.0 - np.log(np.exp(4.0) + np.exp(0.0)))
     assert np.isnan(lo[1]).all()  # no channel on that frame
@@ -413,8 +420,20 @@ def test_fit_combined_model_tables_and_conformal_thresholds():
     rng = np.random.default_rng(3)
     known = [(e, s, 0) for e, s in _synthetic_sequences(rng, 60, 5, 4, True)]
     null = _synthetic_sequences(rng, 199, 5, 4, False)
-    m = fit_combined_model(known, null, frames=(1, 5), false_alarms=(0.02, 0.1))
+    m = fit_combined_model(known, null, frames=(1, 5), false_alarms=(0.02, 0.1), unknown=-np.inf)
     assert m.evidence.llr[-1] > 2 > m.evidence.llr[0] and m.evidence.llr[0] < 0
+    # the same sequences on the decision's scale (an unknown object at UNKNOWN_EVIDENCE): the same
+    # model, its unknown stored and saved
+    from wsrn.vision._exemplar import UNKNOWN_EVIDENCE
+
+    big = 60.0  # far above the unknown object: its term vanishes
+    mu = fit_combined_model([(e + big, s, t) for e, s, t in known], [(e + big, s) for e, s in null],
+                            frames=(1, 5), false_alarms=(0.02, 0.1))
+    assert mu.unknown == UNKNOWN_EVIDENCE and mu.thresholds == m.thresholds and mu.evidence == m.evidence
+    assert CombinedEvidenceModel.from_dict(mu.to_dict()) == mu and m.to_dict()["unknown"] is None
+    with pytest.raises(VisionError, match="unknown must be"):
+        CombinedEvidenceModel(evidence=m.evidence, edges=m.edges, frames=m.frames, false_alarms=m.false_alarms,
+                              thresholds=m.thresholds, unknown=float("nan"))
     for j, k in enumerate((1, 5)):
         sc = np.array([m.scores(e[:k], s[:k])[0].max() for e, s in null])
         assert (sc >= m.thresholds[0][j]).sum() <= 4  # conformal: ceil(0.98 * 200) = 196th of 199
@@ -437,6 +456,31 @@ def test_fit_combined_model_tables_and_conformal_thresholds():
         fit_combined_model(known, null[:50], frames=(1,), false_alarms=(0.01,))
     with pytest.raises(VisionError, match="at least 10 frames"):
         fit_combined_model(known, null, frames=(1, 10), false_alarms=(0.1,))
+
+
+def test_top2_statistic_sums_the_two_best_frames():
+    """statistic="top2": each object's two highest per-frame log-odds over the frames used
+    (weight > 0, with evidence); its thresholds are calibrated for it, and it round-trips."""
+    m = dataclasses.replace(TINY, statistic="top2")
+    e = np.array([[4.0, 0.0], [1.0, 2.0], [np.nan, np.nan], [3.0, -1.0], [9.0, -9.0]])
+    lo = frame_log_odds(e)  # two objects: +-(e0 - e1)
+    sc, used = m.scores(e, np.array([1.0, 1.0, 1.0, 1.0, 0.0]))  # the last frame not used (weight 0)
+    assert used == 3 and sc.tolist() == pytest.approx([lo[0, 0] + lo[3, 0], lo[1, 1] + lo[0, 1]])
+    one, used1 = m.scores(e[:1], np.ones(1))
+    assert used1 == 1 and one.tolist() == pytest.approx(lo[0].tolist())
+    none, used0 = m.scores(e[2:3], np.ones(1))
+    assert used0 == 0
+    assert CombinedEvidenceModel.from_dict(m.to_dict()) == m and TINY.to_dict()["statistic"] == "buckets"
+    with pytest.raises(VisionError, match="statistic must be one of"):
+        dataclasses.replace(TINY, statistic="mean")
+    # fitted: its thresholds are the top2 scores' conformal quantiles over the null sequences
+    rng = np.random.default_rng(4)
+    known = [(e, s, 0) for e, s in _synthetic_sequences(rng, 40, 5, 3, True)]
+    null = _synthetic_sequences(rng, 199, 5, 3, False)
+    f = fit_combined_model(known, null, frames=(1, 5), false_alarms=(0.02,), unknown=-np.inf)
+    assert f.statistic == "top2"
+    sc5 = np.array([f.scores(e, s)[0].max() for e, s in null])
+    assert (sc5 >= f.thresholds[0][1]).sum() <= 4 < (sc5 >= f.thresholds[0][1] - 0.5).sum()
 
 
 def _erec(best: str | None, evidence: tuple[float, ...] | None) -> Recognition:

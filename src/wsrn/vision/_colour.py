@@ -37,6 +37,7 @@ __all__ = [
     "EPS",
     "MIN_INLIERS",
     "MIN_LLR",
+    "INNER_FRACTION",
     "MODEL_NAME",
     "N_BINS",
     "FrameColour",
@@ -70,6 +71,10 @@ _LEVELS = 255
 #: ≤ 0.06 of the gain on ``bench.vision_robot``'s frames (docs/BENCHMARKS.md "Colour").
 MIN_INLIERS = 2
 MIN_LLR = 0.75
+#: The exemplar channel's colour evidence (:meth:`FrameColour.intersection`): the central part
+#: of the template's window, this fraction of its side, where the object is (the photo's
+#: object fills its middle; the window's rim is background or another object).
+INNER_FRACTION = 0.6
 
 
 def colour_bins(image: np.ndarray) -> np.ndarray:
@@ -188,3 +193,25 @@ class FrameColour:
             self._integral[key] = ii
         total = ii[y1, x1] - ii[y0, x1] - ii[y1, x0] + ii[y0, x0]
         return float(total / ((x1 - x0) * (y1 - y0)))
+
+    def intersection(self, model: np.ndarray, box: tuple[float, float, float, float],
+                     inner: float = INNER_FRACTION) -> float | None:
+        """How much of object ``model``'s colour distribution the middle of ``box`` holds:
+        Swain and Ballard's histogram intersection ``Σ_b min(h(b), m_o(b))`` of the
+        normalised histogram ``h`` of the central ``inner`` of the box (each side, about
+        its centre; clipped to the frame) with the model, in ``[0, 1]``. Unlike the mean
+        LLR it is not diluted by the window's background: an object whose colours are all
+        there scores high whatever else the window holds, a look-alike of other colours (a
+        red can for a green one) low. ``None`` for a region under 4 × 4 pixels."""
+        h, w = self.shape
+        cx, cy = (box[0] + box[2]) / 2.0, (box[1] + box[3]) / 2.0
+        hw, hh = (box[2] - box[0]) * inner / 2.0, (box[3] - box[1]) * inner / 2.0
+        x0 = int(np.clip(np.floor(cx - hw), 0, w))
+        x1 = int(np.clip(np.ceil(cx + hw), 0, w))
+        y0 = int(np.clip(np.floor(cy - hh), 0, h))
+        y1 = int(np.clip(np.ceil(cy + hh), 0, h))
+        if x1 - x0 < 4 or y1 - y0 < 4:
+            return None
+        b = self.bins[y0:y1, x0:x1].ravel()
+        hist = np.bincount(b, minlength=N_BINS) / b.size
+        return float(np.minimum(hist, np.asarray(model, dtype=np.float64)).sum())

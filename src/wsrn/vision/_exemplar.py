@@ -65,6 +65,7 @@ __all__ = [
     "LAMBDA",
     "N_FEATURES",
     "TEMPLATE_CELLS",
+    "UNKNOWN_EVIDENCE",
     "BackgroundStats",
     "ExemplarBank",
     "DEFAULT_BITS",
@@ -581,15 +582,24 @@ N_PASTES = 16
 PASTE_BLUR_PX = (2.0, 12.0)
 #: Bits a quantised value of ``x`` (what the cloud carries; two values a byte).
 DEFAULT_BITS = 4
-#: The decision's weights: z + W_COLOUR · colour LLR + W_INLIERS · min(inliers, INLIER_CAP).
-W_COLOUR = 0.5
+#: The decision's weights: z + W_COLOUR · colour intersection + W_INLIERS · min(inliers, INLIER_CAP),
+#: the intersection :meth:`~wsrn.vision._colour.FrameColour.intersection` of the window's middle
+#: with the object's colour model (in [0, 1]; it replaced 0.5 × the window's mean colour LLR:
+#: docs/BENCHMARKS.md "The colour of the window's middle").
+W_COLOUR = 6.0
 W_INLIERS = 0.5
 INLIER_CAP = 6
-#: The decision's threshold on the best object's log-odds against the other known objects
-#: (``python -m bench.exemplar_threshold``): the lowest, rounded up to 0.1, with ≤ 2 % false
-#: detections on the pooled development absent frames of the library's clouds, 200 COIL robot
-#: frames and 40 rendered ones (2.46: 1.5 % and 2.5 %, one frame, there). The study's 1.89 (its
-#: development frames, its own templates) gave 3 % and 2.5 % false with the product's clouds.
+#: The evidence of an object the robot does not know, the decision's extra competitor
+#: (:func:`posterior_margin`): about the lower quartile of the best evidence of the development
+#: absent frames (8.6–8.8; docs/BENCHMARKS.md "The colour of the window's middle"). Among ten
+#: known objects it costs nothing (top-1 at 2 % false 0.785 against 0.79); with few known
+#: objects it is what keeps a colour-alike absent object from being named for want of rivals.
+UNKNOWN_EVIDENCE = 8.0
+#: The decision's threshold on the best object's log-odds against the other known objects and
+#: the unknown one (``python -m bench.exemplar_threshold``): the lowest, rounded up to 0.1, with
+#: ≤ 2 % false detections on the pooled development absent frames of the library's clouds, 200
+#: COIL robot frames and 40 rendered ones (2.46 with the window's colour intersection: 2 % and
+#: 0 % there, top-1 0.75 and 0.975; 2.46 too with the mean LLR before it, 1.5 % and 2.5 %).
 DEFAULT_THRESHOLD = 2.5
 #: Object sizes (pixels) searched when nothing is known: from the template's 64 px to a
 #: third of the frame's shorter side, at least 128 px.
@@ -674,18 +684,21 @@ def frame_scales(shape: tuple[int, ...], size_px: tuple[float, float] | None = N
     return [s for s in pyramid_scales((lo, hi), per_octave=PER_OCTAVE) if min(h, w) * s >= side]
 
 
-def posterior_margin(s: np.ndarray) -> tuple[int, float]:
+def posterior_margin(s: np.ndarray, unknown: float | None = None) -> tuple[int, float]:
     """The best object of evidence ``s`` ``(K,)`` (K ≥ 2) and its log-odds against the
-    other known objects (softmax over objects): ``s_best − log Σ_{o ≠ best} exp(s_o)``."""
+    other known objects and an unknown one (softmax over objects):
+    ``s_best − log(Σ_{o ≠ best} exp(s_o) + exp(u))``, ``u`` = ``unknown`` (default
+    :data:`UNKNOWN_EVIDENCE`; ``-inf``: the known objects alone)."""
     s = np.asarray(s, dtype=np.float64)
+    u = UNKNOWN_EVIDENCE if unknown is None else float(unknown)
     o = int(np.argmax(s))
-    rest = np.delete(s, o)
+    rest = np.append(np.delete(s, o), u)
     top = rest.max()
     return o, float(s[o] - (top + np.log(np.exp(rest - top).sum())))
 
 
-def evidence(z: np.ndarray, colour_llr: np.ndarray, inliers: np.ndarray) -> np.ndarray:
-    """Per object: ``z + W_COLOUR · LLR + W_INLIERS · min(inliers, INLIER_CAP)`` (a missing
-    LLR, NaN, counts 0)."""
-    return (np.asarray(z, np.float64) + W_COLOUR * np.nan_to_num(np.asarray(colour_llr, np.float64))
+def evidence(z: np.ndarray, colour: np.ndarray, inliers: np.ndarray) -> np.ndarray:
+    """Per object: ``z + W_COLOUR · colour + W_INLIERS · min(inliers, INLIER_CAP)``, ``colour``
+    the window's colour intersection (a missing one, NaN, counts 0)."""
+    return (np.asarray(z, np.float64) + W_COLOUR * np.nan_to_num(np.asarray(colour, np.float64))
             + W_INLIERS * np.minimum(np.asarray(inliers, np.float64), INLIER_CAP))

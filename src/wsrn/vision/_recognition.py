@@ -51,9 +51,10 @@ partly occluded and motion-blurred. The pipeline of :class:`Recognizer`:
 5. **The exemplar channel** (default, when every cloud carries exemplar templates, as
    :func:`~wsrn.vision.build_cloud`'s do, and there are at least two; :mod:`wsrn.vision._exemplar`):
    every cloud view's whitened-HOG template scores every window of the frame's pyramid;
-   per object ``e = z + 0.5 · LLR + 0.5 · min(inliers, 6)`` (``z`` its best template's
-   background z-score, ``LLR`` the colour evidence of that window, ``inliers`` the pose fit's
-   of step 3), and the best object is the one detection when its log-odds against the other
+   per object ``e = z + 6 · C + 0.5 · min(inliers, 6)`` (``z`` its best template's
+   background z-score, ``C`` the colour evidence of that window: the intersection of the
+   colours of its middle with the object's, :meth:`~wsrn.vision._colour.FrameColour.intersection`;
+   ``inliers`` the pose fit's of step 3), and the best object is the one detection when its log-odds against the other
    known objects, ``e_best − log Σ_{o ≠ best} exp(e_o)``, reach ``exemplar_threshold``
    (2.5: ≤ 2 % false on COIL and rendered development frames). This replaces step 4's decision;
    ``exemplar=False`` keeps step 4.
@@ -436,7 +437,7 @@ class Recognition:
         Keypoints found in the frame.
     evidence : tuple of float, optional
         The combined decision's evidence of every cloud's object, in the recognizer's
-        ``names`` order (``e = z + 0.5 · colour LLR + 0.5 · min(inliers, 6)``, see
+        ``names`` order (``e = z + 6 · colour intersection + 0.5 · min(inliers, 6)``, see
         :class:`Recognizer`; an object without a template score gets ``-inf``), whether or
         not the frame's best reached the threshold: what a decision over several frames
         (:class:`~wsrn.vision.SequenceRecognizer`) adds up. ``None`` when the exemplar
@@ -516,7 +517,7 @@ class Recognizer:
         exemplar templates (:func:`~wsrn.vision.build_cloud`'s default) and there are at
         least two of them, on frames given as images (:meth:`recognize`, or
         ``recognize_features`` with ``image``). The decision is then the combined one: per
-        object ``e = z + 0.5 · colour LLR of z's window + 0.5 · min(pose-fit inliers, 6)``,
+        object ``e = z + 6 · colour intersection of z's window's middle + 0.5 · min(pose-fit inliers, 6)``,
         ``z`` its best template's background z-score over the frame's pyramid; the best
         object is detected when its log-odds against the other known objects (softmax over
         objects) reach ``exemplar_threshold``; at most one detection a frame. ``False``:
@@ -1289,17 +1290,20 @@ class Recognizer:
         if not np.isfinite(z).any():
             return Recognition(best=None, detections=[], n_keypoints=n_keypoints)
         llr = np.full(k, np.nan)
+        col = np.full(k, np.nan)
         if colour_img is not None:
             fc = FrameColour(colour_img)
             for o in range(k):
                 if self.colour_models[o] is not None and np.isfinite(z[o]):
                     v = fc.llr(o, self.colour_models[o], tuple(wbox[o]))
                     llr[o] = np.nan if v is None else v
+                    v = fc.intersection(self.colour_models[o], tuple(wbox[o]))
+                    col[o] = np.nan if v is None else v
         inl = np.zeros(k)
         by_obj = {ev["object"]: ev for ev in evs}
         for o, ev in by_obj.items():
             inl[o] = ev["inliers"].size
-        e = ex.evidence(np.where(np.isfinite(z), z, -1e9), llr, inl)
+        e = ex.evidence(np.where(np.isfinite(z), z, -1e9), col, inl)
         evidence = tuple(float(v) if np.isfinite(zv) else -math.inf for v, zv in zip(e, z))
         o, margin = ex.posterior_margin(e)
         if margin < self.exemplar_threshold:

@@ -5,9 +5,10 @@ all. Two decisions, chosen by the clouds:
 
 * **Combined** (clouds with exemplar templates, the default build): each frame's combined
   evidence (:attr:`~wsrn.vision.Recognition.evidence`) becomes per-object log-odds
-  (:func:`frame_log_odds`), quantised into buckets that play the part of the inlier counts
-  below; thresholds calibrated per sequence length (:class:`CombinedEvidenceModel`,
-  :func:`fit_combined_model`, :data:`DEFAULT_COMBINED_MODEL`).
+  (:func:`frame_log_odds`); a sequence scores each object by the sum of its two best frames'
+  log-odds (or, ``statistic="buckets"``, by a table over log-odds buckets that play the part
+  of the inlier counts below); thresholds calibrated per sequence length
+  (:class:`CombinedEvidenceModel`, :func:`fit_combined_model`, :data:`DEFAULT_COMBINED_MODEL`).
 * **Keypoints** (clouds without templates): a single frame of a small, blurred, partly
   hidden object often gives the true object only two or three geometric inliers, no more
   than a wrong cloud collects by chance in clutter. The pipeline:
@@ -68,11 +69,13 @@ import cv2
 import numpy as np
 
 from wsrn.vision._cloud import DescriptorCloud
+from wsrn.vision._exemplar import UNKNOWN_EVIDENCE
 from wsrn.vision._features import VisionError
 from wsrn.vision._recognition import Recognition, Recognizer
 
 __all__ = [
     "DEFAULT_COMBINED_MODEL",
+    "STATISTICS",
     "DEFAULT_FALSE_ALARM",
     "DEFAULT_MODEL",
     "CombinedEvidenceModel",
@@ -376,11 +379,15 @@ def calibrate_threshold(null_scores: Sequence[float] | np.ndarray, false_alarm: 
 #: :class:`CombinedEvidenceModel`: edges (nats) of the per-frame log-odds buckets; below the
 #: first, the object is "not detected" in the frame.
 LOG_ODDS_EDGES = (1.0, 2.0, 3.0, 4.0, 6.0)
+#: :class:`CombinedEvidenceModel`'s statistics: ``"top2"``, the sum of each object's two best
+#: per-frame log-odds (the default: ``bench.sequence``), or ``"buckets"``, the bucket table.
+STATISTICS = ("top2", "buckets")
 
 
-def frame_log_odds(evidence: np.ndarray) -> np.ndarray:
-    """Per frame and object, the log-odds of the object against the other known objects
-    (softmax over objects) from the frames' combined evidence.
+def frame_log_odds(evidence: np.ndarray, unknown: float = -math.inf) -> np.ndarray:
+    """Per frame and object, the log-odds of the object against the other known objects and
+    an unknown one (softmax over objects, as the single-frame decision,
+    :func:`~wsrn.vision._exemplar.posterior_margin`) from the frames' combined evidence.
 
     Parameters
     ----------
@@ -389,11 +396,15 @@ def frame_log_odds(evidence: np.ndarray) -> np.ndarray:
         row of NaN: the channel did not run on that frame (its row stays NaN); ``-inf``: an
         object without a template score in that frame (it counts as the frame's least likely
         object).
+    unknown : float, optional
+        An unknown object's evidence ``u`` (the single-frame decision's is
+        :data:`~wsrn.vision._exemplar.UNKNOWN_EVIDENCE`); default ``-inf``: the known objects
+        alone.
 
     Returns
     -------
     numpy.ndarray
-        ``(K, M)``: ``e_o − log Σ_{p ≠ o} exp(e_p)``.
+        ``(K, M)``: ``e_o − log(Σ_{p ≠ o} exp(e_p) + exp(u))``.
     """
     e = np.asarray(evidence, dtype=np.float64)
     if e.ndim != 2 or e.shape[1] < 2:
@@ -409,7 +420,9 @@ def frame_log_odds(evidence: np.ndarray) -> np.ndarray:
     low = np.where(fin, er, np.inf).min(1, keepdims=True)
     er = np.where(fin, er, np.where(np.isfinite(low), low, 0.0))
     m = er.shape[1]
-    others = np.stack([np.logaddexp.reduce(np.delete(er, o, axis=1), axis=1) for o in range(m)], axis=1)
+    u = float(unknown)
+    others = np.stack([np.logaddexp(np.logaddexp.reduce(np.delete(er, o, axis=1), axis=1), u)
+                       for o in range(m)], axis=1)
     out[rows] = er - others
     return out
 
@@ -459,6 +472,18 @@ class CombinedEvidenceModel:
         at a false-alarm rate ``false_alarms[i]``; non-increasing in ``i``.
     note : str
         Where the model comes from.
+    unknown : float
+        The unknown object's evidence in the frames' log-odds (:func:`frame_log_odds`), as
+        the model was fitted: :func:`fit_combined_model`'s default is the single-frame
+        decision's :data:`~wsrn.vision._exemplar.UNKNOWN_EVIDENCE`; ``-inf`` (a model saved
+        without it): the known objects alone.
+    statistic : str
+        A sequence's score of each object (:meth:`scores`): ``"buckets"`` (a model saved
+        without it), the bucket table summed over the frames with their sharpness weights
+        and the look-alike mixture; ``"top2"``, the sum of the object's two highest
+        per-frame log-odds over the frames used (the one frame's where one is used): one
+        frame that shows the object well and one that confirms it, whatever the others
+        show. The thresholds are calibrated for the model's statistic.
     """
 
     evidence: EvidenceModel
@@ -467,6 +492,8 @@ class CombinedEvidenceModel:
     false_alarms: tuple[float, ...]
     thresholds: tuple[tuple[float, ...], ...]
     note: str = ""
+    unknown: float = -math.inf
+    statistic: str = "buckets"
 
     def __post_init__(self) -> None:
         if not isinstance(self.evidence, EvidenceModel):
@@ -494,6 +521,15 @@ class CombinedEvidenceModel:
             raise VisionError("combined evidence model: thresholds must be finite")
         if any(b[j] > a[j] + 1e-9 for a, b in zip(th, th[1:]) for j in range(len(fr))):
             raise VisionError("combined evidence model: thresholds must not increase with the false-alarm rate")
+        try:
+            u = float(self.unknown)
+        except (TypeError, ValueError):
+            raise VisionError(f"combined evidence model: unknown must be a number, got {self.unknown!r}") from None
+        if math.isnan(u) or u == math.inf:
+            raise VisionError(f"combined evidence model: unknown must be finite or -inf, got {self.unknown!r}")
+        object.__setattr__(self, "unknown", u)
+        if self.statistic not in STATISTICS:
+            raise VisionError(f"combined evidence model: statistic must be one of {STATISTICS}, got {self.statistic!r}")
         object.__setattr__(self, "edges", ed)
         object.__setattr__(self, "frames", fr)
         object.__setattr__(self, "false_alarms", fa)
@@ -507,12 +543,18 @@ class CombinedEvidenceModel:
     def scores(self, evidence: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, int]:
         """``((M,) accumulated evidence, frames used)`` of a sequence's ``(K, M)`` evidence
         and ``(K,)`` weights; frames without evidence get weight 0."""
-        lo = frame_log_odds(evidence)
+        lo = frame_log_odds(evidence, self.unknown)
         w = np.asarray(weights, dtype=np.float64).ravel()
         if w.shape != (lo.shape[0],):
             raise VisionError(f"weights must be ({lo.shape[0]},), got {w.shape}")
         w = np.where(np.isnan(lo).all(1), 0.0, w)
-        return accumulate_evidence(self.counts(lo), w, self.evidence), int(np.count_nonzero(w))
+        used = int(np.count_nonzero(w))
+        if self.statistic == "top2":
+            if not used:
+                return np.zeros(lo.shape[1]), 0
+            best = np.sort(lo[w > 0], axis=0)[-2:]
+            return best.sum(axis=0), used
+        return accumulate_evidence(self.counts(lo), w, self.evidence), used
 
     def threshold(self, n_frames: int, false_alarm: float) -> float:
         """The threshold for ``n_frames`` used frames at ``false_alarm``.
@@ -540,7 +582,8 @@ class CombinedEvidenceModel:
     def to_dict(self) -> dict:
         return {"kind": "combined", "evidence": self.evidence.to_dict(), "edges": list(self.edges),
                 "frames": list(self.frames), "false_alarms": list(self.false_alarms),
-                "thresholds": [list(r) for r in self.thresholds], "note": self.note}
+                "thresholds": [list(r) for r in self.thresholds], "note": self.note,
+                "unknown": None if self.unknown == -math.inf else self.unknown, "statistic": self.statistic}
 
     @classmethod
     def from_dict(cls, d: dict) -> CombinedEvidenceModel:
@@ -550,7 +593,9 @@ class CombinedEvidenceModel:
                 raise TypeError("evidence must be an object")
             return cls(evidence=EvidenceModel.from_dict(ev), edges=tuple(d["edges"]), frames=tuple(d["frames"]),
                        false_alarms=tuple(d["false_alarms"]), thresholds=tuple(tuple(r) for r in d["thresholds"]),
-                       note=str(d.get("note", "")))
+                       note=str(d.get("note", "")),
+                       unknown=-math.inf if d.get("unknown") is None else d["unknown"],
+                       statistic=str(d.get("statistic", "buckets")))
         except (KeyError, TypeError) as e:
             raise VisionError(f"combined evidence model: bad field ({e})") from None
 
@@ -585,6 +630,8 @@ def fit_combined_model(
     false_alarms: Sequence[float] = (0.01, 0.02, 0.05, 0.1),
     edges: Sequence[float] = LOG_ODDS_EDGES,
     note: str = "",
+    unknown: float = UNKNOWN_EVIDENCE,
+    statistic: str = "top2",
 ) -> CombinedEvidenceModel:
     """Fit a :class:`CombinedEvidenceModel` on labelled sequences.
 
@@ -605,6 +652,13 @@ def fit_combined_model(
         sequences).
     edges, note
         Stored in the model.
+    unknown
+        The unknown object's evidence in the frames' log-odds (:func:`frame_log_odds`),
+        stored in the model; default the single-frame decision's
+        (:data:`~wsrn.vision._exemplar.UNKNOWN_EVIDENCE`).
+    statistic
+        The sequence's score (:class:`CombinedEvidenceModel`), stored in the model; the
+        thresholds are calibrated for it. The bucket table is fitted either way.
 
     Raises
     ------
@@ -618,7 +672,7 @@ def fit_combined_model(
     present: list[int] = []
     absent: list[int] = []
     for e, _, true in known:
-        c = _bucket_counts(frame_log_odds(e), edges)
+        c = _bucket_counts(frame_log_odds(e, unknown), edges)
         present.extend(c[:, int(true)].tolist())
         absent.extend(np.delete(c, int(true), axis=1).ravel().tolist())
     confuser: list[int] = []
@@ -626,7 +680,7 @@ def fit_combined_model(
     for e, sharp in null:
         if len(sharp) < frames[-1] or np.asarray(e).shape[0] < frames[-1]:
             raise VisionError(f"null sequences need at least {frames[-1]} frames")
-        c = _bucket_counts(frame_log_odds(e), edges)
+        c = _bucket_counts(frame_log_odds(e, unknown), edges)
         absent.extend(c.ravel().tolist())
         for j in range(c.shape[1]):
             pairs += 1
@@ -639,7 +693,8 @@ def fit_combined_model(
                                confuser_prior=q if episodes else 0.0, min_inliers=2, max_inliers=len(edges) + 1,
                                note="per-frame log-odds buckets")
     rates = sorted(float(x) for x in false_alarms)
-    probe = CombinedEvidenceModel(evidence=table, edges=edges, frames=(1,), false_alarms=(0.5,), thresholds=((0.0,),))
+    probe = CombinedEvidenceModel(evidence=table, edges=edges, frames=(1,), false_alarms=(0.5,), thresholds=((0.0,),),
+                                  unknown=unknown, statistic=statistic)
     null_scores = {}  # per length, each null sequence's best score (as SequenceRecognizer.decide scores it)
     for k in frames:
         null_scores[k] = []
@@ -649,7 +704,8 @@ def fit_combined_model(
     th = np.minimum.accumulate(np.asarray([[calibrate_threshold(null_scores[k], a) for k in frames] for a in rates]),
                                axis=0)
     return CombinedEvidenceModel(evidence=table, edges=edges, frames=tuple(frames), false_alarms=tuple(rates),
-                                 thresholds=tuple(tuple(math.ceil(v * 1e4) / 1e4 for v in r) for r in th), note=note)
+                                 thresholds=tuple(tuple(math.ceil(v * 1e4) / 1e4 for v in r) for r in th), note=note,
+                                 unknown=unknown, statistic=statistic)
 
 
 #: Fitted by ``python -m bench.sequence`` on its calibration split (``fit_combined_model``: the
@@ -657,18 +713,20 @@ def fit_combined_model(
 #: objects; known objects' sequences at views the test does not use, sequences of the absent
 #: objects 45 48 49 54 55; independent frames and one-scene sequences pooled).
 DEFAULT_COMBINED_MODEL = CombinedEvidenceModel(
-    evidence=EvidenceModel(min_inliers=2, llr=(-1.6382, 3.4209, 4.8658, 5.8407, 8.2894, 9.7356),
-                           confuser_llr=(-0.4573, 4.1041, 4.4835, 4.5374, 4.59, 4.59),
-                           confuser_prior=0.019366930445647648, absent_detect=0.00534,
+    evidence=EvidenceModel(min_inliers=2, llr=(-2.1133, 3.1198, 4.3762, 5.2808, 7.0336, 10.1651),
+                           confuser_llr=(-0.4597, 3.9149, 4.2638, 4.3424, 4.1655, 4.3768),
+                           confuser_prior=0.02394835485214494, absent_detect=0.006414,
                            note="per-frame log-odds buckets"),
     edges=LOG_ODDS_EDGES,
     frames=(1, 3, 5, 10),
     false_alarms=(0.01, 0.02, 0.05, 0.1),
-    thresholds=((4.8146, 6.012, 6.6322, 5.8338),
-                (3.8743, 4.9465, 4.3902, 5.2711),
-                (2.6536, 2.2723, 1.3566, 0.659),
-                (2.6536, 1.322, 0.6236, -1.1345)),
+    thresholds=((3.62, 7.2289, 7.7246, 8.6552),
+                (3.3589, 6.4385, 6.4748, 8.2904),
+                (1.5586, 3.1335, 5.1436, 5.9993),
+                (1.2903, 2.3408, 3.2134, 4.7599)),
     note="bench.sequence calibration split, COIL robot case, default clouds",
+    unknown=UNKNOWN_EVIDENCE,
+    statistic="top2",
 )
 
 
