@@ -125,6 +125,33 @@ def test_intersection_counts_the_model_in_the_middle_of_the_box():
     assert fc.intersection(model, (98, 0, 140, 60)) is None
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000), st.floats(0.2, 1.0), st.tuples(st.floats(0, 60), st.floats(0, 40),
+                                                           st.floats(8, 60), st.floats(8, 40)))
+def test_intersection_is_a_share_of_the_model(seed, inner, box):
+    """In [0, 1]; 1 for the model of the region's own pixels; the model's mass in the region
+    can only shrink when another colour is mixed into the model."""
+    rng = np.random.default_rng(seed)
+    frame = cluttered_background((50, 70), int(rng.integers(0, 1000)))
+    fc = FrameColour(frame)
+    x0, y0, w, h = box
+    b = (x0, y0, x0 + w, y0 + h)
+    model = colour_model([frame], [np.ones(frame.shape[:2], bool)])
+    c = fc.intersection(model, b, inner)
+    if c is None:
+        return
+    assert -1e-12 <= c <= 1 + 1e-12
+    cx, cy, hw, hh = x0 + w / 2, y0 + h / 2, w * inner / 2, h * inner / 2
+    xa, xb = int(np.clip(np.floor(cx - hw), 0, 70)), int(np.clip(np.ceil(cx + hw), 0, 70))
+    ya, yb = int(np.clip(np.floor(cy - hh), 0, 50)), int(np.clip(np.ceil(cy + hh), 0, 50))
+    own = colour_model([frame[ya:yb, xa:xb]], [np.ones((yb - ya, xb - xa), bool)])
+    assert fc.intersection(own, b, inner) == pytest.approx(1.0)
+    other = np.zeros(N_BINS)
+    other[int(np.argmin(own))] = 1.0  # the colour the region holds least of (often none)
+    mixed = 0.5 * own + 0.5 * other
+    assert fc.intersection(mixed, b, inner) <= fc.intersection(own, b, inner) + 1e-12
+
+
 def _plain_object(seed: int) -> np.ndarray:
     """A textured object on a black background (a COIL-style photo)."""
     img = np.zeros((128, 128, 3), np.uint8)
