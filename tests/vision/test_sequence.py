@@ -471,6 +471,10 @@ def test_top2_statistic_sums_the_two_best_frames():
     none, used0 = m.scores(e[2:3], np.ones(1))
     assert used0 == 0
     assert CombinedEvidenceModel.from_dict(m.to_dict()) == m and TINY.to_dict()["statistic"] == "buckets"
+    # a model saved before the statistic and the unknown object existed loads as it was fitted
+    old = {k: v for k, v in m.to_dict().items() if k not in ("statistic", "unknown")}
+    legacy = CombinedEvidenceModel.from_dict(old)
+    assert legacy.statistic == "buckets" and legacy.unknown == -math.inf
     with pytest.raises(VisionError, match="statistic must be one of"):
         dataclasses.replace(TINY, statistic="mean")
     # fitted: its thresholds are the top2 scores' conformal quantiles over the null sequences
