@@ -54,8 +54,10 @@ partly occluded and motion-blurred. The pipeline of :class:`Recognizer`:
    per object ``e = z + 6 · C + 0.5 · min(inliers, 6)`` (``z`` its best template's
    background z-score, ``C`` the colour evidence of that window: the intersection of the
    colours of its middle with the object's, :meth:`~wsrn.vision._colour.FrameColour.intersection`;
-   ``inliers`` the pose fit's of step 3), and the best object is the one detection when its log-odds against the other
-   known objects, ``e_best − log Σ_{o ≠ best} exp(e_o)``, reach ``exemplar_threshold``
+   ``inliers`` the pose fit's of step 3), and the best object is the one detection when its
+   log-odds against the other known objects and an unknown one,
+   ``e_best − log(Σ_{o ≠ best} exp(e_o) + exp(u))`` with ``u`` =
+   :data:`~wsrn.vision._exemplar.UNKNOWN_EVIDENCE`, reach ``exemplar_threshold``
    (2.5: ≤ 2 % false on COIL and rendered development frames). This replaces step 4's decision;
    ``exemplar=False`` keeps step 4.
 
@@ -517,10 +519,11 @@ class Recognizer:
         exemplar templates (:func:`~wsrn.vision.build_cloud`'s default) and there are at
         least two of them, on frames given as images (:meth:`recognize`, or
         ``recognize_features`` with ``image``). The decision is then the combined one: per
-        object ``e = z + 6 · colour intersection of z's window's middle + 0.5 · min(pose-fit inliers, 6)``,
+        object ``e = z + 6 · colour intersection of z's window's middle
+        + 0.5 · min(pose-fit inliers, 6)``,
         ``z`` its best template's background z-score over the frame's pyramid; the best
-        object is detected when its log-odds against the other known objects (softmax over
-        objects) reach ``exemplar_threshold``; at most one detection a frame. ``False``:
+        object is detected when its log-odds against the other known objects and an unknown
+        one (softmax over objects) reach ``exemplar_threshold``; at most one detection a frame. ``False``:
         the keypoint decision alone (the behaviour before the channel). One cloud: the
         keypoint decision (the log-odds need other known objects).
     exemplar_threshold : float, optional
