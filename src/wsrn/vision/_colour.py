@@ -176,16 +176,23 @@ class FrameColour:
         self.hist = np.bincount(self.bins.ravel(), minlength=N_BINS) / self.bins.size
         self._integral: dict[int, np.ndarray] = {}
 
-    def llr(self, key: int, model: np.ndarray, box: tuple[float, float, float, float]) -> float | None:
-        """Mean LLR of object ``model`` (cached as ``key``) over ``box`` ``(x0, y0, x1, y1)``
-        (pixels, clipped to the frame); ``None`` for a box under 4 × 4 pixels after clipping."""
+    def _pixels(self, box: tuple[float, float, float, float]) -> tuple[int, int, int, int] | None:
+        """``box`` ``(x0, y0, x1, y1)`` as the whole pixels it touches, clipped to the frame;
+        ``None`` when that is under 4 × 4 pixels."""
         h, w = self.shape
         x0 = int(np.clip(np.floor(box[0]), 0, w))
         y0 = int(np.clip(np.floor(box[1]), 0, h))
         x1 = int(np.clip(np.ceil(box[2]), 0, w))
         y1 = int(np.clip(np.ceil(box[3]), 0, h))
-        if x1 - x0 < 4 or y1 - y0 < 4:
+        return None if x1 - x0 < 4 or y1 - y0 < 4 else (x0, y0, x1, y1)
+
+    def llr(self, key: int, model: np.ndarray, box: tuple[float, float, float, float]) -> float | None:
+        """Mean LLR of object ``model`` (cached as ``key``) over ``box`` ``(x0, y0, x1, y1)``
+        (pixels, clipped to the frame); ``None`` for a box under 4 × 4 pixels after clipping."""
+        px = self._pixels(box)
+        if px is None:
             return None
+        x0, y0, x1, y1 = px
         ii = self._integral.get(key)
         if ii is None:
             ratio = np.log((np.asarray(model, dtype=np.float64) + EPS) / (self.hist + EPS))
@@ -203,15 +210,12 @@ class FrameColour:
         LLR it is not diluted by the window's background: an object whose colours are all
         there scores high whatever else the window holds, a look-alike of other colours (a
         red can for a green one) low. ``None`` for a region under 4 × 4 pixels."""
-        h, w = self.shape
         cx, cy = (box[0] + box[2]) / 2.0, (box[1] + box[3]) / 2.0
         hw, hh = (box[2] - box[0]) * inner / 2.0, (box[3] - box[1]) * inner / 2.0
-        x0 = int(np.clip(np.floor(cx - hw), 0, w))
-        x1 = int(np.clip(np.ceil(cx + hw), 0, w))
-        y0 = int(np.clip(np.floor(cy - hh), 0, h))
-        y1 = int(np.clip(np.ceil(cy + hh), 0, h))
-        if x1 - x0 < 4 or y1 - y0 < 4:
+        px = self._pixels((cx - hw, cy - hh, cx + hw, cy + hh))
+        if px is None:
             return None
+        x0, y0, x1, y1 = px
         b = self.bins[y0:y1, x0:x1].ravel()
         hist = np.bincount(b, minlength=N_BINS) / b.size
         return float(np.minimum(hist, np.asarray(model, dtype=np.float64)).sum())

@@ -1154,7 +1154,8 @@ class Recognizer:
         its ``image``): ``best``, ``detections`` (:meth:`Detection.as_json`) and, when the
         exemplar channel ran (``r.evidence``), ``evidence`` (each object's, ``None`` where it
         has no template score) and ``candidate``: the object of highest evidence with its
-        log-odds against the other known objects and the threshold they must reach, whether
+        log-odds against the other known objects and an unknown one
+        (:func:`~wsrn.vision._exemplar.posterior_margin`) and the threshold they must reach, whether
         or not it did (a near miss shows how near; ``log_odds`` ``None`` when no other object
         has a score). Without the channel ``evidence`` and ``candidate`` are ``None``."""
         out: dict = {"best": r.best, "detections": [d.as_json() for d in r.detections],
@@ -1292,14 +1293,11 @@ class Recognizer:
         z, wbox, _ = ex.detect(image, self._bank, ex.frame_scales(image.shape, size_px), k)
         if not np.isfinite(z).any():
             return Recognition(best=None, detections=[], n_keypoints=n_keypoints)
-        llr = np.full(k, np.nan)
         col = np.full(k, np.nan)
-        if colour_img is not None:
-            fc = FrameColour(colour_img)
+        fc = None if colour_img is None else FrameColour(colour_img)
+        if fc is not None:
             for o in range(k):
                 if self.colour_models[o] is not None and np.isfinite(z[o]):
-                    v = fc.llr(o, self.colour_models[o], tuple(wbox[o]))
-                    llr[o] = np.nan if v is None else v
                     v = fc.intersection(self.colour_models[o], tuple(wbox[o]))
                     col[o] = np.nan if v is None else v
         inl = np.zeros(k)
@@ -1330,11 +1328,13 @@ class Recognizer:
             c = np.array([(box[0] + box[2]) / 2, (box[1] + box[3]) / 2])
         lo = np.clip(np.asarray(box[:2], dtype=np.float64), 0.0, [w, h])
         hi = np.clip(np.asarray(box[2:], dtype=np.float64), 0.0, [w, h])
+        # the reported colour LLR of the template's window (of the detected object only)
+        llr = None if fc is None or self.colour_models[o] is None else fc.llr(o, self.colour_models[o], tuple(wbox[o]))
         det = Detection(object=self.names[o], score=float(margin), inliers=int(inl[o]),
                         bbox=(float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])),
                         centroid=(float(c[0]), float(c[1])), matches=int(ev["votes"]) if ev else 0,
                         log_nfa=None if lnfa is None else float(lnfa),
-                        colour_llr=None if not np.isfinite(llr[o]) else float(llr[o]), exemplar_z=float(z[o]))
+                        colour_llr=llr, exemplar_z=float(z[o]))
         return Recognition(best=det.object, detections=[det], n_keypoints=n_keypoints, evidence=evidence)
 
 
